@@ -20,10 +20,12 @@ is always ``k * period``; ``--duration`` counts simulated seconds.
 
 from __future__ import annotations
 
+import collections
 import json
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +35,7 @@ import numpy as np
 
 from hil import e2e
 from hil.bus import ManagedBus, bus_config
+from hil.busio import BusIO
 from hil.dbc import Contract, FrameDef, contract_for
 from hil.errors import HilError
 from hil.loop import GcGuard, LoopStats, Pacer, realtime_setup, realtime_undo
@@ -49,6 +52,7 @@ class BridgeConfig:
     lockstep_timeout_s: float = 0.2
     lockstep_idle_s: float = 0.02      # after a missed cycle (a tenth of lockstep_timeout)
     spin_ns: int = 300_000
+    bus_io: str = "thread"             # "thread": hil.busio between cycles; "cycle": in the cycle
 
     @classmethod
     def from_section(cls, bridge: dict | None, source: str = "profile") -> "BridgeConfig":
@@ -83,6 +87,10 @@ class BridgeConfig:
         cfg.lockstep_timeout_s = q("lockstep_timeout", 0.2)
         cfg.lockstep_idle_s = cfg.lockstep_timeout_s / 10.0
         cfg.spin_ns = int(round(q("spin", 300e-6) * 1e9))
+        io = b.get("bus_io", "thread")
+        if io not in ("thread", "cycle"):
+            raise HilError(f"{source}: bridge.bus_io: {io!r} must be 'thread' or 'cycle'")
+        cfg.bus_io = io
         return cfg
 
 
@@ -201,6 +209,9 @@ class Bridge:
         self.frames_out_by_id: dict[int, int] = {}
         self.stop_requested = False
         self.events_path = None          # append each event as a JSON line (--events-file)
+        self.io: BusIO | None = None     # the I/O threads, while run() runs in real time
+        self._loop_thread = threading.get_ident()
+        self._deferred_events = collections.deque()  # events raised in the I/O threads
         self._build_tx()
 
     # ---- set-up of the transmit side -------------------------------------------------
@@ -248,6 +259,10 @@ class Bridge:
 
     # ---- events ----------------------------------------------------------------------
     def event(self, kind: str, **fields) -> None:
+        if threading.get_ident() != self._loop_thread:
+            # raised by a bus call in an I/O thread: the loop thread books it next cycle
+            self._deferred_events.append((kind, fields))
+            return
         k = self.pacer.k - 1
         ev = {"kind": kind, "k": k, "t": round(max(k, 0) * self.period_s, 6), **fields}
         self.events.append(ev)
@@ -299,6 +314,12 @@ class Bridge:
 
     def _drain(self, k: int, t_ns: int) -> int:
         valid = 0
+        if self.io is not None:
+            rx = self.io.rx
+            while rx:
+                if self._handle(rx.popleft(), k, t_ns):
+                    valid += 1
+            return valid
         bus = self.bus
         while True:
             msg = bus.recv(0.0)
@@ -366,8 +387,9 @@ class Bridge:
             i += 1
         state = self.state
         send = self.bus.send
-        st = self.stats
         lg = self.logger
+        io = self.io
+        batch = [] if io is not None else None
         for f, n_every, sigs, data, msg, encode in self.tx:
             if k % n_every:
                 continue
@@ -387,16 +409,47 @@ class Bridge:
                     self.sensor_clamped += 1
                 data[sname] = v
             payload = encode(data)      # hil.dbc.FrameCodec: cantools' encoding, precompiled
+            signals = dict(data) if lg is not None else None
+            if batch is not None:       # the transmit thread sends it (hil.busio)
+                batch.append((f.frame_id, f.extended, payload, (f, signals, t_ns)))
+                continue
             msg.data = payload          # one Message per frame, reused (send copies it out)
             if send(msg):
-                st.frames_out += 1
-                fid = f.frame_id
-                self.frames_out_by_id[fid] = self.frames_out_by_id.get(fid, 0) + 1
-                if lg is not None:
-                    lg.log_frame(t_ns, fid, f.extended, f.dlc, payload, "tx",
-                                 name=f.name, signals=dict(data))
+                self._book_tx(f, payload, signals, t_ns)
             else:
                 self.tx_failed += 1          # bus down or transmit queue full: frame lost
+        if batch:
+            io.submit(k, self._t_start, batch)
+        elif batch is None:
+            self.stats.record_out(time.monotonic_ns() - self._t_start)
+
+    def _book_tx(self, f, payload, signals, t_ns: int) -> None:
+        """A sensor frame was handed to the bus: count it and log it."""
+        self.stats.frames_out += 1
+        fid = f.frame_id
+        self.frames_out_by_id[fid] = self.frames_out_by_id.get(fid, 0) + 1
+        if self.logger is not None:
+            self.logger.log_frame(t_ns, fid, f.extended, f.dlc, payload, "tx",
+                                  name=f.name, signals=signals)
+
+    def _collect_io(self) -> None:
+        """Book what the I/O threads did since the last cycle: sent frames, bus events."""
+        ev = self._deferred_events
+        while ev:
+            kind, fields = ev.popleft()
+            self.event(kind, **fields)
+        if self.io is None:
+            return
+        done = self.io.done
+        st = self.stats
+        while done:
+            _k, t_start, t_sent, frames, oks = done.popleft()
+            st.record_out(t_sent - t_start)
+            for (_fid, _ext, payload, (f, signals, t_ns)), ok in zip(frames, oks):
+                if ok:
+                    self._book_tx(f, payload, signals, t_ns)
+                else:
+                    self.tx_failed += 1
 
     # ---- the loop --------------------------------------------------------------------
     def request_stop(self, *_):
@@ -413,6 +466,7 @@ class Bridge:
         period_ns = self.cfg.period_ns
         t_ns = k * period_ns
         self.bus.poll()
+        self._collect_io()
         if lockstep and k > 0:
             valid = self._lockstep_wait(
                 k, t_ns, self.cfg.lockstep_timeout_s if (self._got_last and self.state == STATE_ACTIVE)
@@ -437,6 +491,8 @@ class Bridge:
     _got_last = True
     last_valid_k = None
     wait_ns = 0
+    _t_start = 0
+    io_report = None
 
     def step_cycle(self) -> None:
         """Run one cycle now, unpaced and without waiting (tests, single stepping)."""
@@ -462,13 +518,24 @@ class Bridge:
         clock = time.monotonic_ns
         st = self.stats
         pacer = self.pacer
+        self._loop_thread = threading.get_ident()
+        switch_interval = sys.getswitchinterval()
+        if not fast and self.cfg.bus_io == "thread":
+            # after realtime_setup: the threads inherit its class and CPU (hil.busio). On one
+            # CPU under SCHED_FIFO they run only while this thread sleeps, so it must sleep
+            # every cycle: the spin window is at most half the period. Not pinned, they wait
+            # for the GIL while this thread spins: hand it over after 100 us, not 5 ms.
+            pacer.spin_ns = min(pacer.spin_ns, int(pacer.wall_period_ns // 2))
+            sys.setswitchinterval(1e-4)
+            self.io = BusIO(self.bus)
+            self.io.start()
         wall0 = time.monotonic()
         with GcGuard() as gcg:
             pacer.start()
             try:
                 while not self.stop_requested and (n_cycles is None or pacer.k < n_cycles):
                     late = pacer.wait()
-                    t_start = clock()
+                    t_start = self._t_start = clock()
                     k = pacer.k - 1
                     self.wait_ns = 0
                     self._cycle(k, fast)
@@ -490,6 +557,14 @@ class Bridge:
             except KeyboardInterrupt:
                 self.stop_requested = True
             st.gc_collections = gcg.collections
+        if self.io is not None:
+            self.io.stop()
+            self._collect_io()
+            self.io_report = {"spin_us": pacer.spin_ns / 1e3, "rx_frames": self.io.rx_frames, "tx_frames": self.io.tx_frames,
+                              "rx_thread_cpu_us_per_cycle": round(self.io.rx_cpu_ns / 1e3 / max(1, st.n), 2),
+                              "tx_thread_cpu_us_per_cycle": round(self.io.tx_cpu_ns / 1e3 / max(1, st.n), 2)}
+            self.io = None
+            sys.setswitchinterval(switch_interval)
         realtime_undo(self.rt_report)
         self.wall_s = time.monotonic() - wall0
         return self.summary()
@@ -519,6 +594,8 @@ class Bridge:
                     "reopens": self.bus.reopens, "send_errors": self.bus.send_errors,
                     "recv_errors": self.bus.recv_errors},
             "realtime": self.rt_report,
+            "bus_io": {"mode": "cycle" if self.io_report is None else "thread",
+                       **(self.io_report or {})},
             "reanchors": self.pacer.reanchors,
             "state": "safe" if self.state == STATE_SAFE else "active",
             "events": self.events,

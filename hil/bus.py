@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import socket
 import struct
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -174,6 +175,7 @@ class ManagedBus:
         self._next_try = 0.0
         self._drops_acc = 0           # drops counted on sockets already closed
         self._drops_at_open = 0       # the current socket's counter when it was opened
+        self._lock = threading.Lock() # _fail may be called from the bridge's I/O threads
 
     def open(self) -> dict:
         self.bus, self.report = open_bus(self.cfg)
@@ -185,16 +187,22 @@ class ManagedBus:
     def up(self) -> bool:
         return self.bus is not None
 
-    def _fail(self, what: str, err) -> None:
-        self.failures += 1
-        self._drops_acc += self._current_drops()
-        try:
-            if self.bus is not None:
-                self.bus.shutdown()
-        except Exception:
-            pass
-        self.bus, self.sock = None, None
-        self._next_try = time.monotonic() + self._backoff
+    def _fail(self, what: str, err, bus=None) -> None:
+        """The bus failed: close it and schedule a reopen. ``bus`` is the bus object the
+        failing call used; when another thread has already replaced it, nothing is done
+        (the bridge's receive and transmit threads share this object)."""
+        with self._lock:
+            if bus is not None and bus is not self.bus:
+                return
+            self.failures += 1
+            self._drops_acc += self._current_drops()
+            try:
+                if self.bus is not None:
+                    self.bus.shutdown()
+            except Exception:
+                pass
+            self.bus, self.sock = None, None
+            self._next_try = time.monotonic() + self._backoff
         self.on_event("bus_failed", what=what, error=str(err), retry_in_s=self._backoff)
 
     def poll(self) -> None:
@@ -215,20 +223,22 @@ class ManagedBus:
         self.on_event("bus_reopened", bus=self.cfg.describe())
 
     def recv(self, timeout: float = 0.0):
-        if self.bus is None:
+        bus = self.bus          # one read: another thread may replace it meanwhile
+        if bus is None:
             return None
         try:
-            return self.bus.recv(timeout)
+            return bus.recv(timeout)
         except (can.CanError, OSError, ValueError) as e:
             self.recv_errors += 1
-            self._fail("recv", e)
+            self._fail("recv", e, bus)
             return None
 
     def send(self, msg) -> bool:
-        if self.bus is None:
+        bus = self.bus
+        if bus is None:
             return False
         try:
-            self.bus.send(msg)
+            bus.send(msg)
             return True
         except can.CanOperationError as e:
             # a full transmit queue (ENOBUFS) is a lost frame, not a dead bus
@@ -236,11 +246,11 @@ class ManagedBus:
                 self.send_errors += 1
                 return False
             self.send_errors += 1
-            self._fail("send", e)
+            self._fail("send", e, bus)
             return False
         except (can.CanError, OSError, ValueError) as e:
             self.send_errors += 1
-            self._fail("send", e)
+            self._fail("send", e, bus)
             return False
 
     def _current_drops(self) -> int:

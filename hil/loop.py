@@ -149,7 +149,9 @@ class LoopStats:
         self.capacity = max(1, int(capacity))
         self.tet = np.zeros(self.capacity, dtype=np.int64)
         self.late = np.zeros(self.capacity, dtype=np.int64)
+        self.out = np.zeros(self.capacity, dtype=np.int64)   # cycle start -> last frame sent
         self.n = 0
+        self.n_out = 0
         self.overruns = 0
         self.frames_in = 0
         self.frames_out = 0
@@ -163,6 +165,12 @@ class LoopStats:
         self.n += 1
         if overrun:
             self.overruns += 1
+
+    def record_out(self, ns: int) -> None:
+        """Output latency of one cycle: from its start until its last sensor frame was
+        handed to the bus (in the cycle, or by the transmit thread after it)."""
+        self.out[self.n_out % self.capacity] = ns
+        self.n_out += 1
 
     def reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
@@ -186,6 +194,14 @@ class LoopStats:
                 for name, arr in (("tet", tet), ("lateness", late)):
                     idx = np.argsort(arr)[-5:][::-1]
                     out[f"{name}_worst"] = [[int(i), round(float(arr[i]), 1)] for i in idx]
+        mo = min(self.n_out, self.capacity)
+        if mo:
+            o = self.out[:mo] / 1e3
+            p50, p99, p999 = np.percentile(o, [50, 99, 99.9])
+            out.update({"output_latency_p50_us": round(float(p50), 2),
+                        "output_latency_p99_us": round(float(p99), 2),
+                        "output_latency_p999_us": round(float(p999), 2),
+                        "output_latency_max_us": round(float(o.max()), 2)})
         return out
 
 

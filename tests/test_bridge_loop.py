@@ -118,3 +118,96 @@ def test_bridge_lockstep_against_ecu_thread():
     # speed 100 rad/s with the valve open for ~1.5 s, tau 0.05 s, g 7e-4 m/rad: ~0.1 m
     x = s["final"]["x_fork"]
     assert 0.09 < x < 0.11
+
+
+@pytest.mark.parametrize("bus_io", ["thread", "cycle"])
+def test_paced_bridge_delivers_every_frame_in_order(bus_io):
+    """The paced loop (scaled x4 real time) with the bus I/O in hil.busio's threads or in
+    the cycle: the ECU thread sees every sensor frame once, in tick order, and the bridge
+    counts exactly what it sent; every command but the last few in flight arrives."""
+    chan = f"rt-{uuid.uuid4().hex[:8]}"
+    c = bridge_tiny.contract()
+    # spin 50 us of the 250 us wall period: the loop sleeps every cycle, so the ECU thread of
+    # this same process gets the GIL (a spinning loop holds it for the 5 ms switch interval)
+    # (the watchdog is set out of reach: a host stall must not make this a timing test)
+    cfg = BridgeConfig.from_section({**bridge_tiny.BRIDGE, "bus_io": bus_io, "watchdog_cycles": 10**6,
+                                     "spin": {"value": 50, "unit": "us", "source": "test"}}, "tiny")
+    bus = ManagedBus(BusConfig("virtual", chan, {}, 0))
+    bus.open()
+    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="scaled", scale=4.0, rt=False)
+    cmd, sens = c.frame("T_Cmd"), c.frame("T_Sens")
+    stop = threading.Event()
+    ticks, sent, ready = [], [0], threading.Event()
+
+    def ecu():
+        b = can.Bus(interface="virtual", channel=chan)
+        s = e2e.Sender(cmd.frame_id)
+        ready.set()
+        while True:                      # until stopped and nothing left to read
+            m = b.recv(0.05)
+            if m is None and stop.is_set():
+                break
+            if m is None or m.arbitration_id != sens.frame_id:
+                continue
+            ticks.append(sens.message.decode(m.data)["tick"])
+            data = bytearray(cmd.message.encode({"CRC": 0, "AliveCounter": 0, "valve_open": 1,
+                                                 "speed_ref": 50.0}, strict=False))
+            b.send(can.Message(arbitration_id=cmd.frame_id, data=s.protect(data), is_extended_id=False))
+            sent[0] += 1
+        b.shutdown()
+    th = threading.Thread(target=ecu, daemon=True)
+    th.start()
+    ready.wait(2)
+    try:
+        s = br.run(duration_s=1.0)
+    finally:
+        stop.set()
+        th.join(2)
+        bus.close()
+    assert s["bus_io"]["mode"] == bus_io
+    assert s["timing"]["cycles"] == 1000
+    fr = s["frames"]
+    assert fr["out_by_id"]["0x200"] == 1000 == len(ticks)
+    assert ticks == [k & 0xFFFF for k in range(1000)][:len(ticks)]
+    assert fr["tx_failed"] == 0 and fr["rejected_total"] == 0
+    assert sent[0] - 3 <= fr["commands_valid"] <= sent[0]
+    assert [e["kind"] for e in s["events"]] == ["ecu_connected"]
+    # the output latency (cycle start -> last frame handed to the bus) is booked per cycle
+    assert s["timing"]["output_latency_p50_us"] > 0
+    if bus_io == "thread":
+        assert s["bus_io"]["tx_frames"] == fr["out"] and s["bus_io"]["rx_frames"] >= fr["commands_in"]
+
+
+def test_bus_failure_in_an_io_thread_is_an_event_of_the_loop_and_the_bus_reopens():
+    """The receive thread's recv fails (the python-can bus under it is shut down): the
+    failure is booked by the loop thread as an event, the loop reopens the bus and goes on."""
+    chan = f"bf-{uuid.uuid4().hex[:8]}"
+    c = bridge_tiny.contract()
+    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    bus = ManagedBus(BusConfig("virtual", chan, {}, 0))
+    bus.open()
+    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="scaled", scale=4.0, rt=False)
+    threads_seen = set()
+    real_event = br.event
+
+    def event(kind, **fields):
+        threads_seen.add(threading.current_thread().name)
+        real_event(kind, **fields)
+    br.event = event
+    bus.on_event = lambda kind, **kw: br.event(kind, **kw)
+
+    def progress(b, k):                  # called every 1000 cycles
+        if k == 1000:
+            b.bus.bus.shutdown()         # under the I/O threads' feet
+    try:
+        s = br.run(duration_s=2.0, progress=progress)
+    finally:
+        bus.close()
+    kinds = [e["kind"] for e in s["events"]]
+    assert "bus_failed" in kinds and "bus_reopened" in kinds
+    assert kinds.index("bus_failed") < kinds.index("bus_reopened")
+    assert s["bus"]["reopens"] == 1 and s["timing"]["cycles"] == 2000
+    # raised in an I/O thread, booked by the loop thread
+    assert s["bus_io"]["mode"] == "thread"
+    assert "hil-rx" in threads_seen or "hil-tx" in threads_seen
+    assert all(e["k"] >= 1000 for e in s["events"] if e["kind"].startswith("bus_"))

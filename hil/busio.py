@@ -1,0 +1,104 @@
+"""The bridge's bus I/O between cycles: a receive thread and a transmit thread.
+
+On a dSPACE board the model task writes its CAN frames into the CAN controller's transmit
+mailboxes and reads the newest received frames from its receive buffer; the controller
+itself puts frames on the wire and takes them off it, outside the task's execution time.
+:class:`BusIO` is that controller for a python-can bus:
+
+- the receive thread blocks in ``bus.recv`` and appends every frame to ``rx`` (a deque);
+  the cycle takes them all at its start (``drain``) and checks them itself (E2E, ranges);
+- the cycle hands its encoded sensor frames to ``submit``; the transmit thread builds the
+  ``can.Message`` objects and sends them, and books per batch when the last frame was
+  handed to the kernel (``done``), which the cycle reads back for its counters and log.
+
+Both threads inherit the loop thread's scheduling class and CPU (they are started after
+:func:`hil.loop.realtime_setup`), so on one pinned CPU under SCHED_FIFO they run while the
+loop thread sleeps, never in the middle of its cycle. Their own CPU time is counted
+(``rx_cpu_ns``, ``tx_cpu_ns``) and reported beside the loop's TET, so that moving the bus
+work out of the cycle is visible, not hidden.
+
+A frame that arrives while the loop thread spins towards its deadline is taken at the next
+cycle (the receive thread only runs when the loop thread sleeps). Commands arrive early in a
+period (the ECU answers the sensor frames), far from the spin window at its end.
+
+Only the loop thread touches the bridge's counters, the logger and its events; bus events
+raised in these threads (a failed bus) are queued and replayed by the loop thread.
+"""
+
+from __future__ import annotations
+
+import collections
+import queue
+import threading
+import time
+
+import can
+
+
+class BusIO:
+    """Receive and transmit threads around one :class:`hil.bus.ManagedBus`."""
+
+    RX_TIMEOUT_S = 0.05     # the receive thread looks at its stop flag this often
+    DOWN_SLEEP_S = 0.01     # bus down (being reopened by the loop): wait this long
+
+    def __init__(self, mbus):
+        self.mbus = mbus
+        self.rx: collections.deque = collections.deque()
+        self.done: collections.deque = collections.deque()
+        self._tx: queue.SimpleQueue = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.rx_frames = 0
+        self.rx_cpu_ns = 0
+        self.tx_frames = 0
+        self.tx_cpu_ns = 0
+
+    # ---- loop side ---------------------------------------------------------------------
+    def start(self) -> None:
+        for name, fn in (("hil-rx", self._rx_loop), ("hil-tx", self._tx_loop)):
+            t = threading.Thread(target=fn, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def submit(self, k: int, t_start_ns: int, frames: list) -> None:
+        """Hand one cycle's frames over: a list of ``(frame_id, extended, payload, tag)``."""
+        self._tx.put((k, t_start_ns, frames))
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Send what is queued, then end both threads."""
+        self._tx.put(None)
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout)
+        self._threads = []
+
+    # ---- the threads -------------------------------------------------------------------
+    def _rx_loop(self) -> None:
+        mbus, rx, stop = self.mbus, self.rx, self._stop
+        cpu = time.thread_time_ns
+        while not stop.is_set():
+            m = mbus.recv(self.RX_TIMEOUT_S)
+            if m is None:
+                if not mbus.up:
+                    time.sleep(self.DOWN_SLEEP_S)
+                continue
+            rx.append(m)
+            self.rx_frames += 1
+        self.rx_cpu_ns = cpu()          # the thread's whole CPU time, recv calls included
+
+    def _tx_loop(self) -> None:
+        mbus, done, get = self.mbus, self.done, self._tx.get
+        cpu = time.thread_time_ns
+        clock = time.monotonic_ns
+        while True:
+            item = get()
+            if item is None:
+                break
+            k, t_start, frames = item
+            oks = []
+            for fid, ext, payload, _tag in frames:
+                msg = can.Message(arbitration_id=fid, data=payload, is_extended_id=ext)
+                oks.append(mbus.send(msg))
+            done.append((k, t_start, clock(), frames, oks))
+            self.tx_frames += len(frames)
+        self.tx_cpu_ns = cpu()          # the thread's whole CPU time
