@@ -4,13 +4,19 @@ the host-only udp_multicast bus, against an ECU process, for 60 s; then the rece
 Figures (DESIGN.md names):
 - loop_lateness_p50_us / p99 / p999 / max, loop_overruns, loop_tet_p99_frac: from the
   bridge's own stats (``hil run --summary``) over a 60 s real-time run;
+- loop_output_latency_p50_us / p99: from a cycle's start until its last sensor frame was
+  handed to the bus (by the transmit thread, hil.busio); ``loop_bus_io`` gives the I/O
+  threads' own CPU time per cycle, which TET does not contain;
 - roundtrip_p50_periods / roundtrip_p99_periods: a command frame sent by the ECU process
   until its effect shows in a sensor frame, measured on the ECU's clock. The ECU lifts the
   fork to 0.3 m, then every 40 ms reverses the speed reference (+-60 rad/s, valve open);
-  the effect is the converter's torque crossing the middle between its two levels in a
-  ``FL_Drive`` frame (the speed loop reverses the torque within the cycle that applies the
-  command; the torque channel's 1 ms filter adds a little: in lockstep, with no transport
-  delay, 58 % of the flips cross in the first sensor frame and 41 % in the second, so the
+  the effect is the converter's torque in a ``FL_Drive`` frame having gone a tenth
+  (``SHOWS``) of the way from its old level to its new one (the levels are measured just
+  before each reversal; ``roundtrip_swing_nm`` gives their mean distance). ``roundtrip_mid_p50_periods`` /
+  ``_p99`` are the same until it has gone half way, the figure reported before: the speed
+  loop reverses the torque within the cycle that applies the command, but the torque
+  channel's 1 ms filter delays the half-way point (in lockstep, with no transport delay,
+  58 % of the flips cross it in the first sensor frame and 41 % in the second, so that
   figure is ~1 or ~2 periods by the plant alone). When the wobble has let the fork sink
   below 0.2 m the ECU lifts it back to 0.3 m first (no samples meanwhile). In periods of 1 ms.
 - rx_frames_per_s: the most command frames per second the bridge received, E2E-checked and
@@ -38,6 +44,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 DURATION_S = float(os.environ.get("HIL_BENCH_LOOP_S", "60"))
+BUS_IO = os.environ.get("HIL_BENCH_BUS_IO")      # "thread" / "cycle": override the profile
 
 
 def _port() -> int:
@@ -72,6 +79,9 @@ def _stop(p):
 
 
 # ---------------------------------------------------------------- the ECU peer (subprocess)
+SHOWS = 0.1    # the effect shows when the torque has gone a tenth of the way to its new level
+
+
 def ecu_roundtrip(port: int, duration: float, out: str) -> None:
     import can
     from hil import e2e
@@ -95,7 +105,10 @@ def ecu_roundtrip(port: int, duration: float, out: str) -> None:
     t_change = None            # send time of the command that reversed the speed
     level_hi = level_lo = None
     sign = +1
-    rts = []
+    rts = []                   # until the effect shows (SHOWS of the way)
+    rts_mid = []               # until the torque has gone half way
+    first = None
+    swings = []
     n_cycles = 0
     t_end = time.monotonic() + duration
     last_flip = 0
@@ -108,10 +121,14 @@ def ecu_roundtrip(port: int, duration: float, out: str) -> None:
         if m.arbitration_id == drive.frame_id:
             d = drive.message.decode(m.data, decode_choices=False)
             tq = torque.from_counts(int(d["torque"]))
-            if t_change is not None and level_hi is not None:
-                mid = 0.5 * (level_hi + level_lo)
-                if (sign > 0 and tq > mid) or (sign < 0 and tq < mid):
-                    rts.append(now - t_change)
+            if t_change is not None and level_hi is not None and level_hi != level_lo:
+                # how far the torque has gone from the old level towards the new one
+                prog = ((tq - level_lo) if sign > 0 else (level_hi - tq)) / (level_hi - level_lo)
+                if first is None and prog >= SHOWS:
+                    first = now - t_change
+                if prog >= 0.5:
+                    rts.append(first if first is not None else now - t_change)
+                    rts_mid.append(now - t_change)
                     t_change = None
             continue
         if m.arbitration_id != sens.frame_id:
@@ -138,6 +155,8 @@ def ecu_roundtrip(port: int, duration: float, out: str) -> None:
                     level_hi = tq
                 else:
                     level_lo = tq
+                if level_hi is not None and level_lo is not None:
+                    swings.append(level_hi - level_lo)
                 sign = -sign
                 w = sign * W
                 last_flip = n_cycles
@@ -148,8 +167,11 @@ def ecu_roundtrip(port: int, duration: float, out: str) -> None:
                              is_extended_id=False))
         if phase == "wobble" and flip and level_hi is not None and level_lo is not None:
             t_change = time.monotonic_ns()
+            first = None
     bus.close()
-    Path(out).write_text(json.dumps({"roundtrip_ns": rts, "cycles": n_cycles}))
+    Path(out).write_text(json.dumps({"roundtrip_ns": rts, "roundtrip_mid_ns": rts_mid,
+                                     "swing_nm": float(sum(swings) / len(swings)) if swings else None,
+                                     "cycles": n_cycles}))
 
 
 def blaster(port: int, rate: float, seconds: float, out: str) -> None:
@@ -194,7 +216,7 @@ def run() -> dict:
     # 1) 60 s real time with the round-trip ECU
     port = _port()
     summ, ready = tmp / "b1.json", tmp / "r1"
-    br = _start_bridge(port, summ, ready)
+    br = _start_bridge(port, summ, ready, extra=("--bus-io", BUS_IO) if BUS_IO else ())
     ecu = subprocess.Popen([sys.executable, __file__, "--ecu", str(port), str(DURATION_S),
                             str(tmp / "ecu.json")], cwd=ROOT)
     ecu.wait(timeout=DURATION_S + 180)
@@ -205,6 +227,9 @@ def run() -> dict:
                 "loop_lateness_p999_us": t["lateness_p999_us"], "loop_lateness_max_us": t["lateness_max_us"],
                 "loop_overruns": t["overruns"], "loop_cycles": t["cycles"],
                 "loop_tet_p50_us": t["tet_p50_us"], "loop_tet_p99_frac": t["tet_p99_frac"],
+                "loop_output_latency_p50_us": t.get("output_latency_p50_us"),
+                "loop_output_latency_p99_us": t.get("output_latency_p99_us"),
+                "loop_bus_io": s["bus_io"],
                 "loop_rejected": s["frames"]["rejected_total"],
                 "loop_sched_fifo": bool(s["realtime"]["sched_fifo"]["applied"]),
                 "loop_mlockall": bool(s["realtime"]["mlockall"]["applied"])})
@@ -214,6 +239,12 @@ def run() -> dict:
         fig["roundtrip_p50_periods"] = round(float(np.percentile(rt, 50)), 3)
         fig["roundtrip_p99_periods"] = round(float(np.percentile(rt, 99)), 3)
         fig["roundtrip_samples"] = int(len(rt))
+    rm = np.array(r.get("roundtrip_mid_ns", []), dtype=float) / 1e6
+    if len(rm):
+        fig["roundtrip_mid_p50_periods"] = round(float(np.percentile(rm, 50)), 3)
+        fig["roundtrip_mid_p99_periods"] = round(float(np.percentile(rm, 99)), 3)
+    if r.get("swing_nm") is not None:
+        fig["roundtrip_swing_nm"] = round(r["swing_nm"], 2)
     # 2) receive rate: paced bursts of valid command frames
     best = None
     for rate in (5000, 10000, 15000, 20000, 30000):

@@ -13,6 +13,14 @@ Every cycle does the same work (hil.loop paces it):
    frames that are due;
 5. hand a record to the logger (non-blocking) and book the cycle's timing.
 
+Where the frames go in and out (``bridge.bus_io``): with ``thread`` (the default in real
+and scaled time) a receive thread queues the frames as they arrive and a transmit thread
+sends the frames a cycle hands it (hil.busio, the CAN controller's part on a dSPACE
+board); the cycle itself neither waits on a socket nor pays for one, and TET is its own
+work. The threads' CPU time and the output latency (cycle start until its last frame is
+with the kernel) are reported beside TET. With ``cycle``, and always in ``--fast``
+lockstep, the cycle receives and sends itself.
+
 ``--fast`` is lockstep: after sending a cycle's sensor frames the bridge waits (up to
 ``lockstep_timeout``) for the ECU's next valid command, then steps at once. Simulated time
 is always ``k * period``; ``--duration`` counts simulated seconds.
@@ -41,6 +49,7 @@ from hil.errors import HilError
 from hil.loop import GcGuard, LoopStats, Pacer, realtime_setup, realtime_undo
 
 STATE_ACTIVE, STATE_SAFE = 0, 1
+SWITCH_INTERVAL_S = 20e-6   # GIL hand-over while the bus I/O threads run (CPython's default 5 ms)
 
 
 @dataclass
@@ -51,7 +60,7 @@ class BridgeConfig:
     counter_max_delta: int = 1
     lockstep_timeout_s: float = 0.2
     lockstep_idle_s: float = 0.02      # after a missed cycle (a tenth of lockstep_timeout)
-    spin_ns: int = 300_000
+    spin_ns: int = 500_000
     bus_io: str = "thread"             # "thread": hil.busio between cycles; "cycle": in the cycle
 
     @classmethod
@@ -86,7 +95,7 @@ class BridgeConfig:
         cfg.counter_max_delta = n("counter_max_delta", 1, 1, 15)
         cfg.lockstep_timeout_s = q("lockstep_timeout", 0.2)
         cfg.lockstep_idle_s = cfg.lockstep_timeout_s / 10.0
-        cfg.spin_ns = int(round(q("spin", 300e-6) * 1e9))
+        cfg.spin_ns = int(round(q("spin", 500e-6) * 1e9))
         io = b.get("bus_io", "thread")
         if io not in ("thread", "cycle"):
             raise HilError(f"{source}: bridge.bus_io: {io!r} must be 'thread' or 'cycle'")
@@ -523,11 +532,12 @@ class Bridge:
         if not fast and self.cfg.bus_io == "thread":
             # after realtime_setup: the threads inherit its class and CPU (hil.busio). On one
             # CPU under SCHED_FIFO they run only while this thread sleeps, so it must sleep
-            # every cycle: the spin window is at most half the period. Not pinned, they wait
-            # for the GIL while this thread spins: hand it over after 100 us, not 5 ms.
+            # every cycle: the spin window is at most half the period. The receive thread,
+            # one priority up, preempts the spin when a frame arrives and waits for the GIL:
+            # it gets it after the switch interval, here 20 us instead of 5 ms.
             pacer.spin_ns = min(pacer.spin_ns, int(pacer.wall_period_ns // 2))
-            sys.setswitchinterval(1e-4)
-            self.io = BusIO(self.bus)
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
+            self.io = BusIO(self.bus, own_ids=self.sensor_ids)
             self.io.start()
         wall0 = time.monotonic()
         with GcGuard() as gcg:
@@ -560,7 +570,13 @@ class Bridge:
         if self.io is not None:
             self.io.stop()
             self._collect_io()
-            self.io_report = {"spin_us": pacer.spin_ns / 1e3, "rx_frames": self.io.rx_frames, "tx_frames": self.io.tx_frames,
+            # the echoes the receive thread counted are frames in, as in the cycle mode
+            st.frames_in += self.io.echo_frames
+            self.echo_frames += self.io.echo_frames
+            self.io_report = {"spin_us": pacer.spin_ns / 1e3, "rx_priority": self.io.rx_priority,
+                              "rx_frames": self.io.rx_frames,
+                              # received after the last cycle had taken its frames: not applied
+                              "rx_after_last_cycle": len(self.io.rx), "tx_frames": self.io.tx_frames,
                               "rx_thread_cpu_us_per_cycle": round(self.io.rx_cpu_ns / 1e3 / max(1, st.n), 2),
                               "tx_thread_cpu_us_per_cycle": round(self.io.tx_cpu_ns / 1e3 / max(1, st.n), 2)}
             self.io = None
@@ -684,6 +700,8 @@ def cmd_run(args) -> int:
     cfg = BridgeConfig.from_section(bridge_sec, str(prof.path))
     if getattr(args, "period", None):
         cfg.period_ns = int(round(float(args.period) * 1e6))
+    if getattr(args, "bus_io", None):
+        cfg.bus_io = args.bus_io
     if getattr(args, "watchdog_cycles", None):
         if args.watchdog_cycles < 1:
             raise HilError(f"--watchdog-cycles: {args.watchdog_cycles}: must be >= 1")

@@ -5,8 +5,10 @@ mailboxes and reads the newest received frames from its receive buffer; the cont
 itself puts frames on the wire and takes them off it, outside the task's execution time.
 :class:`BusIO` is that controller for a python-can bus:
 
-- the receive thread blocks in ``bus.recv`` and appends every frame to ``rx`` (a deque);
-  the cycle takes them all at its start (``drain``) and checks them itself (E2E, ranges);
+- the receive thread blocks in ``bus.recv`` and appends every frame to ``rx`` (a deque),
+  except the bridge's own sensor frames that a loopback bus echoes (udp_multicast), which
+  it only counts; the cycle takes them all at its start and checks them itself (E2E,
+  ranges);
 - the cycle hands its encoded sensor frames to ``submit``; the transmit thread builds the
   ``can.Message`` objects and sends them, and books per batch when the last frame was
   handed to the kernel (``done``), which the cycle reads back for its counters and log.
@@ -17,9 +19,11 @@ loop thread sleeps, never in the middle of its cycle. Their own CPU time is coun
 (``rx_cpu_ns``, ``tx_cpu_ns``) and reported beside the loop's TET, so that moving the bus
 work out of the cycle is visible, not hidden.
 
-A frame that arrives while the loop thread spins towards its deadline is taken at the next
-cycle (the receive thread only runs when the loop thread sleeps). Commands arrive early in a
-period (the ECU answers the sensor frames), far from the spin window at its end.
+Under SCHED_FIFO the receive thread runs one priority above the loop thread, so that a
+command arriving while the loop thread spins towards its deadline still reaches ``rx``
+before it: the receive thread preempts the spin and takes the GIL from it within the
+switch interval the bridge sets (hil.bridge.SWITCH_INTERVAL_S). A frame that arrives later than that is taken at
+the next cycle.
 
 Only the loop thread touches the bridge's counters, the logger and its events; bus events
 raised in these threads (a failed bus) are queued and replayed by the loop thread.
@@ -28,6 +32,7 @@ raised in these threads (a failed bus) are queued and replayed by the loop threa
 from __future__ import annotations
 
 import collections
+import os
 import queue
 import threading
 import time
@@ -41,14 +46,17 @@ class BusIO:
     RX_TIMEOUT_S = 0.05     # the receive thread looks at its stop flag this often
     DOWN_SLEEP_S = 0.01     # bus down (being reopened by the loop): wait this long
 
-    def __init__(self, mbus):
+    def __init__(self, mbus, own_ids=()):
         self.mbus = mbus
+        self.own_ids = frozenset(own_ids)   # the bridge's own sensor frames, echoed by the bus
         self.rx: collections.deque = collections.deque()
         self.done: collections.deque = collections.deque()
         self._tx: queue.SimpleQueue = queue.SimpleQueue()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.rx_frames = 0
+        self.echo_frames = 0             # own frames looped back by the bus: counted, not queued
+        self.rx_priority = None          # SCHED_FIFO priority of the receive thread, if raised
         self.rx_cpu_ns = 0
         self.tx_frames = 0
         self.tx_cpu_ns = 0
@@ -73,8 +81,21 @@ class BusIO:
         self._threads = []
 
     # ---- the threads -------------------------------------------------------------------
+    def _raise_priority(self) -> None:
+        """Run this (receive) thread one SCHED_FIFO priority above the loop thread."""
+        try:
+            if os.sched_getscheduler(0) != os.SCHED_FIFO:
+                return
+            prio = min(os.sched_getparam(0).sched_priority + 1,
+                       os.sched_get_priority_max(os.SCHED_FIFO))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            self.rx_priority = prio
+        except (OSError, AttributeError):
+            pass
+
     def _rx_loop(self) -> None:
-        mbus, rx, stop = self.mbus, self.rx, self._stop
+        self._raise_priority()
+        mbus, rx, stop, own = self.mbus, self.rx, self._stop, self.own_ids
         cpu = time.thread_time_ns
         while not stop.is_set():
             m = mbus.recv(self.RX_TIMEOUT_S)
@@ -82,8 +103,11 @@ class BusIO:
                 if not mbus.up:
                     time.sleep(self.DOWN_SLEEP_S)
                 continue
-            rx.append(m)
             self.rx_frames += 1
+            if m.arbitration_id in own and not m.is_error_frame:
+                self.echo_frames += 1
+                continue
+            rx.append(m)
         self.rx_cpu_ns = cpu()          # the thread's whole CPU time, recv calls included
 
     def _tx_loop(self) -> None:

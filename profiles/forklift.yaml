@@ -168,7 +168,8 @@ bridge:
   # instead of 12-40 us with hop limit 1). A real bus: --bus socketcan --channel can0.
   bus: {interface: udp_multicast, channel: "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173", port: 43113, hop_limit: 0}
   lockstep_timeout: {value: 0.2, unit: s, source: "chosen: --fast waits this long for the ECU per cycle"}
-  spin: {value: 300, unit: us, source: "measured: time.sleep overshoots by p50 40-50 us, p99 150-190 us under SCHED_FIFO here; sleep until 300 us before a deadline, then spin (docs/notes-bridge.md, Optimisation)"}
+  spin: {value: 500, unit: us, source: "measured: time.sleep overshoots by p50 40-50 us, p99 150-190 us under SCHED_FIFO here, and by 300-500 us in some 1 of 1000 cycles; sleep until 500 us before a deadline, then spin (at most half the period with bus_io thread); lateness p99.9 0.35-0.45 ms with 500 us against 1.2-6.8 ms with 300 us (docs/notes-bridge.md, Second pass)"}
+  bus_io: thread               # bus I/O in hil.busio's receive and transmit threads between cycles ("cycle": in the cycle)
   # The DBC contract (hil/dbc.py). Sensor signals with `channel:` carry the channel's counts
   # or volts as its `encoding` says (hil.channels), so the ECU does its own scaling;
   # `output:` would carry a plant output in SI with the given scale. Command frames get

@@ -183,7 +183,8 @@ bridge:
   # host-only UDP multicast (IPv6 group, hop limit 0), see profiles/forklift.yaml
   bus: {interface: udp_multicast, channel: "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173", port: 43114, hop_limit: 0}
   lockstep_timeout: {value: 0.2, unit: s, source: "chosen: --fast waits this long for the ECU per cycle"}
-  spin: {value: 300, unit: us, source: "measured: as profiles/forklift.yaml"}
+  spin: {value: 500, unit: us, source: "measured: as profiles/forklift.yaml"}
+  bus_io: thread
   # The DBC contract (hil/dbc.py); channel signals carry the channel's counts or volts.
   frames:
     WL_Cmd:                    # ECU -> bench

@@ -13,6 +13,7 @@ import pytest
 from hil import e2e
 from hil.bridge import Bridge, BridgeConfig
 from hil.bus import BusConfig, ManagedBus
+from hil.errors import HilError
 from hil.loop import LoopStats, Pacer
 
 import bridge_tiny
@@ -124,7 +125,7 @@ def test_bridge_lockstep_against_ecu_thread():
 def test_paced_bridge_delivers_every_frame_in_order(bus_io):
     """The paced loop (scaled x4 real time) with the bus I/O in hil.busio's threads or in
     the cycle: the ECU thread sees every sensor frame once, in tick order, and the bridge
-    counts exactly what it sent; every command but the last few in flight arrives."""
+    counts exactly what it sent; every command arrives, in a cycle or after the last one."""
     chan = f"rt-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
     # spin 50 us of the 250 us wall period: the loop sleeps every cycle, so the ECU thread of
@@ -160,6 +161,11 @@ def test_paced_bridge_delivers_every_frame_in_order(bus_io):
     ready.wait(2)
     try:
         s = br.run(duration_s=1.0)
+        stop.set()
+        th.join(5)          # the ECU answers what is still on its way, then stops
+        left = 0            # commands that reached the bridge's bus after its last cycle
+        while (m := bus.recv(0.0)) is not None:
+            left += m.arbitration_id == cmd.frame_id
     finally:
         stop.set()
         th.join(2)
@@ -170,7 +176,10 @@ def test_paced_bridge_delivers_every_frame_in_order(bus_io):
     assert fr["out_by_id"]["0x200"] == 1000 == len(ticks)
     assert ticks == [k & 0xFFFF for k in range(1000)][:len(ticks)]
     assert fr["tx_failed"] == 0 and fr["rejected_total"] == 0
-    assert sent[0] - 3 <= fr["commands_valid"] <= sent[0]
+    # no command lost: each was applied by a cycle, or arrived after the last one
+    after = s["bus_io"].get("rx_after_last_cycle", 0) + left
+    assert fr["commands_in"] + after == sent[0]
+    assert fr["commands_valid"] == fr["commands_in"] - 1      # all but the first (resync)
     assert [e["kind"] for e in s["events"]] == ["ecu_connected"]
     # the output latency (cycle start -> last frame handed to the bus) is booked per cycle
     assert s["timing"]["output_latency_p50_us"] > 0
@@ -209,5 +218,13 @@ def test_bus_failure_in_an_io_thread_is_an_event_of_the_loop_and_the_bus_reopens
     assert s["bus"]["reopens"] == 1 and s["timing"]["cycles"] == 2000
     # raised in an I/O thread, booked by the loop thread
     assert s["bus_io"]["mode"] == "thread"
+    # the profile's 500 us spin is capped at half the 250 us wall period, so the loop sleeps
+    assert s["bus_io"]["spin_us"] == 125.0
     assert "hil-rx" in threads_seen or "hil-tx" in threads_seen
     assert all(e["k"] >= 1000 for e in s["events"] if e["kind"].startswith("bus_"))
+
+
+def test_bus_io_setting_is_checked():
+    with pytest.raises(HilError, match=r"^tiny: bridge.bus_io: 'interrupt' must be 'thread' or 'cycle'$"):
+        BridgeConfig.from_section({**bridge_tiny.BRIDGE, "bus_io": "interrupt"}, "tiny")
+    assert BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny").bus_io == "thread"
