@@ -5,8 +5,10 @@ Figures (DESIGN.md names):
 - loop_lateness_p50_us / p99 / p999 / max, loop_overruns, loop_tet_p99_frac: from the
   bridge's own stats (``hil run --summary``) over a 60 s real-time run;
 - loop_output_latency_p50_us / p99: from a cycle's start until its last sensor frame was
-  handed to the bus (by the transmit thread, hil.busio); ``loop_bus_io`` gives the I/O
-  threads' own CPU time per cycle, which TET does not contain;
+  handed to the bus (by the transmit thread, hil.busio); ``loop_bus_io`` says where the
+  bus I/O ran (``thread`` / ``cycle``; ``HIL_BENCH_BUS_IO`` overrides the profile) and
+  ``loop_io_rx_cpu_us_per_cycle`` / ``loop_io_tx_cpu_us_per_cycle`` give the I/O threads'
+  own CPU time per cycle, which TET does not contain;
 - roundtrip_p50_periods / roundtrip_p99_periods: a command frame sent by the ECU process
   until its effect shows in a sensor frame, measured on the ECU's clock. The ECU lifts the
   fork to 0.3 m, then every 40 ms reverses the speed reference (+-60 rad/s, valve open);
@@ -229,7 +231,9 @@ def run() -> dict:
                 "loop_tet_p50_us": t["tet_p50_us"], "loop_tet_p99_frac": t["tet_p99_frac"],
                 "loop_output_latency_p50_us": t.get("output_latency_p50_us"),
                 "loop_output_latency_p99_us": t.get("output_latency_p99_us"),
-                "loop_bus_io": s["bus_io"],
+                "loop_bus_io": s["bus_io"]["mode"],
+                "loop_io_rx_cpu_us_per_cycle": s["bus_io"].get("rx_thread_cpu_us_per_cycle"),
+                "loop_io_tx_cpu_us_per_cycle": s["bus_io"].get("tx_thread_cpu_us_per_cycle"),
                 "loop_rejected": s["frames"]["rejected_total"],
                 "loop_sched_fifo": bool(s["realtime"]["sched_fifo"]["applied"]),
                 "loop_mlockall": bool(s["realtime"]["mlockall"]["applied"])})
