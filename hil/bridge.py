@@ -524,8 +524,6 @@ class Bridge:
         self.plant.x[:] = x0
         self.plant.t = 0.0
         fast = self.mode == "fast"
-        clock = time.monotonic_ns
-        st = self.stats
         pacer = self.pacer
         self._loop_thread = threading.get_ident()
         switch_interval = sys.getswitchinterval()
@@ -540,6 +538,18 @@ class Bridge:
             self.io = BusIO(self.bus, own_ids=self.sensor_ids)
             self.io.start()
         wall0 = time.monotonic()
+        try:
+            self._loop(n_cycles, fast, wall0, progress)
+        finally:
+            self._stop_io(switch_interval)
+            realtime_undo(self.rt_report)
+        self.wall_s = time.monotonic() - wall0
+        return self.summary()
+
+    def _loop(self, n_cycles, fast: bool, wall0: float, progress) -> None:
+        clock = time.monotonic_ns
+        st = self.stats
+        pacer = self.pacer
         with GcGuard() as gcg:
             pacer.start()
             try:
@@ -567,7 +577,13 @@ class Bridge:
             except KeyboardInterrupt:
                 self.stop_requested = True
             st.gc_collections = gcg.collections
-        if self.io is not None:
+
+    def _stop_io(self, switch_interval: float) -> None:
+        """End the I/O threads (after sending what is queued) and book what they did."""
+        if self.io is None:
+            return
+        st, pacer = self.stats, self.pacer
+        try:
             self.io.stop()
             self._collect_io()
             # the echoes the receive thread counted are frames in, as in the cycle mode
@@ -579,11 +595,9 @@ class Bridge:
                               "rx_after_last_cycle": len(self.io.rx), "tx_frames": self.io.tx_frames,
                               "rx_thread_cpu_us_per_cycle": round(self.io.rx_cpu_ns / 1e3 / max(1, st.n), 2),
                               "tx_thread_cpu_us_per_cycle": round(self.io.tx_cpu_ns / 1e3 / max(1, st.n), 2)}
+        finally:
             self.io = None
             sys.setswitchinterval(switch_interval)
-        realtime_undo(self.rt_report)
-        self.wall_s = time.monotonic() - wall0
-        return self.summary()
 
     def summary(self) -> dict:
         st = self.stats.summary()
@@ -610,7 +624,7 @@ class Bridge:
                     "reopens": self.bus.reopens, "send_errors": self.bus.send_errors,
                     "recv_errors": self.bus.recv_errors},
             "realtime": self.rt_report,
-            "bus_io": {"mode": "cycle" if self.io_report is None else "thread",
+            "bus_io": {"mode": "thread" if (self.io is not None or self.io_report is not None) else "cycle",
                        **(self.io_report or {})},
             "reanchors": self.pacer.reanchors,
             "state": "safe" if self.state == STATE_SAFE else "active",
