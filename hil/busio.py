@@ -14,16 +14,19 @@ itself puts frames on the wire and takes them off it, outside the task's executi
   handed to the kernel (``done``), which the cycle reads back for its counters and log.
 
 Both threads inherit the loop thread's scheduling class and CPU (they are started after
-:func:`hil.loop.realtime_setup`), so on one pinned CPU under SCHED_FIFO they run while the
-loop thread sleeps, never in the middle of its cycle. Their own CPU time is counted
-(``rx_cpu_ns``, ``tx_cpu_ns``) and reported beside the loop's TET, so that moving the bus
-work out of the cycle is visible, not hidden.
-
-Under SCHED_FIFO the receive thread runs one priority above the loop thread, so that a
+:func:`hil.loop.realtime_setup`), so on one pinned CPU under SCHED_FIFO the transmit thread
+runs while the loop thread sleeps. The receive thread runs one priority higher, so that a
 command arriving while the loop thread spins towards its deadline still reaches ``rx``
-before it: the receive thread preempts the spin and takes the GIL from it within the
-switch interval the bridge sets (hil.bridge.SWITCH_INTERVAL_S). A frame that arrives later than that is taken at
-the next cycle.
+before it: it preempts the spin and takes the GIL within the switch interval the bridge
+sets (``hil.bridge.SWITCH_INTERVAL_S``); a frame that arrives later than that is taken at
+the next cycle. (It can preempt a cycle in the same way; commands arrive early in a period,
+when the ECU has answered the sensor frames, and a cycle takes about a twentieth of it.)
+Their own CPU time is counted (``rx_cpu_ns``, ``tx_cpu_ns``) and reported beside the loop's
+TET, so that moving the bus work out of the cycle is visible, not hidden.
+
+One thread sends and one receives, never two of either: python-can's own ThreadSafeBus
+makes the same assumption of its interfaces (send and receive may run at the same time;
+it locks only two senders or two receivers against each other).
 
 Only the loop thread touches the bridge's counters, the logger and its events; bus events
 raised in these threads (a failed bus) are queued and replayed by the loop thread.
