@@ -673,6 +673,17 @@ def apply_faults(channels: dict, specs: list[str], source: str = "--fault") -> l
     return events
 
 
+def io_line(s: dict) -> str:
+    """Where the bus I/O ran, the output latency and the I/O threads' CPU (not in TET)."""
+    t, io = s["timing"], s.get("bus_io", {})
+    out = (f"output latency p50/p99 {t['output_latency_p50_us']}/{t['output_latency_p99_us']} us"
+           if "output_latency_p50_us" in t else "no output latency")
+    if io.get("mode") == "thread" and "rx_thread_cpu_us_per_cycle" in io:
+        return (f"bus I/O in its threads: {out}; their CPU {io['rx_thread_cpu_us_per_cycle']} "
+                f"(rx) + {io['tx_thread_cpu_us_per_cycle']} (tx) us per cycle, not in TET")
+    return f"bus I/O in the cycle: {out}"
+
+
 def _print_summary(s: dict, file=sys.stderr) -> None:
     t = s["timing"]
     fr = s["frames"]
@@ -682,6 +693,7 @@ def _print_summary(s: dict, file=sys.stderr) -> None:
         print(f"  lateness p50/p99/p99.9/max {t['lateness_p50_us']}/{t['lateness_p99_us']}/"
               f"{t['lateness_p999_us']}/{t['lateness_max_us']} us; TET p99 {t['tet_p99_us']} us "
               f"({100 * t['tet_p99_frac']:.1f} % of the period)", file=file)
+    print(f"  {io_line(s)}", file=file)
     print(f"  frames in {fr['in']} (commands {fr['commands_in']}, valid {fr['commands_valid']}), "
           f"out {fr['out']}; rejected {fr['rejected']}; clamped {fr['clamped']}; "
           f"unknown ids {fr['unknown_ids']}; error frames {fr['error_frames']}", file=file)
