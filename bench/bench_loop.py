@@ -8,7 +8,8 @@ Figures (DESIGN.md names):
   handed to the bus (by the transmit thread, hil.busio); ``loop_bus_io`` says where the
   bus I/O ran (``thread`` / ``cycle``; ``HIL_BENCH_BUS_IO`` overrides the profile) and
   ``loop_io_rx_cpu_us_per_cycle`` / ``loop_io_tx_cpu_us_per_cycle`` give the I/O threads'
-  own CPU time per cycle, which TET does not contain;
+  own CPU time per cycle, which TET does not contain; ``loop_cpu_us_per_cycle`` is the
+  bridge's whole CPU per cycle (mean TET + the I/O threads);
 - roundtrip_p50_periods / roundtrip_p99_periods: a command frame sent by the ECU process
   until its effect shows in a sensor frame, measured on the ECU's clock. The ECU lifts the
   fork to 0.3 m, then every 40 ms reverses the speed reference (+-60 rad/s, valve open);
@@ -234,6 +235,11 @@ def run() -> dict:
                 "loop_bus_io": s["bus_io"]["mode"],
                 "loop_io_rx_cpu_us_per_cycle": s["bus_io"].get("rx_thread_cpu_us_per_cycle"),
                 "loop_io_tx_cpu_us_per_cycle": s["bus_io"].get("tx_thread_cpu_us_per_cycle"),
+                # the bridge's whole CPU per cycle: the loop thread's mean TET plus the I/O
+                # threads (in the cycle mode, TET alone holds the I/O)
+                "loop_cpu_us_per_cycle": round(t["tet_mean_us"]
+                                               + (s["bus_io"].get("rx_thread_cpu_us_per_cycle") or 0.0)
+                                               + (s["bus_io"].get("tx_thread_cpu_us_per_cycle") or 0.0), 1),
                 "loop_rejected": s["frames"]["rejected_total"],
                 "loop_sched_fifo": bool(s["realtime"]["sched_fifo"]["applied"]),
                 "loop_mlockall": bool(s["realtime"]["mlockall"]["applied"])})

@@ -453,7 +453,8 @@ class Bridge:
         st = self.stats
         while done:
             _k, t_start, t_sent, frames, oks = done.popleft()
-            st.record_out(t_sent - t_start)
+            if t_sent is not None:          # None: lost to a full backlog, never sent
+                st.record_out(t_sent - t_start)
             for (_fid, _ext, payload, (f, signals, t_ns)), ok in zip(frames, oks):
                 if ok:
                     self._book_tx(f, payload, signals, t_ns)
@@ -593,6 +594,7 @@ class Bridge:
                               "rx_frames": self.io.rx_frames,
                               # received after the last cycle had taken its frames: not applied
                               "rx_after_last_cycle": len(self.io.rx), "tx_frames": self.io.tx_frames,
+                              "tx_backlog_lost": self.io.tx_backlog_lost,
                               "rx_thread_cpu_us_per_cycle": round(self.io.rx_cpu_ns / 1e3 / max(1, st.n), 2),
                               "tx_thread_cpu_us_per_cycle": round(self.io.tx_cpu_ns / 1e3 / max(1, st.n), 2)}
         finally:

@@ -11,7 +11,9 @@ itself puts frames on the wire and takes them off it, outside the task's executi
   ranges);
 - the cycle hands its encoded sensor frames to ``submit``; the transmit thread builds the
   ``can.Message`` objects and sends them, and books per batch when the last frame was
-  handed to the kernel (``done``), which the cycle reads back for its counters and log.
+  handed to the kernel (``done``), which the cycle reads back for its counters and log. A
+  send that blocks holds up this thread, not the loop (beyond ``MAX_BACKLOG`` cycles the
+  frames are lost and counted, as with a full transmit queue).
 
 Both threads inherit the loop thread's scheduling class and CPU (they are started after
 :func:`hil.loop.realtime_setup`), so on one pinned CPU under SCHED_FIFO the transmit thread
@@ -48,6 +50,7 @@ class BusIO:
 
     RX_TIMEOUT_S = 0.05     # the receive thread looks at its stop flag this often
     DOWN_SLEEP_S = 0.01     # bus down (being reopened by the loop): wait this long
+    MAX_BACKLOG = 50        # cycles' frames waiting for the transmit thread (50 ms at 1 kHz)
 
     def __init__(self, mbus, own_ids=()):
         self.mbus = mbus
@@ -63,6 +66,9 @@ class BusIO:
         self.rx_cpu_ns = 0
         self.tx_frames = 0
         self.tx_cpu_ns = 0
+        self.submitted = 0               # batches handed over by the loop
+        self.completed = 0               # batches the transmit thread has finished
+        self.tx_backlog_lost = 0         # frames not queued because the backlog was full
 
     # ---- loop side ---------------------------------------------------------------------
     def start(self) -> None:
@@ -72,7 +78,16 @@ class BusIO:
             self._threads.append(t)
 
     def submit(self, k: int, t_start_ns: int, frames: list) -> None:
-        """Hand one cycle's frames over: a list of ``(frame_id, extended, payload, tag)``."""
+        """Hand one cycle's frames over: a list of ``(frame_id, extended, payload, tag)``.
+
+        A transmit path that does not keep up (a send that blocks: a saturated or bus-off
+        controller) never stalls the loop: beyond ``MAX_BACKLOG`` waiting cycles a cycle's
+        frames are lost at once, as a full transmit queue loses them, and counted."""
+        if self.submitted - self.completed >= self.MAX_BACKLOG:
+            self.tx_backlog_lost += len(frames)
+            self.done.append((k, t_start_ns, None, frames, [False] * len(frames)))
+            return
+        self.submitted += 1
         self._tx.put((k, t_start_ns, frames))
 
     def stop(self, timeout: float = 2.0) -> None:
@@ -128,4 +143,5 @@ class BusIO:
                 oks.append(mbus.send(msg))
             done.append((k, t_start, clock(), frames, oks))
             self.tx_frames += len(frames)
+            self.completed += 1
         self.tx_cpu_ns = cpu()          # the thread's whole CPU time

@@ -190,6 +190,7 @@ class LoopStats:
                 out[f"{name}_p999_us"] = round(float(p999), 2)
                 out[f"{name}_max_us"] = round(float(arr.max()), 2)
             out["tet_p99_frac"] = round(out["tet_p99_us"] / (self.period_ns / 1e3), 4)
+            out["tet_mean_us"] = round(float(tet.mean()), 2)
             if self.n <= self.capacity:      # the worst cycles, by index (diagnostics)
                 for name, arr in (("tet", tet), ("lateness", late)):
                     idx = np.argsort(arr)[-5:][::-1]

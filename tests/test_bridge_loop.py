@@ -228,3 +228,50 @@ def test_bus_io_setting_is_checked():
     with pytest.raises(HilError, match=r"^tiny: bridge.bus_io: 'interrupt' must be 'thread' or 'cycle'$"):
         BridgeConfig.from_section({**bridge_tiny.BRIDGE, "bus_io": "interrupt"}, "tiny")
     assert BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny").bus_io == "thread"
+
+
+class StuckSendBus(ManagedBus):
+    """A real virtual bus whose send blocks while ``stuck`` is set: what a saturated or
+    bus-off CAN controller does to a blocking socketcan send. (No python-can interface
+    that runs here blocks on send, so this one waits on an Event before sending.)"""
+
+    def __init__(self, cfg):
+        super().__init__(cfg)
+        self.stuck = threading.Event()
+        self.released = threading.Event()
+
+    def send(self, msg):
+        if self.stuck.is_set():
+            self.released.wait(10)
+        return super().send(msg)
+
+
+def test_a_blocking_send_holds_up_the_transmit_thread_not_the_loop():
+    chan = f"st-{uuid.uuid4().hex[:8]}"
+    c = bridge_tiny.contract()
+    cfg = BridgeConfig.from_section({**bridge_tiny.BRIDGE, "watchdog_cycles": 10**6}, "tiny")
+    bus = StuckSendBus(BusConfig("virtual", chan, {}, 0))
+    bus.open()
+    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="scaled", scale=4.0, rt=False)
+    peer = can.Bus(interface="virtual", channel=chan)
+
+    def progress(b, k):                  # every 1000 cycles
+        if k == 1000:
+            bus.stuck.set()              # the transmit path blocks for 1000 cycles
+        elif k == 2000:
+            bus.released.set()
+    try:
+        s = br.run(duration_s=3.0, progress=progress)
+        got = 0
+        while peer.recv(0.0) is not None:
+            got += 1
+    finally:
+        peer.shutdown()
+        bus.close()
+    io, fr = s["bus_io"], s["frames"]
+    assert s["timing"]["cycles"] == 3000             # the loop kept its cycles
+    lost = io["tx_backlog_lost"]
+    # 1000 cycles of 1.1 frames blocked: all but the MAX_BACKLOG waiting cycles were lost
+    assert 900 <= lost <= 1100 - 50
+    assert fr["tx_failed"] == lost and fr["out"] + lost == 3300
+    assert got == fr["out"]                          # what was counted sent, arrived
