@@ -50,7 +50,10 @@ class BusIO:
 
     RX_TIMEOUT_S = 0.05     # the receive thread looks at its stop flag this often
     DOWN_SLEEP_S = 0.01     # bus down (being reopened by the loop): wait this long
-    MAX_BACKLOG = 50        # cycles' frames waiting for the transmit thread (50 ms at 1 kHz)
+    # cycles' frames waiting for the transmit thread (1 s at 1 kHz). After a host stall the
+    # loop catches up without sleeping, so the transmit thread (same CPU) waits; this must
+    # hold a long catch-up, which then goes out as one burst, as it would from the cycle.
+    MAX_BACKLOG = 1000
 
     def __init__(self, mbus, own_ids=()):
         self.mbus = mbus

@@ -257,11 +257,11 @@ def test_a_blocking_send_holds_up_the_transmit_thread_not_the_loop():
 
     def progress(b, k):                  # every 1000 cycles
         if k == 1000:
-            bus.stuck.set()              # the transmit path blocks for 1000 cycles
-        elif k == 2000:
+            bus.stuck.set()              # the transmit path blocks for 2000 cycles
+        elif k == 3000:
             bus.released.set()
     try:
-        s = br.run(duration_s=3.0, progress=progress)
+        s = br.run(duration_s=4.0, progress=progress)
         got = 0
         while peer.recv(0.0) is not None:
             got += 1
@@ -269,9 +269,9 @@ def test_a_blocking_send_holds_up_the_transmit_thread_not_the_loop():
         peer.shutdown()
         bus.close()
     io, fr = s["bus_io"], s["frames"]
-    assert s["timing"]["cycles"] == 3000             # the loop kept its cycles
+    assert s["timing"]["cycles"] == 4000             # the loop kept its cycles
     lost = io["tx_backlog_lost"]
-    # 1000 cycles of 1.1 frames blocked: all but the MAX_BACKLOG waiting cycles were lost
-    assert 900 <= lost <= 1100 - 50
-    assert fr["tx_failed"] == lost and fr["out"] + lost == 3300
+    # 2000 cycles of 1.1 frames blocked: all but the MAX_BACKLOG (1000) waiting cycles lost
+    assert 1000 <= lost <= 1150
+    assert fr["tx_failed"] == lost and fr["out"] + lost == 4400
     assert got == fr["out"]                          # what was counted sent, arrived
