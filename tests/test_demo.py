@@ -12,7 +12,11 @@ from pathlib import Path
 
 import pytest
 
+from hil.controller import ForkliftCycle
+from hil.profile import load_profile
+
 ROOT = Path(__file__).resolve().parent.parent
+SAG = 0.010     # m: the fork's sag with speed 0 before the poppet closes, at most
 
 
 @pytest.mark.parametrize("mode", ["realtime", "fast"])
@@ -34,10 +38,15 @@ def test_demo_runs_one_lift_hold_lower_and_writes_its_log(tmp_path, mode):
     assert c["commands_sent"] == fr["commands_in"]      # every command reached the bridge
     assert c["tick_gaps"] == 0 and c["kernel_drops"] == 0
     assert d["events"][0]["kind"] == "ecu_connected"
-    # the cycle: up to the profile's 1.5 m (stop within the controller's 5 mm plus the sag
-    # before the poppet closes), hold, down to the bottom
-    top, bottom = c["reached"]["top"], c["reached"]["bottom"]
-    assert 1.48 <= top <= 1.505 and bottom < 0.05
+    # the cycle, against the profile's own controller settings: the move ends within the
+    # tolerance of the target; the fork then sags a few mm in the settle time before the
+    # poppet closes (4 mm seen: SAG allows 10); the poppet holds it; the lowering ends within
+    # the tolerance above the bottom height and cannot pass the end stop
+    cyc = ForkliftCycle(load_profile("forklift").section("bridge")["controller"])
+    top, hold_end, bottom = (c["reached"][k] for k in ("top", "hold_end", "bottom"))
+    assert cyc.target - cyc.tol - SAG <= top <= cyc.target + cyc.tol
+    assert abs(hold_end - top) <= cyc.tol
+    assert 0.0 <= bottom <= cyc.bottom + cyc.tol
     # energy from the plant's ledger, against Minav 2011 Table I (63.3 % measured for the
     # full 1.7 m lift; the plant is calibrated to that table's energies)
     eff = d["efficiency"]
