@@ -35,7 +35,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -46,23 +45,15 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from hil.demo import free_udp_port, hil_command  # noqa: E402  (after the path set-up)
+
 DURATION_S = float(os.environ.get("HIL_BENCH_LOOP_S", "60"))
 BUS_IO = os.environ.get("HIL_BENCH_BUS_IO")      # "thread" / "cycle": override the profile
 
 
-def _port() -> int:
-    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
-        s.bind(("::", 0))
-        return s.getsockname()[1]
-
-
-def _hil(*args):
-    return [sys.executable, "-m", "hil.cli", *args]
-
-
 def _start_bridge(port, summary, ready, extra=()):
     ready.unlink(missing_ok=True)
-    p = subprocess.Popen(_hil("run", "--profile", "forklift", "--bus", "udp_multicast",
+    p = subprocess.Popen(hil_command("run", "--profile", "forklift", "--bus", "udp_multicast",
                               "--bus-opt", f"port={port}", "--summary", str(summary),
                               "--ready-file", str(ready), *extra),
                          cwd=ROOT, stderr=subprocess.PIPE, text=True)
@@ -217,7 +208,7 @@ def run() -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="bench_loop_"))
     fig: dict = {}
     # 1) 60 s real time with the round-trip ECU
-    port = _port()
+    port = free_udp_port()
     summ, ready = tmp / "b1.json", tmp / "r1"
     br = _start_bridge(port, summ, ready, extra=("--bus-io", BUS_IO) if BUS_IO else ())
     ecu = subprocess.Popen([sys.executable, __file__, "--ecu", str(port), str(DURATION_S),
@@ -258,7 +249,7 @@ def run() -> dict:
     # 2) receive rate: paced bursts of valid command frames
     best = None
     for rate in (5000, 10000, 15000, 20000, 30000):
-        port = _port()
+        port = free_udp_port()
         summ, ready = tmp / f"b_{rate}.json", tmp / f"r_{rate}"
         br = _start_bridge(port, summ, ready, extra=("--watchdog-cycles", "100000"))
         bl = subprocess.run([sys.executable, __file__, "--blast", str(port), str(rate), "3",

@@ -25,12 +25,14 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def free_udp_port() -> int:
+    """A UDP port nobody on this host uses now (for the loopback multicast bus)."""
     with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
         s.bind(("::", 0))
         return s.getsockname()[1]
 
 
-def _hil(*args) -> list[str]:
+def hil_command(*args) -> list[str]:
+    """A ``hil`` command line run with this interpreter (no console script needed)."""
     return [sys.executable, "-m", "hil.cli", *args]
 
 
@@ -88,7 +90,7 @@ def cmd_demo(args) -> int:
     print(f"hil demo: bridge and controller over udp_multicast port {port} "
           f"({'lockstep' if args.fast else 'real time'}), output in {out}", flush=True)
     t0 = time.monotonic()
-    bridge = subprocess.Popen(_hil(*run_args), cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    bridge = subprocess.Popen(hil_command(*run_args), cwd=ROOT, stderr=subprocess.PIPE, text=True)
     ctl = None
     try:
         end = time.monotonic() + 180
@@ -99,7 +101,7 @@ def cmd_demo(args) -> int:
                 raise HilError("hil run: not ready after 180 s")
             time.sleep(0.05)
         print("  bridge up; starting the controller (lift, hold, lower) ...", flush=True)
-        ctl = subprocess.run(_hil(*ctl_args), cwd=ROOT, capture_output=True, text=True, timeout=600)
+        ctl = subprocess.run(hil_command(*ctl_args), cwd=ROOT, capture_output=True, text=True, timeout=600)
     finally:
         if bridge.poll() is None:
             bridge.send_signal(signal.SIGINT)

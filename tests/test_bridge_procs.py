@@ -19,6 +19,7 @@ import pytest
 from hil import e2e
 from hil.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
 from hil.bus import BusConfig, ManagedBus, kernel_drops, open_bus, underlying_socket
+from hil.demo import free_udp_port
 
 import bridge_tiny
 
@@ -26,15 +27,9 @@ ROOT = Path(__file__).resolve().parent.parent
 GROUP6 = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
 
 
-def _port() -> int:
-    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
-        s.bind(("::", 0))
-        return s.getsockname()[1]
-
-
 def test_udp_receive_buffer_and_kernel_drop_counter():
     """A receiver that does not read overflows; the kernel's count (SO_MEMINFO) is exact."""
-    port = _port()
+    port = free_udp_port()
     opts = {"port": port, "hop_limit": 0}
     rx, rep = open_bus(BusConfig("udp_multicast", GROUP6, dict(opts), 4 << 20))
     assert rep["rcvbuf_applied"] and rep["rcvbuf_bytes"] >= 4 << 20, rep
@@ -122,7 +117,7 @@ def test_hil_dbc_command_line(tmp_path):
 
 def test_wheel_loader_ers_cycle_between_two_processes(tmp_path):
     """hil run + hil controller --cycle ers (Figure 11) over udp_multicast, in lockstep."""
-    port = _port()
+    port = free_udp_port()
     bus = ["--bus-opt", f"port={port}"]
     summ, ready, rec = tmp_path / "b.json", tmp_path / "ready", tmp_path / "c.json"
     br = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--profile", "wheel_loader", *bus,
@@ -161,7 +156,7 @@ def test_hil_run_scaled_mode_and_stats_on_request(tmp_path):
     prints its stats on SIGUSR1 and writes them at the end."""
     summ, ready = tmp_path / "s.json", tmp_path / "ready"
     p = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--profile", "forklift",
-                          "--bus-opt", f"port={_port()}", "--scale", "2", "--duration", "3",
+                          "--bus-opt", f"port={free_udp_port()}", "--scale", "2", "--duration", "3",
                           "--no-rt", "--summary", str(summ), "--ready-file", str(ready)],
                          cwd=ROOT, stderr=subprocess.PIPE, text=True)
     end = time.monotonic() + 120

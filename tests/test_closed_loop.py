@@ -25,13 +25,13 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+
+from hil.demo import free_udp_port, hil_command
 
 ROOT = Path(__file__).resolve().parent.parent
 SCALE = float(os.environ.get("HIL_TEST_TIMEOUT_SCALE", "1") or 1)
@@ -47,15 +47,6 @@ SKIP_REASON = ("no vcan0 on this kernel (CONFIG_CAN unset); the socketcan varian
                "the qemu guest, tests/test_vcan_guest.py")
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
-        s.bind(("::", 0))
-        return s.getsockname()[1]
-
-
-def _hil(*args) -> list[str]:
-    return [sys.executable, "-m", "hil.cli", *args]
-
 
 def _wait_file(path: Path, proc, timeout: float, what: str) -> None:
     end = time.monotonic() + timeout
@@ -68,7 +59,7 @@ def _wait_file(path: Path, proc, timeout: float, what: str) -> None:
 
 
 def _start_controller(bus_args, record: Path, target: float, hold: float, *extra):
-    return subprocess.Popen(_hil("controller", "--profile", "forklift", *bus_args,
+    return subprocess.Popen(hil_command("controller", "--profile", "forklift", *bus_args,
                                  "--target", str(target), "--hold", str(hold), "--linger", "0.1",
                                  "--wait", str(60 * SCALE), "--record", str(record), *extra),
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -104,7 +95,7 @@ def test_closed_loop_lift_hold_lower_watchdog(transport, tmp_path, capsys):
         mode = os.environ.get("HIL_CLOSED_LOOP_MODE", "fast")
         target, hold = 0.10, 0.2       # short: the guest runs ~9 ms a lockstep cycle
     else:
-        bus_args = ["--bus", "udp_multicast", "--bus-opt", f"port={_free_udp_port()}"]
+        bus_args = ["--bus", "udp_multicast", "--bus-opt", f"port={free_udp_port()}"]
         mode = os.environ.get("HIL_CLOSED_LOOP_MODE", "realtime")
         target, hold = TARGET, HOLD
     t_start = time.monotonic()
@@ -115,7 +106,7 @@ def test_closed_loop_lift_hold_lower_watchdog(transport, tmp_path, capsys):
                 "--watchdog-cycles", str(WATCHDOG), "--events-file", str(evf)]
     if mode == "fast":
         run_args.append("--fast")
-    bridge = subprocess.Popen(_hil(*run_args), cwd=ROOT, stdout=subprocess.PIPE,
+    bridge = subprocess.Popen(hil_command(*run_args), cwd=ROOT, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True)
     p1 = p2 = None
     try:

@@ -40,24 +40,18 @@ def test_missing_parameter(tmp_path):
     assert re.search(r": params\.pmsm\.Rs: missing required parameter", msg)
 
 
-def test_unknown_unit(tmp_path):
-    msg = _bad(tmp_path, "Rs: {value: 0.54, unit: ohm,", "Rs: {value: 0.54, unit: furlong,")
-    assert "params.pmsm.Rs: unknown unit 'furlong'" in msg
-
-
-def test_wrong_dimension_unit(tmp_path):
-    msg = _bad(tmp_path, "Rs: {value: 0.54, unit: ohm,", "Rs: {value: 0.54, unit: bar,")
-    assert "params.pmsm.Rs: unit 'bar' is Pa, expected a unit of ohm" in msg
-
-
-def test_negative_mass(tmp_path):
-    msg = _bad(tmp_path, "payload: {value: 920, unit: kg,", "payload: {value: -920, unit: kg,")
-    assert "params.load.payload: value -920 kg is below the physical minimum 0" in msg
-
-
-def test_zero_area(tmp_path):
-    msg = _bad(tmp_path, "A: {value: 0.0028, unit: m^2,", "A: {value: 0, unit: m^2,")
-    assert "params.cyl.A: value 0 m^2 must be > 0" in msg
+@pytest.mark.parametrize("old, new, expected", [
+    ("Rs: {value: 0.54, unit: ohm,", "Rs: {value: 0.54, unit: furlong,",
+     "params.pmsm.Rs: unknown unit 'furlong'"),
+    ("Rs: {value: 0.54, unit: ohm,", "Rs: {value: 0.54, unit: bar,",
+     "params.pmsm.Rs: unit 'bar' is Pa, expected a unit of ohm"),
+    ("payload: {value: 920, unit: kg,", "payload: {value: -920, unit: kg,",
+     "params.load.payload: value -920 kg is below the physical minimum 0"),
+    ("A: {value: 0.0028, unit: m^2,", "A: {value: 0, unit: m^2,",
+     "params.cyl.A: value 0 m^2 must be > 0"),
+], ids=["unknown_unit", "wrong_dimension_unit", "negative_mass", "zero_area"])
+def test_bad_value_or_unit(tmp_path, old, new, expected):
+    assert expected in _bad(tmp_path, old, new)
 
 
 def test_unknown_parameter_and_missing_source(tmp_path):
