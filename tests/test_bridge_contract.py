@@ -276,3 +276,73 @@ def test_shipped_dbc_matches_the_profile(name):
         want = {(s.name, s.start, s.length, s.signed, s.scale, s.offset, s.minimum, s.maximum, s.unit or "")
                 for s in f.signals}
         assert got == want, f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o profiles/{name}.dbc"
+
+
+@pytest.mark.parametrize("name", ["forklift", "wheel_loader"])
+def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
+    """The cycle packs each sensor frame itself (FrameCodec.packer, in the signal loop).
+    Its bytes must be cantools' encoding of the values an independent reference computes:
+    a copy of each transducer channel fed the same plant outputs, the tick and the bench
+    state, clamped to the DBC range. Plant outputs within, at and beyond the channels'
+    ranges, and NaN."""
+    import copy
+    import random
+    import uuid
+
+    import can
+    import numpy as np
+
+    from hil.bridge import Bridge, BridgeConfig
+    from hil.bus import BusConfig, ManagedBus
+    from hil.dbc import contract_for, profile_channels
+    from hil.profile import load_profile
+
+    prof = load_profile(name)
+    channels = profile_channels(prof)
+    c = contract_for(prof, channels=channels, warn=None)
+    ref_ch = copy.deepcopy(channels)           # same seeds, same state: the reference
+    chan = uuid.uuid4().hex
+    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
+    bus.open()
+    peer = can.Bus(interface="virtual", channel=chan)
+    try:
+        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.section("bridge"), name),
+                    bus, channels=channels, mode="fast", rt=False)
+        assert all(t[4] for t in br.tx), "every frame of the profile is packed by the cycle"
+        outs = br.model.outputs
+        rng = random.Random(7)
+        y = np.array(br.plant.y, dtype=float)
+        n_frames = clamped = 0
+        dt = br.period_s
+        for k in range(400):
+            for name_ch, ch in channels.items():
+                span = ch.eng_max - ch.eng_min
+                pick = rng.random()
+                y[outs.index(name_ch)] = (math.nan if pick < 0.03 else
+                                          ch.eng_max + 0.2 * span if pick < 0.08 else
+                                          ch.eng_min - 0.2 * span if pick < 0.13 else
+                                          ch.eng_max if pick < 0.16 else
+                                          rng.uniform(ch.eng_min, ch.eng_max))
+            br._send_sensors(k, y, 0, dt)
+            conv = {n: (ch.to_counts if ch.encoding == "counts" else ch.to_volts)(
+                        float(y[outs.index(n)]), dt)
+                    for n, ch in ref_ch.items() if n in br.chan_used}
+            for f in c.sensors:
+                vals = {}
+                for s in f.signals:
+                    v = {"channel": lambda: conv[s.ref], "output": lambda: float(y[outs.index(s.ref)]),
+                         "tick": lambda: k & int(s.maximum)}.get(s.kind, lambda: br.state)()
+                    if not (s.minimum <= v <= s.maximum):
+                        v = s.maximum if (v != v or v > s.maximum) else s.minimum
+                        clamped += 1
+                    vals[s.name] = v
+                msg = peer.recv(1.0)
+                assert msg is not None and msg.arbitration_id == f.frame_id
+                want = f.message.encode(vals, scaling=True, padding=False, strict=False)
+                assert bytes(msg.data) == want, (f.name, k, vals, bytes(msg.data).hex(), want.hex())
+                n_frames += 1
+        assert n_frames == 400 * len(c.sensors)
+        assert br.sensor_clamped == clamped
+    finally:
+        peer.shutdown()
+        bus.close()
