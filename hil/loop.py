@@ -14,7 +14,16 @@ Modes:
 - ``fast``: no waiting at all (lockstep: the caller waits for its peer instead).
 
 Where the OS permits, :func:`realtime_setup` asks for SCHED_FIFO, CPU affinity and
-mlockall; each is reported applied or not with the reason. The garbage collector is kept
+mlockall; each is reported applied or not with the reason.
+
+Periodic interruptions take the loop's CPU away at fixed points of the monotonic clock: the
+kernel's tick (CONFIG_HZ, 250 Hz here: 30-40 us each on this virtual machine) and, here,
+something at 100 Hz that takes about 100 us. :func:`find_interruptions` finds their periods
+and phases by spinning on the clock for 100 ms, and :func:`deadline_phase` places the
+deadlines so that they fall in the quiet part of the period (``QUIET``: after the cycle's
+work and the bus I/O, before the spin), not in a cycle (which adds their cost to every
+fourth or tenth cycle's TET) or just before a deadline (lateness). With none found (a
+tickless CPU, or interruptions too short to see) the schedule is not aligned. The garbage collector is kept
 out of the cycle: ``gc.freeze()`` after start-up, ``gc.disable()``, and a young-generation
 collection only in the slack after a cycle's work when enough time remains.
 """
@@ -24,12 +33,20 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import gc
+import math
 import os
 import time
 
 import numpy as np
 
 MODES = ("realtime", "fast", "scaled")
+
+# rates looked for by find_interruptions: the kernel's CONFIG_HZ (100, 250, 300, 1000) and
+# other common timer rates (a hypervisor's, say; here one at 100 Hz takes ~100 us)
+SOURCE_HZ = (1000, 500, 300, 250, 200, 100)
+# where periodic interruptions should fall, as fractions of the period after a deadline:
+# after the cycle's work (TET <= 10 %) and the bus I/O threads, before the spin (the last half)
+QUIET = (0.15, 0.45)
 
 
 def realtime_setup(priority: int = 50, cpu: int | None = -1, mlock: bool = True) -> dict:
@@ -64,6 +81,90 @@ def realtime_setup(priority: int = 50, cpu: int | None = -1, mlock: bool = True)
     else:
         rep["mlockall"] = {"applied": False, "why": "not requested"}
     return rep
+
+
+def find_interruptions(clock=time.monotonic_ns, scan_ms: float = 100.0,
+                       min_gap_ns: int = 10_000, bin_ns: int = 20_000) -> dict:
+    """Periodic interruptions of this CPU, from the clock alone (call it on the loop's CPU).
+
+    Spin reading ``clock`` for ``scan_ms`` and keep every gap between two readings longer
+    than ``min_gap_ns``: the CPU was taken away. For each candidate rate in ``SOURCE_HZ``,
+    shortest period first, fold the gaps' start times modulo the period P into bins of
+    ``bin_ns``; a periodic source puts one gap per period into the same bin (give or take
+    one). A best bin (with its neighbours) holding at least 80 % of scan/P gaps is a source:
+    its gaps are taken out and the next, longer, period is tried. (A shorter candidate sees
+    a source's gaps in one bin too, but expects more of them than there are; a longer one
+    would see them in several bins, which is why they are taken out first.)
+
+    Returns ``{"sources": [{"hz", "period_ns", "phase_ns" (times modulo the period),
+    "cost_us" (median gap), "n"}], "gaps", "scan_ms"}``; an empty list when there is none.
+    """
+    end = clock() + int(scan_ms * 1e6)
+    starts, lens = [], []
+    prev = clock()
+    while prev < end:
+        now = clock()
+        if now - prev > min_gap_ns:
+            starts.append(prev)
+            lens.append(now - prev)
+        prev = now
+    t = np.asarray(starts, dtype=np.int64)
+    gap = np.asarray(lens, dtype=np.int64)
+    left = np.ones(t.size, dtype=bool)
+    sources = []
+    for hz in sorted(SOURCE_HZ, reverse=True):       # shortest period first
+        period = 1_000_000_000 // hz
+        expect = int(scan_ms * 1e6 / period)
+        if expect < 5 or not left.any():
+            continue
+        nb = max(3, period // bin_ns)
+        bins = ((t % period) * nb // period).astype(np.int64)
+        hist = np.bincount(bins[left], minlength=nb)
+        win = hist + np.roll(hist, 1) + np.roll(hist, -1)
+        b = int(np.argmax(win))
+        if win[b] < 0.8 * expect:
+            continue
+        d = np.abs(bins - b)
+        sel = left & ((d <= 1) | (d >= nb - 1))      # the best bin and its neighbours (cyclic)
+        ph = t[sel] % period
+        ang = np.angle(np.mean(np.exp(2j * np.pi * ph / period)))   # circular mean
+        sources.append({"hz": hz, "period_ns": period,
+                        "phase_ns": int(round((ang % (2 * np.pi)) / (2 * np.pi) * period)) % period,
+                        "cost_us": round(float(np.median(gap[sel])) / 1e3, 1), "n": int(sel.sum())})
+        left &= ~sel
+    return {"sources": sources, "gaps": int(t.size), "scan_ms": scan_ms}
+
+
+def deadline_phase(sources: list[dict], wall_period_ns: int, window=QUIET) -> tuple | None:
+    """``(modulus, residue)`` for :meth:`Pacer.start`: where to put the deadlines so that
+    the periodic interruptions fall in the quiet part of the period, ``window`` (fractions
+    of the period after a deadline: after the cycle's work and the I/O, before the spin).
+
+    A source with a period that is a multiple of the loop's (4 ms and 1 ms) falls at one
+    point of every n-th period; otherwise at several points, gcd apart. Deadline phases o
+    (mod the period) are tried on a 1/1000 grid; each point of each source outside the
+    window costs its measured time, and the phase with the least cost, then the one with the
+    points furthest inside the window, wins. None when there is no source."""
+    if not sources:
+        return None
+    P = int(wall_period_ns)
+    lo, hi = window[0] * P, window[1] * P
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    best = None
+    for o in range(0, P, max(1, P // 1000)):
+        cost = slack = 0.0
+        for s in sources:
+            g = math.gcd(int(s["period_ns"]), P)
+            first = (s["phase_ns"] - o) % g
+            for pos in range(first, P, g):          # where in the period it can fall
+                inside = half - abs(pos - mid)
+                if inside < 0:
+                    cost += s["cost_us"]
+                slack = min(slack, inside) if slack else inside
+        key = (cost, -slack)
+        if best is None or key < best[0]:
+            best = (key, o)
+    return P, best[1]
 
 
 def realtime_undo(rep: dict) -> None:
@@ -107,9 +208,21 @@ class Pacer:
     def wall_period_ns(self) -> float:
         return self._num / self._den
 
-    def start(self) -> None:
-        self.t0 = self.clock()
+    def start(self, align: tuple[int, int] | None = None) -> None:
+        """Deadline 0 is now, or with ``align = (modulus, residue)`` (see
+        :func:`tick_alignment`) the first time from now that is ``residue`` modulo
+        ``modulus``: at most one modulus later."""
+        self.align = align
+        self.t0 = self._aligned(self.clock())
         self.k = 0
+
+    align = None
+
+    def _aligned(self, t: int) -> int:
+        if self.align is None:
+            return t
+        m, r = self.align
+        return t + (r - t) % m
 
     def deadline(self, k: int) -> int:
         return self.t0 + (k * self._num) // self._den
@@ -136,7 +249,7 @@ class Pacer:
         late = now - dl
         if late > self.max_behind * self.wall_period_ns:
             # far behind (stopped, suspended): start a new schedule from here
-            self.t0 = now - (k * self._num) // self._den
+            self.t0 = self._aligned(now - (k * self._num) // self._den)
             self.reanchors += 1
         return late
 

@@ -3,6 +3,7 @@ loop run end to end in lockstep against an ECU thread over a real python-can bus
 
 from __future__ import annotations
 
+import math
 import threading
 import uuid
 
@@ -14,7 +15,7 @@ from hil import e2e
 from hil.bridge import Bridge, BridgeConfig
 from hil.bus import BusConfig, ManagedBus
 from hil.errors import HilError
-from hil.loop import LoopStats, Pacer
+from hil.loop import QUIET, LoopStats, Pacer, deadline_phase, find_interruptions
 
 import bridge_tiny
 
@@ -228,6 +229,95 @@ def test_bus_io_setting_is_checked():
     with pytest.raises(HilError, match=r"^tiny: bridge.bus_io: 'interrupt' must be 'thread' or 'cycle'$"):
         BridgeConfig.from_section({**bridge_tiny.BRIDGE, "bus_io": "interrupt"}, "tiny")
     assert BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny").bus_io == "thread"
+    with pytest.raises(HilError, match=r"^tiny: bridge.place_deadlines: 'yes' must be true or false$"):
+        BridgeConfig.from_section({**bridge_tiny.BRIDGE, "place_deadlines": "yes"}, "tiny")
+    assert BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny").place_deadlines is True
+
+
+class InterruptedClock:
+    """A monotonic clock we drive ourselves: each reading advances ``step_ns``; a reading
+    that passes an interruption's time jumps by its length, as when the CPU is taken away.
+    ``sources``: (period_ns, phase_ns, length_ns); ``extra``: one-off (time_ns, length_ns)."""
+
+    def __init__(self, sources=(), extra=(), step_ns=1000, t0=10**12 + 123_457):
+        self.t = t0
+        self.step = step_ns
+        events = list(extra)
+        for period, phase, length in sources:
+            first = t0 + (phase - t0) % period
+            events += [(first + j * period, length) for j in range(int(0.2e9 // period) + 2)]
+        self.events = sorted(events)
+        self.i = 0
+
+    def __call__(self):
+        self.t += self.step
+        while self.i < len(self.events) and self.events[self.i][0] <= self.t:
+            self.t += self.events[self.i][1]
+            self.i += 1
+        return self.t
+
+
+def _random_gaps(n, seed=3, t0=10**12):
+    rng = np.random.default_rng(seed)
+    return [(t0 + int(x), int(g)) for x, g in zip(rng.uniform(0, 1e8, n), rng.uniform(11e3, 60e3, n))]
+
+
+def test_periodic_interruptions_are_found_with_period_phase_and_cost():
+    """A 250 Hz tick of 30 us and a 100 Hz interruption of 90 us among 40 one-off gaps: both
+    found, with their phases (modulo their periods) and lengths; no false source."""
+    clk = InterruptedClock(sources=[(4_000_000, 1_234_500, 30_000), (10_000_000, 7_100_000, 90_000)],
+                           extra=_random_gaps(40))
+    found = find_interruptions(clock=clk)
+    by = {s["hz"]: s for s in found["sources"]}
+    assert sorted(by) == [100, 250], found
+    # the gap starts at the last reading before the interruption: within one step of it
+    assert abs(by[250]["phase_ns"] - 1_234_500) <= 2_000 and abs(by[250]["cost_us"] - 30) <= 2
+    assert abs(by[100]["phase_ns"] - 7_100_000) <= 2_000 and abs(by[100]["cost_us"] - 90) <= 2
+    assert by[250]["n"] >= 24 and by[100]["n"] >= 9          # 100 ms: 25 ticks, 10 of the other
+
+
+def test_no_source_in_random_gaps_and_a_1khz_tick_is_not_taken_for_a_slower_one():
+    assert find_interruptions(clock=InterruptedClock(extra=_random_gaps(80)))["sources"] == []
+    found = find_interruptions(clock=InterruptedClock(sources=[(1_000_000, 400_000, 15_000)]))
+    assert [s["hz"] for s in found["sources"]] == [1000]
+    assert deadline_phase([], 1_000_000) is None
+
+
+@pytest.mark.parametrize("period_ns", [1_000_000, 2_000_000, 500_000])
+def test_deadlines_are_placed_so_that_the_interruptions_fall_in_the_quiet_window(period_ns):
+    """Every point of the period where a source can fall lies in QUIET after a deadline
+    (the two sources here are 134.5 us apart modulo 1 ms, so one placement fits both)."""
+    sources = [{"period_ns": 4_000_000, "phase_ns": 1_234_500, "cost_us": 30.0, "hz": 250},
+               {"period_ns": 10_000_000, "phase_ns": 7_100_000, "cost_us": 90.0, "hz": 100}]
+    m, r = deadline_phase(sources, period_ns)
+    assert m == period_ns and 0 <= r < period_ns
+    lo, hi = QUIET[0] * period_ns, QUIET[1] * period_ns
+    for s in sources:
+        g = math.gcd(s["period_ns"], period_ns)
+        pos = [(s["phase_ns"] - r) % g + j * g for j in range(period_ns // g)]
+        assert all(lo <= x <= hi for x in pos), (s, pos, (lo, hi))
+    # the pacer's deadlines then have that phase: t0 = r (mod period), from the next one on
+    now = [10**12 + 777]
+    p = Pacer(period_ns, mode="realtime", clock=lambda: now[0])
+    p.start((m, r))
+    assert p.t0 % m == r and 0 <= p.t0 - now[0] < m
+    assert all(p.deadline(k) % m == r for k in (1, 10, 10**6))
+
+
+def test_a_reanchored_schedule_keeps_its_phase():
+    now = [0]
+
+    def clock():
+        return now[0]
+    p = Pacer(1_000_000, mode="realtime", spin_ns=0, max_behind=5, clock=clock)
+    now[0] = 5_000_123
+    p.start((1_000_000, 300_000))
+    assert p.t0 == 5_300_000
+    now[0] = p.deadline(0)
+    assert p.wait() == 0
+    now[0] += 20_000_000                    # stopped for 20 periods: re-anchored
+    p.wait()
+    assert p.reanchors == 1 and p.t0 % 1_000_000 == 300_000
 
 
 class StuckSendBus(ManagedBus):
