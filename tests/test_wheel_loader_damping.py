@@ -79,3 +79,37 @@ def test_pressure_friction_keeps_damping_flat_with_load(prof):
     assert hi["zeta"] == pytest.approx(lo["zeta"], rel=0.10)      # damping ratio about flat
     vlo, vhi = _zeta(prof, 0.0, "viscous"), _zeta(prof, 600.0, "viscous")
     assert vhi["zeta"] < 0.8 * vlo["zeta"]                        # constant viscous: falls
+
+
+def test_shared_flow_floor_against_a_brute_force_search():
+    """The lifting pair's floor for one flow per opening and one piston area (Table 4):
+    the reported in-sample fit is the least-squares optimum at its weight (no area on a fine
+    grid does better, the flows then being the weighted means), its errors are the errors of
+    that fit computed here by hand, and the per-column figure is each held case against the
+    mean of the other two loads at its opening."""
+    from hil.analysis.tables_wheel_loader import T4, shared_flow_floor
+    f = shared_flow_floor()
+    Q = np.array([[T4[f"{g}{j}"][4] for j in "ABCD"] for g in "123"])
+    v = np.array([[T4[f"{g}{j}"][2] for j in "ABCD"] for g in "123"]) * 0.006
+    w = f["in_sample"]["w"]
+
+    def at(A):
+        q = []
+        for j in range(4):              # each opening's flow on a fine grid
+            x = np.linspace(Q[:, j].min() * 0.7, Q[:, j].max() * 1.3, 20001)[:, None]
+            c = np.sum(w * ((x - Q[:, j]) / Q[:, j]) ** 2 + (1 - w) * ((x / A - v[:, j]) / v[:, j]) ** 2, axis=1)
+            q.append(float(x[np.argmin(c), 0]))
+        q = np.array(q)
+        cost = float(np.sum(w * ((q - Q) / Q) ** 2 + (1 - w) * ((q / A - v) / v) ** 2))
+        return cost, q
+    A = f["in_sample"]["A_cm2"]
+    c0, q0 = at(A)
+    assert all(at(a)[0] >= c0 - 1e-9 for a in np.linspace(40.0, 70.0, 61))
+    assert np.mean(np.abs(q0 - Q) / Q) == pytest.approx(f["in_sample"]["err_Q1"], abs=2e-4)
+    assert np.mean(np.abs(q0 / A - v) / v) == pytest.approx(f["in_sample"]["err_v1"], abs=2e-4)
+    # the one-value-per-opening figure, by hand for every held case
+    loo = np.mean([abs(Q[i, j] - np.mean(np.delete(Q[:, j], i))) / Q[i, j]
+                   for i in range(3) for j in range(4)])
+    assert f["loo_one_value_per_opening_per_column"]["Q1"] == pytest.approx(loo, rel=1e-12)
+    # held-out cases are predicted worse than the fitted ones
+    assert min(f["loo"]["err_Q1"], f["loo"]["err_v1"]) > max(f["in_sample"]["err_Q1"], f["in_sample"]["err_v1"])

@@ -193,6 +193,63 @@ def q_v_floor() -> dict:
     return out
 
 
+def shared_flow_floor(n_w: int = 41) -> dict:
+    """What a model of the issue's calibration scheme can reach on the lifting pair (Q1, v1):
+    one flow per opening shared by the three loads (the pump setting c_j and spool u_j are
+    per opening), one piston area for all cases, no leak (the lifting Q/v has no load trend),
+    so Q1 = q_j and v1 = q_j / A. Fitted by weighted least squares of the relative errors,
+    w (err Q)^2 + (1 - w) (err v)^2, the q_j in closed form (a weighted mean) and A by a
+    bounded 1-D search; w is swept and the one that makes the larger of the two mean errors
+    smallest is reported, in sample and by leave-one-case-out (fit on 11, predict the 12th).
+    Beside it, the per-column floor if Q1 and v1 were each one value per opening with no tie
+    between them (a different area per opening): their leave-one-out error from the other two
+    loads' mean."""
+    from scipy.optimize import minimize_scalar
+    Q = np.array([[T4[f"{g}{j}"][4] for j in "ABCD"] for g in "123"])          # L/min
+    v = np.array([[T4[f"{g}{j}"][2] for j in "ABCD"] for g in "123"]) * 0.006  # L/min per cm^2
+
+    def fit(keep, w):
+        def q_of(A):
+            wq, wv = w / Q ** 2, (1 - w) / (A * v) ** 2
+            num = np.where(keep, wq * Q + wv * A * v, 0.0).sum(axis=0)
+            return num / np.where(keep, wq + wv, 0.0).sum(axis=0)
+
+        def cost(A):
+            q = q_of(A)
+            r = w * ((q - Q) / Q) ** 2 + (1 - w) * ((q / A - v) / v) ** 2
+            return float(np.where(keep, r, 0.0).sum())
+        A = minimize_scalar(cost, bounds=(30.0, 90.0), method="bounded",
+                            options={"xatol": 1e-6}).x
+        return q_of(A), A
+
+    def errs(q, A):
+        return np.abs(q - Q) / Q, np.abs(q / A - v) / v
+    best_in = best_cv = None
+    for w in np.linspace(0.05, 0.95, n_w):
+        q, A = fit(np.ones(Q.shape, bool), w)
+        eq, ev = errs(q, A)
+        cand = (max(eq.mean(), ev.mean()), float(w), float(eq.mean()), float(ev.mean()), float(A))
+        best_in = cand if best_in is None or cand < best_in else best_in
+        cq, cv = [], []
+        for i in range(3):
+            for j in range(4):
+                keep = np.ones(Q.shape, bool)
+                keep[i, j] = False
+                q, A = fit(keep, w)
+                eq, ev = errs(q, A)
+                cq.append(eq[i, j])
+                cv.append(ev[i, j])
+        cand = (max(np.mean(cq), np.mean(cv)), float(w), float(np.mean(cq)), float(np.mean(cv)))
+        best_cv = cand if best_cv is None or cand < best_cv else best_cv
+    free = {}
+    for name, x in (("Q1", Q), ("v1", v)):
+        loo = [abs(x[i, j] - 0.5 * (x[:, j].sum() - x[i, j])) / x[i, j] for i in range(3) for j in range(4)]
+        free[name] = float(np.mean(loo))
+    return {"in_sample": {"w": best_in[1], "err_Q1": best_in[2], "err_v1": best_in[3], "A_cm2": best_in[4]},
+            "loo": {"w": best_cv[1], "err_Q1": best_cv[2], "err_v1": best_cv[3]},
+            "loo_one_value_per_opening_per_column": free}
+
+
 def _summary(measured: np.ndarray, ours: np.ndarray) -> dict:
     out = {}
     for k, c in enumerate(COLS):
@@ -247,6 +304,7 @@ def table_4(profile, progress=print):
         "model_Q_over_v_cm2": 2 * A_cap * 1e4,
         "flow_only_floor_bar": {"dp1": flow_only_floor(0), "dp2": flow_only_floor(1)},
         "q_v_floor": q_v_floor(),
+        "shared_flow_floor": shared_flow_floor(),
     }
     return rows, extra, th_all
 
