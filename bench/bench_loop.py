@@ -6,8 +6,7 @@ Figures (DESIGN.md names):
   bridge's own stats (``hil run --summary``) over a 60 s real-time run;
 - loop_output_latency_p50_us / p99: from a cycle's start until its last sensor frame was
   handed to the bus (by the transmit thread, hil.busio); ``loop_bus_io`` says where the
-  bus I/O ran (``thread`` / ``cycle``; ``HIL_BENCH_BUS_IO`` overrides the profile;
-  ``HIL_BENCH_NO_ALIGN=1`` runs the bridge with ``--no-place-deadlines``) and
+  bus I/O ran (``thread`` / ``cycle``; ``HIL_BENCH_BUS_IO`` overrides the profile) and
   ``loop_io_rx_cpu_us_per_cycle`` / ``loop_io_tx_cpu_us_per_cycle`` give the I/O threads'
   own CPU time per cycle, which TET does not contain; ``loop_cpu_us_per_cycle`` is the
   bridge's whole CPU per cycle (mean TET + the I/O threads);
@@ -211,9 +210,7 @@ def run() -> dict:
     # 1) 60 s real time with the round-trip ECU
     port = free_udp_port()
     summ, ready = tmp / "b1.json", tmp / "r1"
-    extra = (("--bus-io", BUS_IO) if BUS_IO else ()) + \
-        (("--no-place-deadlines",) if os.environ.get("HIL_BENCH_NO_ALIGN") else ())
-    br = _start_bridge(port, summ, ready, extra=extra)
+    br = _start_bridge(port, summ, ready, extra=("--bus-io", BUS_IO) if BUS_IO else ())
     ecu = subprocess.Popen([sys.executable, __file__, "--ecu", str(port), str(DURATION_S),
                             str(tmp / "ecu.json")], cwd=ROOT)
     ecu.wait(timeout=DURATION_S + 180)
@@ -237,12 +234,9 @@ def run() -> dict:
                 "loop_rejected": s["frames"]["rejected_total"],
                 "loop_sched_fifo": bool(s["realtime"]["sched_fifo"]["applied"]),
                 "loop_mlockall": bool(s["realtime"]["mlockall"]["applied"]),
-                # the periodic interruptions found on the loop's CPU and kept out of the cycles
-                "loop_deadline_phase": bool(s["realtime"]["deadline_phase"]["applied"]),
+                # the periodic interruptions of the loop's CPU found at start (rate, cost)
                 "loop_interruptions": [f"{x['hz']} Hz {x['cost_us']} us" for x in
-                                       s["realtime"]["deadline_phase"].get("sources", [])]})
-    if os.environ.get("HIL_BENCH_NO_ALIGN"):
-        fig["loop_deadline_phase"] = "disabled (HIL_BENCH_NO_ALIGN)"
+                                       s["interruptions"].get("sources", [])]})
     r = json.loads((tmp / "ecu.json").read_text())
     rt = np.array(r["roundtrip_ns"], dtype=float) / 1e6     # ms = periods at 1 kHz
     if len(rt):

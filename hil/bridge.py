@@ -46,8 +46,7 @@ from hil.bus import ManagedBus, bus_config
 from hil.busio import BusIO
 from hil.dbc import Contract, FrameDef, contract_for
 from hil.errors import HilError
-from hil.loop import (QUIET, GcGuard, LoopStats, Pacer, deadline_phase, find_interruptions,
-                      realtime_setup, realtime_undo)
+from hil.loop import GcGuard, LoopStats, Pacer, find_interruptions, realtime_setup, realtime_undo
 
 STATE_ACTIVE, STATE_SAFE = 0, 1
 SWITCH_INTERVAL_S = 20e-6   # GIL hand-over while the bus I/O threads run (CPython's default 5 ms)
@@ -63,7 +62,6 @@ class BridgeConfig:
     lockstep_idle_s: float = 0.02      # after a missed cycle (a tenth of lockstep_timeout)
     spin_ns: int = 500_000
     bus_io: str = "thread"             # "thread": hil.busio between cycles; "cycle": in the cycle
-    place_deadlines: bool = True       # keep the CPU's periodic interruptions out of the cycles
 
     @classmethod
     def from_section(cls, bridge: dict | None, source: str = "profile") -> "BridgeConfig":
@@ -102,10 +100,6 @@ class BridgeConfig:
         if io not in ("thread", "cycle"):
             raise HilError(f"{source}: bridge.bus_io: {io!r} must be 'thread' or 'cycle'")
         cfg.bus_io = io
-        pd = b.get("place_deadlines", True)
-        if not isinstance(pd, bool):
-            raise HilError(f"{source}: bridge.place_deadlines: {pd!r} must be true or false")
-        cfg.place_deadlines = pd
         return cfg
 
 
@@ -526,6 +520,7 @@ class Bridge:
     wait_ns = 0
     _t_start = 0
     io_report = None
+    interruptions = None     # set by run() (hil.loop.find_interruptions)
 
     def step_cycle(self) -> None:
         """Run one cycle now, unpaced and without waiting (tests, single stepping)."""
@@ -536,14 +531,16 @@ class Bridge:
     def run(self, duration_s: float | None = None, progress=None) -> dict:
         """The paced loop until ``duration_s`` simulated seconds or a stop request."""
         n_cycles = None if duration_s is None else int(round(duration_s / self.period_s))
-        align = None
         if self.rt:
             self.rt_report = realtime_setup()
-            self.rt_report["deadline_phase"], align = self._place_deadlines()
+            # after realtime_setup: on the loop's CPU, under its scheduling class
+            self.interruptions = find_interruptions() if self.mode == "realtime" else \
+                {"why": f"{self.mode} time"}
         else:
             why = "fast mode" if self.mode == "fast" else "disabled (--no-rt)"
             self.rt_report = {k: {"applied": False, "why": why}
-                              for k in ("sched_fifo", "affinity", "mlockall", "deadline_phase")}
+                              for k in ("sched_fifo", "affinity", "mlockall")}
+            self.interruptions = {"why": why}
         # warm up every path once outside the loop (numba dispatch), then start clean
         x0 = self.plant.x.copy()
         self.plant.advance(self.safe_u, 1)
@@ -565,37 +562,19 @@ class Bridge:
             self.io.start()
         wall0 = time.monotonic()
         try:
-            self._loop(n_cycles, fast, wall0, progress, align)
+            self._loop(n_cycles, fast, wall0, progress)
         finally:
             self._stop_io(switch_interval)
             realtime_undo(self.rt_report)
         self.wall_s = time.monotonic() - wall0
         return self.summary()
 
-    def _place_deadlines(self) -> tuple[dict, tuple | None]:
-        """Find the periodic interruptions of the loop's CPU (after realtime_setup, so on
-        that CPU) and the deadline phase that keeps them out of the cycles (hil.loop)."""
-        if self.mode != "realtime":
-            return {"applied": False, "why": f"{self.mode} time"}, None
-        if not self.cfg.place_deadlines:
-            return {"applied": False, "why": "bridge.place_deadlines off"}, None
-        found = find_interruptions()
-        align = deadline_phase(found["sources"], self.cfg.period_ns)
-        rep = {"applied": align is not None, "sources": found["sources"],
-               "scan_ms": found["scan_ms"]}
-        if align is None:
-            rep["why"] = f"no periodic interruption found ({found['gaps']} gaps in {found['scan_ms']:g} ms)"
-        else:
-            rep["deadline_phase_us"] = round(align[1] / 1e3, 1)
-            rep["quiet_window"] = list(QUIET)
-        return rep, align
-
-    def _loop(self, n_cycles, fast: bool, wall0: float, progress, align=None) -> None:
+    def _loop(self, n_cycles, fast: bool, wall0: float, progress) -> None:
         clock = time.monotonic_ns
         st = self.stats
         pacer = self.pacer
         with GcGuard() as gcg:
-            pacer.start(align)
+            pacer.start()
             try:
                 while not self.stop_requested and (n_cycles is None or pacer.k < n_cycles):
                     late = pacer.wait()
@@ -669,6 +648,8 @@ class Bridge:
                     "reopens": self.bus.reopens, "send_errors": self.bus.send_errors,
                     "recv_errors": self.bus.recv_errors},
             "realtime": self.rt_report,
+            # periodic interruptions of the loop's CPU, found at start (hil.loop)
+            "interruptions": self.interruptions,
             "bus_io": {"mode": "thread" if (self.io is not None or self.io_report is not None) else "cycle",
                        **(self.io_report or {})},
             "reanchors": self.pacer.reanchors,
@@ -729,6 +710,17 @@ def io_line(s: dict) -> str:
     return f"bus I/O in the cycle: {out}"
 
 
+def interruptions_line(s: dict) -> str:
+    """The periodic interruptions of the loop's CPU found at start, with their cost."""
+    f = s.get("interruptions") or {}
+    if "sources" not in f:
+        return f"periodic interruptions of the loop's CPU: not looked for ({f.get('why')})"
+    if not f["sources"]:
+        return (f"periodic interruptions of the loop's CPU: none over 10 us in {f['scan_ms']:g} ms")
+    return ("periodic interruptions of the loop's CPU: "
+            + ", ".join(f"{x['hz']} Hz ({x['cost_us']} us each)" for x in f["sources"]))
+
+
 def _print_summary(s: dict, file=sys.stderr) -> None:
     t = s["timing"]
     fr = s["frames"]
@@ -749,12 +741,7 @@ def _print_summary(s: dict, file=sys.stderr) -> None:
     rt = s["realtime"]
     print("  " + ", ".join(f"{k} {'applied' if v.get('applied') else 'not applied (' + str(v.get('why')) + ')'}"
                            for k, v in rt.items()), file=file)
-    dp = rt.get("deadline_phase", {})
-    if dp.get("applied"):
-        print(f"  periodic interruptions of the loop's CPU: "
-              + ", ".join(f"{x['hz']} Hz ({x['cost_us']} us)" for x in dp["sources"])
-              + f"; deadlines placed so that they fall {100 * QUIET[0]:.0f}-{100 * QUIET[1]:.0f} % "
-              f"of the period after one", file=file)
+    print(f"  {interruptions_line(s)}", file=file)
     for ev in s["events"]:
         print(f"  event t={ev['t']:.3f} s: {ev['kind']}", file=file)
 
@@ -779,8 +766,6 @@ def cmd_run(args) -> int:
         cfg.period_ns = int(round(float(args.period) * 1e6))
     if getattr(args, "bus_io", None):
         cfg.bus_io = args.bus_io
-    if getattr(args, "no_place_deadlines", False):
-        cfg.place_deadlines = False
     if getattr(args, "watchdog_cycles", None):
         if args.watchdog_cycles < 1:
             raise HilError(f"--watchdog-cycles: {args.watchdog_cycles}: must be >= 1")

@@ -47,8 +47,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO, CPU affinity or mlockall")
     p.add_argument("--bus-io", choices=("thread", "cycle"), default=None,
                    help="bus I/O in receive/transmit threads between cycles, or in the cycle (default: the profile's bridge.bus_io)")
-    p.add_argument("--no-place-deadlines", action="store_true",
-                   help="do not place the deadlines between the CPU's periodic interruptions (default: the profile's bridge.place_deadlines, on)")
     p.add_argument("--watchdog-cycles", type=int, default=None, metavar="N", help="safe state after N cycles without a valid command (default: the profile's)")
     p.add_argument("--ready-file", default=None, metavar="F", help="write F once the bus is open and the loop starts")
     p.add_argument("--events-file", default=None, metavar="F", help="append each event (watchdog, resume, bus) to F as a JSON line when it happens")

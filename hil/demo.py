@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from hil.bridge import io_line
+from hil.bridge import interruptions_line, io_line
 from hil.errors import HilError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -126,6 +126,7 @@ def cmd_demo(args) -> int:
               f"p99.9 {t['lateness_p999_us']} us, max {t['lateness_max_us']} us; overruns {t['overruns']}")
     print(f"  TET p50 {t['tet_p50_us']} us, p99 {t['tet_p99_us']} us ({100 * t['tet_p99_frac']:.1f} % of the period)")
     print(f"  {io_line(b)}")
+    print(f"  {interruptions_line(b)}")
     rt = b["realtime"]
     print("  " + ", ".join(f"{k} {'applied' if v.get('applied') else 'not applied'}" for k, v in rt.items()))
     print(f"  frames: bridge sent {fr['out']}, received {fr['commands_in']} commands "

@@ -18,14 +18,14 @@ mlockall; each is reported applied or not with the reason.
 
 Periodic interruptions take the loop's CPU away at fixed points of the monotonic clock: the
 kernel's tick (CONFIG_HZ, 250 Hz here: 30-40 us each on this virtual machine) and, here,
-something at 100 Hz that takes about 100 us. :func:`find_interruptions` finds their periods
-and phases by spinning on the clock for 100 ms, and :func:`deadline_phase` places the
-deadlines so that they fall in the quiet part of the period (``QUIET``: after the cycle's
-work and the bus I/O, before the spin), not in a cycle (which adds their cost to every
-fourth or tenth cycle's TET) or just before a deadline (lateness). With none found (a
-tickless CPU, or interruptions too short to see) the schedule is not aligned. The garbage collector is kept
-out of the cycle: ``gc.freeze()`` after start-up, ``gc.disable()``, and a young-generation
-collection only in the slack after a cycle's work when enough time remains.
+something at 100 Hz that takes 50-150 us. :func:`find_interruptions` finds them, with their
+rates and costs, by spinning on the clock for 100 ms on the loop's CPU; the bridge reports
+them, since they tell whether a machine can hold a 1 kHz loop. (Placing the deadlines so
+that they fall between cycles was tried and dropped: docs/notes-bridge.md, third pass.)
+
+The garbage collector is kept out of the cycle: ``gc.freeze()`` after start-up,
+``gc.disable()``, and a young-generation collection only in the slack after a cycle's work
+when enough time remains.
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import gc
-import math
 import os
 import time
 
@@ -44,9 +43,6 @@ MODES = ("realtime", "fast", "scaled")
 # rates looked for by find_interruptions: the kernel's CONFIG_HZ (100, 250, 300, 1000) and
 # other common timer rates (a hypervisor's, say; here one at 100 Hz takes ~100 us)
 SOURCE_HZ = (1000, 500, 300, 250, 200, 100)
-# where periodic interruptions should fall, as fractions of the period after a deadline:
-# after the cycle's work (TET <= 10 %) and the bus I/O threads, before the spin (the last half)
-QUIET = (0.15, 0.45)
 
 
 def realtime_setup(priority: int = 50, cpu: int | None = -1, mlock: bool = True) -> dict:
@@ -135,38 +131,6 @@ def find_interruptions(clock=time.monotonic_ns, scan_ms: float = 100.0,
     return {"sources": sources, "gaps": int(t.size), "scan_ms": scan_ms}
 
 
-def deadline_phase(sources: list[dict], wall_period_ns: int, window=QUIET) -> tuple | None:
-    """``(modulus, residue)`` for :meth:`Pacer.start`: where to put the deadlines so that
-    the periodic interruptions fall in the quiet part of the period, ``window`` (fractions
-    of the period after a deadline: after the cycle's work and the I/O, before the spin).
-
-    A source with a period that is a multiple of the loop's (4 ms and 1 ms) falls at one
-    point of every n-th period; otherwise at several points, gcd apart. Deadline phases o
-    (mod the period) are tried on a 1/1000 grid; each point of each source outside the
-    window costs its measured time, and the phase with the least cost, then the one with the
-    points furthest inside the window, wins. None when there is no source."""
-    if not sources:
-        return None
-    P = int(wall_period_ns)
-    lo, hi = window[0] * P, window[1] * P
-    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    best = None
-    for o in range(0, P, max(1, P // 1000)):
-        cost = slack = 0.0
-        for s in sources:
-            g = math.gcd(int(s["period_ns"]), P)
-            first = (s["phase_ns"] - o) % g
-            for pos in range(first, P, g):          # where in the period it can fall
-                inside = half - abs(pos - mid)
-                if inside < 0:
-                    cost += s["cost_us"]
-                slack = min(slack, inside) if slack else inside
-        key = (cost, -slack)
-        if best is None or key < best[0]:
-            best = (key, o)
-    return P, best[1]
-
-
 def realtime_undo(rep: dict) -> None:
     """Back to SCHED_OTHER (so that the process's own shut-down does not starve others)."""
     if rep.get("sched_fifo", {}).get("applied"):
@@ -208,21 +172,9 @@ class Pacer:
     def wall_period_ns(self) -> float:
         return self._num / self._den
 
-    def start(self, align: tuple[int, int] | None = None) -> None:
-        """Deadline 0 is now, or with ``align = (modulus, residue)`` (see
-        :func:`tick_alignment`) the first time from now that is ``residue`` modulo
-        ``modulus``: at most one modulus later."""
-        self.align = align
-        self.t0 = self._aligned(self.clock())
+    def start(self) -> None:
+        self.t0 = self.clock()
         self.k = 0
-
-    align = None
-
-    def _aligned(self, t: int) -> int:
-        if self.align is None:
-            return t
-        m, r = self.align
-        return t + (r - t) % m
 
     def deadline(self, k: int) -> int:
         return self.t0 + (k * self._num) // self._den
@@ -249,7 +201,7 @@ class Pacer:
         late = now - dl
         if late > self.max_behind * self.wall_period_ns:
             # far behind (stopped, suspended): start a new schedule from here
-            self.t0 = self._aligned(now - (k * self._num) // self._den)
+            self.t0 = now - (k * self._num) // self._den
             self.reanchors += 1
         return late
 

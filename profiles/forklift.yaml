@@ -170,7 +170,6 @@ bridge:
   lockstep_timeout: {value: 0.2, unit: s, source: "chosen: --fast waits this long for the ECU per cycle"}
   spin: {value: 500, unit: us, source: "measured: time.sleep overshoots by p50 40-50 us, p99 150-190 us under SCHED_FIFO here, and by 300-500 us in some 1 of 1000 cycles; sleep until 500 us before a deadline, then spin (at most half the period with bus_io thread); lateness p99.9 0.35-0.45 ms with 500 us against 1.2-6.8 ms with 300 us (docs/notes-bridge.md, Second pass)"}
   bus_io: thread               # bus I/O in hil.busio's receive and transmit threads between cycles ("cycle": in the cycle)
-  place_deadlines: true        # find the CPU's periodic interruptions (kernel tick) at start and put the deadlines so that they fall between cycles (hil.loop.deadline_phase)
   # The DBC contract (hil/dbc.py). Sensor signals with `channel:` carry the channel's counts
   # or volts as its `encoding` says (hil.channels), so the ECU does its own scaling;
   # `output:` would carry a plant output in SI with the given scale. Command frames get

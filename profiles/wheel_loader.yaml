@@ -185,7 +185,6 @@ bridge:
   lockstep_timeout: {value: 0.2, unit: s, source: "chosen: --fast waits this long for the ECU per cycle"}
   spin: {value: 500, unit: us, source: "measured: as profiles/forklift.yaml"}
   bus_io: thread
-  place_deadlines: true
   # The DBC contract (hil/dbc.py); channel signals carry the channel's counts or volts.
   frames:
     WL_Cmd:                    # ECU -> bench

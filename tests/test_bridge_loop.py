@@ -3,7 +3,6 @@ loop run end to end in lockstep against an ECU thread over a real python-can bus
 
 from __future__ import annotations
 
-import math
 import threading
 import uuid
 
@@ -15,7 +14,7 @@ from hil import e2e
 from hil.bridge import Bridge, BridgeConfig
 from hil.bus import BusConfig, ManagedBus
 from hil.errors import HilError
-from hil.loop import QUIET, LoopStats, Pacer, deadline_phase, find_interruptions
+from hil.loop import LoopStats, Pacer, find_interruptions
 
 import bridge_tiny
 
@@ -229,9 +228,6 @@ def test_bus_io_setting_is_checked():
     with pytest.raises(HilError, match=r"^tiny: bridge.bus_io: 'interrupt' must be 'thread' or 'cycle'$"):
         BridgeConfig.from_section({**bridge_tiny.BRIDGE, "bus_io": "interrupt"}, "tiny")
     assert BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny").bus_io == "thread"
-    with pytest.raises(HilError, match=r"^tiny: bridge.place_deadlines: 'yes' must be true or false$"):
-        BridgeConfig.from_section({**bridge_tiny.BRIDGE, "place_deadlines": "yes"}, "tiny")
-    assert BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny").place_deadlines is True
 
 
 class InterruptedClock:
@@ -280,44 +276,6 @@ def test_no_source_in_random_gaps_and_a_1khz_tick_is_not_taken_for_a_slower_one(
     assert find_interruptions(clock=InterruptedClock(extra=_random_gaps(80)))["sources"] == []
     found = find_interruptions(clock=InterruptedClock(sources=[(1_000_000, 400_000, 15_000)]))
     assert [s["hz"] for s in found["sources"]] == [1000]
-    assert deadline_phase([], 1_000_000) is None
-
-
-@pytest.mark.parametrize("period_ns", [1_000_000, 2_000_000, 500_000])
-def test_deadlines_are_placed_so_that_the_interruptions_fall_in_the_quiet_window(period_ns):
-    """Every point of the period where a source can fall lies in QUIET after a deadline
-    (the two sources here are 134.5 us apart modulo 1 ms, so one placement fits both)."""
-    sources = [{"period_ns": 4_000_000, "phase_ns": 1_234_500, "cost_us": 30.0, "hz": 250},
-               {"period_ns": 10_000_000, "phase_ns": 7_100_000, "cost_us": 90.0, "hz": 100}]
-    m, r = deadline_phase(sources, period_ns)
-    assert m == period_ns and 0 <= r < period_ns
-    lo, hi = QUIET[0] * period_ns, QUIET[1] * period_ns
-    for s in sources:
-        g = math.gcd(s["period_ns"], period_ns)
-        pos = [(s["phase_ns"] - r) % g + j * g for j in range(period_ns // g)]
-        assert all(lo <= x <= hi for x in pos), (s, pos, (lo, hi))
-    # the pacer's deadlines then have that phase: t0 = r (mod period), from the next one on
-    now = [10**12 + 777]
-    p = Pacer(period_ns, mode="realtime", clock=lambda: now[0])
-    p.start((m, r))
-    assert p.t0 % m == r and 0 <= p.t0 - now[0] < m
-    assert all(p.deadline(k) % m == r for k in (1, 10, 10**6))
-
-
-def test_a_reanchored_schedule_keeps_its_phase():
-    now = [0]
-
-    def clock():
-        return now[0]
-    p = Pacer(1_000_000, mode="realtime", spin_ns=0, max_behind=5, clock=clock)
-    now[0] = 5_000_123
-    p.start((1_000_000, 300_000))
-    assert p.t0 == 5_300_000
-    now[0] = p.deadline(0)
-    assert p.wait() == 0
-    now[0] += 20_000_000                    # stopped for 20 periods: re-anchored
-    p.wait()
-    assert p.reanchors == 1 and p.t0 % 1_000_000 == 300_000
 
 
 class StuckSendBus(ManagedBus):

@@ -33,16 +33,14 @@ def test_demo_runs_one_lift_hold_lower_and_writes_its_log(tmp_path, mode):
     assert d["mode"] == mode
     # where the bridge did its bus I/O: in its threads in real time, in the cycle in lockstep
     assert b["bus_io"]["mode"] == ("thread" if mode == "realtime" else "cycle")
-    # the deadline placement: in real time, the periodic interruptions found on the loop's
-    # CPU (each with its rate and cost) and the deadline phase, or why there is none
-    dp = b["realtime"]["deadline_phase"]
+    # in real time the bridge looked for the periodic interruptions of its CPU (each found
+    # with its rate and cost); in lockstep it did not
+    f = b["interruptions"]
     if mode == "fast":
-        assert dp == {"applied": False, "why": "fast mode"}
-    elif dp["applied"]:
-        assert dp["sources"] and all(x["hz"] > 0 and x["cost_us"] > 10 for x in dp["sources"])
-        assert 0 <= dp["deadline_phase_us"] < 1000.0
+        assert f == {"why": "fast mode"}
     else:
-        assert dp["why"].startswith(("no periodic interruption found", "bridge.place_deadlines off"))
+        assert f["scan_ms"] == 100.0 and isinstance(f["sources"], list)
+        assert all(x["hz"] in (1000, 500, 300, 250, 200, 100) and x["cost_us"] > 10 for x in f["sources"])
     fr, c = d["frames"], d["controller"]
     assert fr["rejected_total"] == 0 and fr["unknown_ids"] == 0 and fr["tx_failed"] == 0
     assert c["commands_sent"] == fr["commands_in"]      # every command reached the bridge
