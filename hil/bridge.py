@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import collections
 import json
+import math
 import os
 import signal
 import sys
@@ -569,6 +570,24 @@ class Bridge:
         self.wall_s = time.monotonic() - wall0
         return self.summary()
 
+    def _where_interruptions_fall(self) -> dict | None:
+        """The interruptions found at start, each with where it falls in the period: its
+        offsets after a deadline (one offset when its period is a multiple of the loop's;
+        otherwise several, gcd apart). One that falls just before a deadline costs that
+        cycle's lateness, one inside the first TET of the period that cycle's TET."""
+        f = self.interruptions
+        if not f or not f.get("sources") or self.mode != "realtime":
+            return f
+        P = self.pacer.period_ns
+        out = []
+        for x in f["sources"]:
+            g = math.gcd(int(x["period_ns"]), P)
+            first = (x["phase_ns"] - self.pacer.t0) % g
+            # more than ten offsets (300 Hz against 1 kHz: g = 1 ns): it falls anywhere
+            pos = [round((first + j * g) / 1e3, 1) for j in range(P // g)] if P // g <= 10 else None
+            out.append({**x, "after_deadline_us": pos})
+        return {**f, "sources": out}
+
     def _loop(self, n_cycles, fast: bool, wall0: float, progress) -> None:
         clock = time.monotonic_ns
         st = self.stats
@@ -649,7 +668,7 @@ class Bridge:
                     "recv_errors": self.bus.recv_errors},
             "realtime": self.rt_report,
             # periodic interruptions of the loop's CPU, found at start (hil.loop)
-            "interruptions": self.interruptions,
+            "interruptions": self._where_interruptions_fall(),
             "bus_io": {"mode": "thread" if (self.io is not None or self.io_report is not None) else "cycle",
                        **(self.io_report or {})},
             "reanchors": self.pacer.reanchors,
@@ -717,8 +736,15 @@ def interruptions_line(s: dict) -> str:
         return f"periodic interruptions of the loop's CPU: not looked for ({f.get('why')})"
     if not f["sources"]:
         return (f"periodic interruptions of the loop's CPU: none over 10 us in {f['scan_ms']:g} ms")
+    def at(x):
+        pos = x.get("after_deadline_us", ())
+        if pos is None:
+            return ", anywhere in the period"
+        if not pos:
+            return ""
+        return f", at {'/'.join(f'{p:g}' for p in pos[:4])}{'/...' if len(pos) > 4 else ''} us after a deadline"
     return ("periodic interruptions of the loop's CPU: "
-            + ", ".join(f"{x['hz']} Hz ({x['cost_us']} us each)" for x in f["sources"]))
+            + "; ".join(f"{x['hz']} Hz ({x['cost_us']} us each{at(x)})" for x in f["sources"]))
 
 
 def _print_summary(s: dict, file=sys.stderr) -> None:

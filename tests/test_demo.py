@@ -6,6 +6,7 @@ timing; the checks are on frames, positions, energy and the log."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -41,6 +42,12 @@ def test_demo_runs_one_lift_hold_lower_and_writes_its_log(tmp_path, mode):
     else:
         assert f["scan_ms"] == 100.0 and isinstance(f["sources"], list)
         assert all(x["hz"] in (1000, 500, 300, 250, 200, 100) and x["cost_us"] > 10 for x in f["sources"])
+        # and where each falls after a deadline: one offset per gcd of its period and 1 ms
+        # (none listed when that makes more than ten: it falls anywhere)
+        for x in f["sources"]:
+            n = 1_000_000 // math.gcd(x["period_ns"], 1_000_000)
+            pos = x["after_deadline_us"]
+            assert (pos is None) if n > 10 else (len(pos) == n and all(0.0 <= p < 1000.0 for p in pos))
     fr, c = d["frames"], d["controller"]
     assert fr["rejected_total"] == 0 and fr["unknown_ids"] == 0 and fr["tx_failed"] == 0
     assert c["commands_sent"] == fr["commands_in"]      # every command reached the bridge
