@@ -234,9 +234,10 @@ def run() -> dict:
                 "loop_rejected": s["frames"]["rejected_total"],
                 "loop_sched_fifo": bool(s["realtime"]["sched_fifo"]["applied"]),
                 "loop_mlockall": bool(s["realtime"]["mlockall"]["applied"]),
-                # the periodic interruptions of the loop's CPU found at start (rate, cost)
-                "loop_interruptions": [f"{x['hz']} Hz {x['cost_us']} us" for x in
-                                       s["interruptions"].get("sources", [])]})
+                # the periodic interruptions of the loop's CPU found at start: rate, cost,
+                # where they fell after a deadline at the start (hil.bridge)
+                "loop_interruptions": [f"{x['hz']} Hz {x['cost_us']} us at {x['after_deadline_us']} us"
+                                       for x in s["interruptions"].get("sources", [])]})
     r = json.loads((tmp / "ecu.json").read_text())
     rt = np.array(r["roundtrip_ns"], dtype=float) / 1e6     # ms = periods at 1 kHz
     if len(rt):
