@@ -735,7 +735,8 @@ def interruptions_line(s: dict) -> str:
     if "sources" not in f:
         return f"periodic interruptions of the loop's CPU: not looked for ({f.get('why')})"
     if not f["sources"]:
-        return (f"periodic interruptions of the loop's CPU: none over 10 us in {f['scan_ms']:g} ms")
+        return f"periodic interruptions of the loop's CPU: none over 10 us in {f['scan_ms']:g} ms"
+
     def at(x):
         pos = x.get("after_deadline_us", ())
         if pos is None:
