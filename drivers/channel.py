@@ -207,15 +207,15 @@ class AnalogChannel:
             if y is None:
                 y = x
             else:
-                a = self._alpha if dt == self._dt_last else self._alpha_for(dt)
-                y += a * (x - y)
+                y += self._alpha_for(dt) * (x - y)
             self._y = y
-            xs = y + self.bias
-            s = self.noise_sigma
-            if s > 0.0:
-                n = s * self._noise.one()
-                nb = self.noise_bound
-                xs += nb if n > nb else (-nb if n < -nb else n)
+            n = self.noise_sigma * self._noise.one() if self.noise_sigma > 0.0 else 0.0
+            nb = self.noise_bound
+            if n > nb:
+                n = nb
+            elif n < -nb:
+                n = -nb
+            xs = y + self.bias + n
             if self._sensor_fault:
                 f = self.faults
                 xs = f.get("gain", 1.0) * xs + f.get("offset", 0.0)

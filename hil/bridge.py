@@ -242,22 +242,16 @@ class Bridge:
                     ch = self.channels[s.ref]
                     if s.ref not in chan_used:
                         chan_used[s.ref] = (ch, outs.index(s.ref), len(chan_used))
-                    sigs.append(("channel", chan_used[s.ref][2], s.minimum, s.maximum))
+                    sigs.append((s.name, "channel", chan_used[s.ref][2], s.minimum, s.maximum))
                 elif s.kind == "output":
-                    sigs.append(("output", outs.index(s.ref), s.minimum, s.maximum))
+                    sigs.append((s.name, "output", outs.index(s.ref), s.minimum, s.maximum))
                 elif s.kind == "tick":
-                    sigs.append(("tick", int(s.maximum), s.minimum, s.maximum))
+                    sigs.append((s.name, "tick", int(s.maximum), s.minimum, s.maximum))
                 else:
-                    sigs.append((s.kind, None, s.minimum, s.maximum))
-            names = tuple(s.name for s in f.signals)
-            # the frame's bit packing, done in the signal loop (hil.dbc.FrameCodec.packer);
-            # None: cantools encodes it (a layout the packer cannot express)
-            pack = f.codec.packer(names)
-            plan = tuple(sig + (pack[i] if pack else (None,) * 5) for i, sig in enumerate(sigs))
+                    sigs.append((s.name, s.kind, None, s.minimum, s.maximum))
             msg = can.Message(arbitration_id=f.frame_id, data=bytes(f.dlc),
                               is_extended_id=f.extended, is_fd=False)
-            self.tx.append((f, n_every, plan, names, pack is not None, f.codec.length, msg,
-                            f.codec.encode))
+            self.tx.append((f, n_every, tuple(sigs), {}, msg, f.codec.encode))
         self.chan_used = chan_used
         # per cycle: one conversion per channel, in chan_used order, into a reused list
         self._chan_plan = tuple((ch.to_counts if ch.encoding == "counts" else ch.to_volts, idx)
@@ -406,12 +400,10 @@ class Bridge:
         lg = self.logger
         io = self.io
         batch = [] if io is not None else None
-        for f, n_every, plan, names, packed, length, msg, encode in self.tx:
+        for f, n_every, sigs, data, msg, encode in self.tx:
             if k % n_every:
                 continue
-            vals = []
-            n = 0
-            for kind, ref, lo, hi, to_raw, start, mask, rlo, rhi in plan:
+            for sname, kind, ref, lo, hi in sigs:
                 if kind == "channel":
                     v = cv[ref]
                 elif kind == "output":
@@ -425,18 +417,9 @@ class Bridge:
                         v = hi
                     v = lo if v < lo else hi
                     self.sensor_clamped += 1
-                vals.append(v)
-                if packed:              # FrameCodec.encode's packing, one signal at a time
-                    r = to_raw(v)
-                    if rlo <= r <= rhi:
-                        n |= (r & mask) << start
-                    else:
-                        packed = False  # cantools encodes this frame (and reports the error)
-            if packed:
-                payload = n.to_bytes(length, "little")
-            else:
-                payload = encode(dict(zip(names, vals)))
-            signals = dict(zip(names, vals)) if lg is not None else None
+                data[sname] = v
+            payload = encode(data)      # hil.dbc.FrameCodec: cantools' encoding, precompiled
+            signals = dict(data) if lg is not None else None
             if batch is not None:       # the transmit thread sends it (hil.busio)
                 batch.append((f.frame_id, f.extended, payload, (f, signals, t_ns)))
                 continue

@@ -342,17 +342,6 @@ class FrameCodec:
             return out
         return self.message.decode(data, decode_choices=False, scaling=True)
 
-    def packer(self, names) -> tuple | None:
-        """The encode plan of the named signals, ``((to_raw, start, mask, rlo, rhi), ...)``
-        in that order, for a caller that packs ``n |= (to_raw(v) & mask) << start`` itself
-        and gives ``n.to_bytes(length, "little")``, as :meth:`encode` does (a raw value
-        outside ``rlo..rhi`` must go to :meth:`encode`). None when the frame is not
-        ``fast`` or ``names`` are not all of its signals."""
-        by = {e[0]: e[1:] for e in self._enc}
-        if not self.fast or sorted(names) != sorted(by):
-            return None
-        return tuple(by[n] for n in names)
-
     def decoder(self, names) -> tuple:
         """The decode plan of the named signals only, ``((name, start, mask, sign, fn), ...)``
         applied to ``int.from_bytes(data, "little")`` as in :meth:`decode`; None when the

@@ -280,8 +280,8 @@ def test_shipped_dbc_matches_the_profile(name):
 
 @pytest.mark.parametrize("name", ["forklift", "wheel_loader"])
 def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
-    """The cycle packs each sensor frame itself (FrameCodec.packer, in the signal loop).
-    Its bytes must be cantools' encoding of the values an independent reference computes:
+    """The cycle encodes each sensor frame with the precompiled FrameCodec, from the
+    values it fills in per signal. Its bytes must be cantools' encoding of the values an independent reference computes:
     a copy of each transducer channel fed the same plant outputs, the tick and the bench
     state, clamped to the DBC range. Plant outputs within, at and beyond the channels'
     ranges, and NaN."""
@@ -308,7 +308,7 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
     try:
         br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.section("bridge"), name),
                     bus, channels=channels, mode="fast", rt=False)
-        assert all(t[4] for t in br.tx), "every frame of the profile is packed by the cycle"
+        assert all(f.codec.fast for f in c.sensors), "every frame is packed by the codec itself"
         outs = br.model.outputs
         rng = random.Random(7)
         y = np.array(br.plant.y, dtype=float)
