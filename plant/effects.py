@@ -86,13 +86,17 @@ CATALOGUE: dict[str, Effect] = {e.name: e for e in (
            (Param("tau", "s", "thermal time constant", min=1e-3, default=10.0),)),
     Effect("pressure_friction",
            "Seal friction proportional to the chamber pressure force (seals pressed by the oil): "
-           "F = (p_cap*A_cap + p_rod*A_rod)*(v/v_ref + f_c*tanh(v/v_eps))",
+           "F = (p_cap*A_cap + w_rod*p_rod*A_rod)*(v/v_ref + f_c*tanh(v/v_eps))",
            (Param("v_ref", "m/s", "speed at which the viscous part equals the pressure force "
                   "(viscous friction per unit pressure force 1/v_ref)", min=1e-6, default=1e9),
             Param("f_c", "-", "Coulomb friction as a fraction of the pressure force (1 - eta_mh)",
                   min=0.0, max=0.5, default=0.0),
             Param("v_eps", "m/s", "regularisation velocity of sign(v) (numerical)", min=1e-9,
-                  default=1e-3))),
+                  default=1e-3),
+            # appended last: the parameter vector's existing indices stay
+            Param("w_rod", "-", "weight of the rod chamber's pressure force: 1 = both chambers' "
+                  "pressure forces press the seals, 0 = only the cap chamber's (piston seal "
+                  "pressed by the load-holding side)", min=0.0, max=1.0, default=1.0))),
 )}
 
 

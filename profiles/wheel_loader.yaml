@@ -106,7 +106,7 @@ effects:
   base_compliance: none      # tested in Table 5's period study with k = 400 kN/m, c = 10 kN*s/m (assumed, TYRE_K/TYRE_C in hil/analysis/tables_wheel_loader.py), see docs/notes-wheel-loader.md
   viscosity_drift: none
   accumulator_heat: none
-  pressure_friction: none   # Table 5's damping model (hil tables calibrates v_ref = 1.47 m/s on G2's zeta, with cyl.b = cyl.Fc = 0 and cylinder_friction off); not the profile's nominal model, see docs/notes-wheel-loader.md
+  pressure_friction: none   # Table 5's damping model (hil tables sets w_rod = 0 and calibrates v_ref = 1.18 m/s on G2's zeta, with cyl.b = cyl.Fc = 0 and cylinder_friction off); not the profile's nominal model, see docs/notes-wheel-loader.md
 
 # --- command defaults (owner: wheel loader plant) ---
 # A session (CSV or CAN trace) without a column for one of these commands runs with it held

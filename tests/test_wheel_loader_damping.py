@@ -1,7 +1,9 @@
 """The pressure_friction effect (seal friction proportional to the pressure force, the
-paper's eta_mh) and what it does to Table 5's step lowering: its damping ratio stays nearly
-flat with the load (as measured: 0.13, 0.13, 0.14), where a constant viscous friction's falls
-(zeta ~ 1/sqrt(m)). Also: the steady state carries it exactly."""
+paper's eta_mh) and what it does to Table 5's step lowering. With the seals pressed by the
+cap chamber alone (w_rod = 0, Table 5's form) the damping ratio rises with the load, as
+measured (log decrement 0.81, 0.85, 0.88); with both chambers' pressure forces (w_rod = 1)
+it is about flat, falling slightly; a constant viscous friction's falls (zeta ~ 1/sqrt(m)).
+Also: the steady state carries it exactly."""
 
 import math
 
@@ -21,22 +23,26 @@ def prof():
     return load_profile("wheel_loader")
 
 
-def test_pressure_friction_formula():
+@pytest.mark.parametrize("w_rod", [1.0, 0.0])
+def test_pressure_friction_formula(w_rod):
     A_cap, A_rod = cylinder_double.areas(0.06, 0.035)
-    F = cylinder_double.pressure_friction(0.05, 100e5, 2e5, A_cap, A_rod, 2.0, 0.01, 1e-3)
-    Fp = 100e5 * A_cap + 2e5 * A_rod
+    F = cylinder_double.pressure_friction(0.05, 100e5, 20e5, A_cap, A_rod, w_rod, 2.0, 0.01, 1e-3)
+    Fp = 100e5 * A_cap + w_rod * 20e5 * A_rod
     assert F == pytest.approx(Fp * (0.05 / 2.0 + 0.01 * math.tanh(50.0)), rel=1e-12)
-    assert cylinder_double.pressure_friction(-0.05, 100e5, 2e5, A_cap, A_rod, 2.0, 0.01, 1e-3) == pytest.approx(-F)
+    assert cylinder_double.pressure_friction(-0.05, 100e5, 20e5, A_cap, A_rod, w_rod, 2.0, 0.01,
+                                             1e-3) == pytest.approx(-F)
     # a cavitating chamber presses no seal
-    assert cylinder_double.pressure_friction(0.05, -0.5e5, 0.0, A_cap, A_rod, 2.0, 0.0, 1e-3) == 0.0
+    assert cylinder_double.pressure_friction(0.05, -0.5e5, 0.0, A_cap, A_rod, w_rod, 2.0, 0.0, 1e-3) == 0.0
 
 
+@pytest.mark.parametrize("w_rod", [1.0, 0.0])
 @pytest.mark.parametrize("u", [0.8, -0.8])
-def test_steady_state_force_balance_with_pressure_friction(prof, u):
+def test_steady_state_force_balance_with_pressure_friction(prof, u, w_rod):
     p = prof.param_vector({"load.m": 500.0, "effects.cylinder_friction.on": 0.0,
                            "effects.pressure_friction.on": 1.0,
                            "effects.pressure_friction.v_ref": 1.0,
-                           "effects.pressure_friction.f_c": 0.02})
+                           "effects.pressure_friction.f_c": 0.02,
+                           "effects.pressure_friction.w_rod": w_rod})
     x = 0.35
     out = np.zeros(7)
     wl.steady_state(p, u, 34 / 64, x, out)
@@ -49,7 +55,8 @@ def test_steady_state_force_balance_with_pressure_friction(prof, u):
     M1 = p[I["boom.m"]] * p[I["boom.r_cg"]] + 500.0 * p[I["load.R"]]
     Fload = p[I["env.g"]] * M1 * math.cos(th) / boom.lever(th, a, rc, ph)
     Ff = n * cylinder_double.friction(v, p[I["cyl.b"]], p[I["cyl.Fc"]], p[I["cyl.v_eps"]])
-    Ff += n * cylinder_double.pressure_friction(v, p3, p4, A_cap, A_rod, 1.0, 0.02, p[I["effects.pressure_friction.v_eps"]])
+    Ff += n * cylinder_double.pressure_friction(v, p3, p4, A_cap, A_rod, w_rod, 1.0, 0.02,
+                                                p[I["effects.pressure_friction.v_eps"]])
     assert n * (p3 * A_cap - p4 * A_rod) - Ff == pytest.approx(Fload, rel=1e-9)
     assert abs(Ff) > 0.02 * Fload            # the effect is really there
 
@@ -58,9 +65,10 @@ def _zeta(prof, load, friction):
     p = prof.param_vector({"load.m": load})
     p[I["cyl.b"]] = 0.0
     p[I["cyl.Fc"]] = 0.0
-    if friction == "pressure":
+    if friction.startswith("pressure"):
         p[I["effects.pressure_friction.on"]] = 1.0
         p[I["effects.pressure_friction.v_ref"]] = 1.5
+        p[I["effects.pressure_friction.w_rod"]] = 0.0 if friction == "pressure_cap" else 1.0
         p[I["effects.cylinder_friction.on"]] = 0.0
     else:
         p[I["effects.pressure_friction.on"]] = 0.0
@@ -73,10 +81,15 @@ def _zeta(prof, load, friction):
     return o
 
 
-def test_pressure_friction_keeps_damping_flat_with_load(prof):
-    lo, hi = _zeta(prof, 0.0, "pressure"), _zeta(prof, 600.0, "pressure")
+def test_damping_ratio_against_load_for_each_friction_form(prof):
+    """The measured decrement rises x1.09 from G1 to G3. The cap chamber's pressure force
+    grows with the load; the rod chamber's (about 20-24 bar after the pulse at every load)
+    does not, so counting it makes the friction less load-proportional."""
+    lo, hi = _zeta(prof, 0.0, "pressure_cap"), _zeta(prof, 600.0, "pressure_cap")
     assert hi["T"] > 1.3 * lo["T"]                                # the load slows the mode
-    assert hi["zeta"] == pytest.approx(lo["zeta"], rel=0.10)      # damping ratio about flat
+    assert hi["zeta"] > 1.04 * lo["zeta"]                         # cap chamber only: rises
+    blo, bhi = _zeta(prof, 0.0, "pressure_both"), _zeta(prof, 600.0, "pressure_both")
+    assert 0.90 * blo["zeta"] < bhi["zeta"] < blo["zeta"]         # both chambers: about flat
     vlo, vhi = _zeta(prof, 0.0, "viscous"), _zeta(prof, 600.0, "viscous")
     assert vhi["zeta"] < 0.8 * vlo["zeta"]                        # constant viscous: falls
 

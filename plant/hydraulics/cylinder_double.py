@@ -52,8 +52,11 @@ def force(p3, p4, n, A_cap, A_rod):
 
 
 @njit(cache=True)
-def pressure_friction(v, p3, p4, A_cap, A_rod, v_ref, f_c, v_eps):
-    """pressure_friction effect, one cylinder [N]: (p3 A_cap + p4 A_rod)(v/v_ref + f_c tanh(v/v_eps)).
-    Gauge pressures below zero (cavitation clamp) press no seal: clipped at 0."""
-    Fp = max(p3, 0.0) * A_cap + max(p4, 0.0) * A_rod
+def pressure_friction(v, p3, p4, A_cap, A_rod, w_rod, v_ref, f_c, v_eps):
+    """pressure_friction effect, one cylinder [N]:
+    (p3 A_cap + w_rod p4 A_rod)(v/v_ref + f_c tanh(v/v_eps)).
+    w_rod = 1: both chambers' pressure forces press the seals; w_rod = 0: only the cap
+    chamber's (the piston seal pressed by the load-holding side). Gauge pressures below zero
+    (cavitation clamp) press no seal: clipped at 0."""
+    Fp = max(p3, 0.0) * A_cap + w_rod * max(p4, 0.0) * A_rod
     return Fp * (v / v_ref + f_c * math.tanh(v / v_eps))

@@ -179,6 +179,7 @@ E_VS_TAU = _I["effects.viscosity_drift.tau"]
 E_AH = _I["effects.accumulator_heat.on"]; E_AH_TAU = _I["effects.accumulator_heat.tau"]
 E_PF = _I["effects.pressure_friction.on"]; E_PF_VR = _I["effects.pressure_friction.v_ref"]
 E_PF_FC = _I["effects.pressure_friction.f_c"]; E_PF_VE = _I["effects.pressure_friction.v_eps"]
+E_PF_WR = _I["effects.pressure_friction.w_rod"]
 
 STATES = ("theta", "omega", "y_base", "v_base", "p_v", "p3", "p4", "V_acc", "T_gas",
           "Q_PA", "Q_AT", "Q_PB", "Q_BT", "t",
@@ -228,14 +229,14 @@ def _mass_terms(p):
 def _friction(v, p3, p4, n, A_cap, A_rod, p):
     """Friction force [N] of the n cylinders at velocity v: nominal (plant.hydraulics.
     cylinder_double.friction) + cylinder_friction + pressure_friction, each effect only when
-    its flag is on. pressure_friction: F = n (p3 A_cap + p4 A_rod) (v/v_ref + f_c tanh(v/v_eps)),
-    the seals pressed by the oil (cylinder_double.pressure_friction)."""
+    its flag is on. pressure_friction: F = n (p3 A_cap + w_rod p4 A_rod) (v/v_ref + f_c
+    tanh(v/v_eps)), the seals pressed by the oil (cylinder_double.pressure_friction)."""
     Ff = n * cylinder_double.friction(v, p[P_CB], p[P_CFC], p[P_CVE])
     if p[E_CF] > 0.5:
         Ff += n * cylinder_double.stribeck(v, p[E_CF_FC], p[E_CF_FS], p[E_CF_VS], p[E_CF_B], p[E_CF_VE])
     if p[E_PF] > 0.5:
-        Ff += n * cylinder_double.pressure_friction(v, p3, p4, A_cap, A_rod, p[E_PF_VR], p[E_PF_FC],
-                                                    p[E_PF_VE])
+        Ff += n * cylinder_double.pressure_friction(v, p3, p4, A_cap, A_rod, p[E_PF_WR], p[E_PF_VR],
+                                                    p[E_PF_FC], p[E_PF_VE])
     return Ff
 
 
@@ -243,7 +244,7 @@ def _friction(v, p3, p4, n, A_cap, A_rod, p):
 def _pf_phi(v, p):
     """pressure_friction's force per unit pressure force, v/v_ref + f_c tanh(v/v_eps) (0 when
     off): with it the steady force balance n (p3 A_cap - p4 A_rod) - F_f = F_load gives
-    p3 = (F_load + F_f0 + n p4 A_rod (1 + phi)) / (n A_cap (1 - phi))."""
+    p3 = (F_load + F_f0 + n p4 A_rod (1 + w_rod phi)) / (n A_cap (1 - phi))."""
     if p[E_PF] > 0.5:
         return v / p[E_PF_VR] + p[E_PF_FC] * math.tanh(v / p[E_PF_VE])
     return 0.0
@@ -749,7 +750,7 @@ def steady_state(p, u, pump_cmd, x_cyl, out):
             QB = n * A_rod * v
             p4, _ = _path_R(QB, A_BT, Cd, L3, D3, L4, D4, True, Dfit, Cdfit, rho, nu, eps, ReT)
             phi = _pf_phi(v, p)
-            p3 = (Fload + Ff + p4 * n * A_rod * (1.0 + phi)) / (n * A_cap * (1.0 - phi))
+            p3 = (Fload + Ff + p4 * n * A_rod * (1.0 + p[E_PF_WR] * phi)) / (n * A_cap * (1.0 - phi))
             R, _ = _path_R(Q, A_PA, Cd, L2, D2, L4, D4, False, Dfit, Cdfit, rho, nu, eps, ReT)
             pv = p3 + R
             res = Qp - Kpl * pv - Q - orifice.flow(pv, A_byp, Cd, rho, nu, ReT) \
@@ -778,7 +779,7 @@ def steady_state(p, u, pump_cmd, x_cyl, out):
                 p4 = pmu
                 pv = 0.0
             phi = _pf_phi(v, p)
-            p3_req = (Fload + Ff + p4 * n * A_rod * (1.0 + phi)) / (n * A_cap * (1.0 - phi))
+            p3_req = (Fload + Ff + p4 * n * A_rod * (1.0 + p[E_PF_WR] * phi)) / (n * A_cap * (1.0 - phi))
             p3, _ = _path_R(Q, A_AT, Cd, L2, D2, L4, D4, True, Dfit, Cdfit, rho, nu, eps, ReT)
             if p3 < p3_req:
                 lo = Q
