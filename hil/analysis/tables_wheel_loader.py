@@ -502,11 +502,8 @@ def table_5(profile, th_all, progress=print):
     progress("table_5: the damping form with both chambers' pressure forces (w_rod = 1) ...")
     cv1, ok_1 = root(lambda lc: _z_at(vec("G2", E, math.exp(lc), w_rod=1.0)) - T5["G2"][3], 1e-3, 10.0)
     preds1 = {g: _osc(vec(g, E, cv1, w_rod=1.0), dt) for g in ("G1", "G2", "G3")}
-    forms = {"w_rod_0_cap_chamber": {"v_ref_m/s": 1.0 / cv, "predicted": _predicted_errors(preds, ("log_decrement", "zeta")),
-                                     **{g: {c: preds[g][c] for c in ("log_decrement", "zeta")} for g in preds}},
-             "w_rod_1_both_chambers": {"v_ref_m/s": 1.0 / cv1, "calibration_converged": ok_1,
-                                       "predicted": _predicted_errors(preds1, ("log_decrement", "zeta")),
-                                       **{g: {c: preds1[g][c] for c in ("log_decrement", "zeta")} for g in preds1}}}
+    forms = {"w_rod_0_cap_chamber": _damping_form(1.0 / cv, ok, preds),
+             "w_rod_1_both_chambers": _damping_form(1.0 / cv1, ok_1, preds1)}
     extra = {"calibrated": {"effects.fluid_compliance.E_extra_Pa": E,
                             "effects.pressure_friction.v_ref_m/s": 1.0 / cv,
                             "fitted_numbers": ["G2.T (and so G2.omega)", "G2.zeta (and so G2.log_decrement)"],
@@ -514,6 +511,15 @@ def table_5(profile, th_all, progress=print):
                             "loads_kg_from_table_4": loads},
              "summary": summ, "period": period, "damping_forms": forms}
     return rows, extra
+
+
+def _damping_form(v_ref: float, converged: bool, preds: dict) -> dict:
+    """One damping form's calibrated v_ref, its decrement and zeta at G1..G3, and the errors
+    of the predicted G1 and G3."""
+    cols = ("log_decrement", "zeta")
+    return {"v_ref_m/s": v_ref, "calibration_converged": converged,
+            "predicted": _predicted_errors(preds, cols),
+            **{g: {c: (o[c] if o else None) for c in cols} for g, o in preds.items()}}
 
 
 def _predicted_errors(preds: dict, cols=T5_COLS) -> dict:
