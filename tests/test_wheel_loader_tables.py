@@ -30,6 +30,7 @@ def test_table_4_rows_and_cv_summary(report):
     for c in CASES:
         for k, col in enumerate(COLS):
             assert rows[f"{c}.{col}"]["measured"] == T4[c][k]
+    assert report["_table_4_summary"]["n_calibrated"] == len(report["_table_4_summary"]["calibrated"])
     cv = report["_table_4_summary"]["cv_summary"]
     for col in ("dp1", "dp2"):                      # the summary is the rows' own error
         err = np.mean([abs(rows[f"{c}.{col}"]["ours"] - T4[c][COLS.index(col)]) for c in CASES])

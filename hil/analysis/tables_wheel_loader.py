@@ -10,14 +10,15 @@ dynamic plant settles to it) at mid stroke. What is calibrated (what the paper d
 - the spool opening u_j of each opening S1..S4 and the pump setting c_j of each opening
   (fraction of 64 L/min): the paper "numerically changed the pump flow in the model" per case
   to obtain the measured speeds; here one value per opening, shared by the three loads;
-- the valve's land areas (Cd*A of P->A, A->T, the open-centre gallery) and the gallery's
-  closing point u_c;
+- the valve's land areas P->A and A->T (the open-centre gallery's area and closing point
+  are assumed, see the profile);
 - hose L1 length, hose L2 length and bore, the cylinder-port fitting bore;
 - the piston diameter (the paper gives none; Q/v carries it);
 - the loads G1..G3 (mass in the bucket).
 
-That is 20 parameters for 72 numbers. The error is reported by leave-one-case-out
-cross-validation: fit on 11 cases, predict the 12th (``ours``), for each case.
+That is 18 parameters for 72 numbers (``n_calibrated`` in the summary). The error is
+reported by leave-one-case-out cross-validation: fit on 11 cases, predict the 12th
+(``ours``), for each case.
 
 Table 5 (Group II, step lowering at G1..G3): T, omega = 2 pi/T, logarithmic decrement,
 zeta = d/sqrt(4 pi^2 + d^2), extracted from the simulated p3 trace after a pulse lowering as
