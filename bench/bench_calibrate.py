@@ -1,7 +1,7 @@
 """Wall time of ``hil calibrate`` on a 60 s forklift session at 1 kHz with one effect to
 find (pump leakage, K = 5e-13 m^3/(s*Pa), not declared by the profile).
 
-The session is made by tests/calib_gen.py (the plant at half the profile's step, the
+The session is made by hil.analysis.synthetic (the plant at half the profile's step, the
 transducer drivers' bias, noise and quantisation), outside the timed part. The timed part is
 the command line itself, ``python -m hil.cli calibrate SESSION --profile forklift --out DIR``,
 in a fresh process: start-up, loading, replay, diagnosis, fits, report and plots. Figure:
@@ -20,16 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.analysis.synthetic import forklift_commands, generate
+from hil.config.profile import load_profile
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _session(path: Path) -> None:
-    sys.path.insert(0, str(ROOT))
-    from hil.profile import load_profile
-    from tests import calib_cases as cc
-    from tests.calib_gen import generate
     prof = load_profile("forklift")
-    one = cc.forklift_commands(row_dt=1e-3)
+    one = forklift_commands(row_dt=1e-3)
     n = 60000
     reps = int(np.ceil(n / len(one["speed_ref"])))
     cmds = {k: np.tile(v, reps)[:n] for k, v in one.items()}

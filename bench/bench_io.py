@@ -1,7 +1,7 @@
 """Benchmarks of logging and replay (issue 7).
 
 - ``mcap_msgs_per_s``: messages written per second by McapLogger while a 1 kHz paced loop
-  (hil.loop.Pacer) offers 250 messages a cycle (raw frames, decoded signals, records);
+  (hil.runtime.loop.Pacer) offers 250 messages a cycle (raw frames, decoded signals, records);
   ``mcap_dropped`` says how many it had to drop (goal: >= 200k/s, none dropped).
 - ``mcap_lateness_p99_ratio``: p99 lateness of a 1 kHz paced loop stepping the forklift
   plant (16 sub-steps a cycle) and logging a demo-like load, divided by the same loop with
@@ -29,7 +29,7 @@ import numpy as np
 
 def _forklift():
     try:
-        from hil.profile import load_profile
+        from hil.config.profile import load_profile
         return load_profile("forklift")
     except Exception as e:      # plant not in this build
         print(f"  (forklift profile not loadable: {e})")
@@ -89,7 +89,7 @@ class _DemoLoad:
 
 def bench_throughput(tmp: Path, seconds: float = 3.0, per_cycle: int = 250) -> dict:
     from hil.io.mcap_log import McapLogger
-    from hil.loop import Pacer
+    from hil.runtime.loop import Pacer
     path = tmp / "flood.mcap"
     lg = McapLogger(path, chunk_seconds=1.0, fsync=False).start()
     time.sleep(0.3)                                  # writer process up
@@ -120,7 +120,7 @@ def bench_lateness(prof, tmp: Path, seconds: float = 3.0, rounds: int = 3) -> di
     process, with the bridge's real-time set-up (SCHED_FIFO, affinity, mlockall where
     permitted); the figure is the median p99 with logging on over the median with it off."""
     from hil.io.mcap_log import McapLogger
-    from hil.loop import GcGuard, LoopStats, Pacer, realtime_setup, realtime_undo
+    from hil.runtime.loop import GcGuard, LoopStats, Pacer, realtime_setup, realtime_undo
     runs = {"off": [], "on": []}
     tets = {"off": [], "on": []}
     dropped = 0

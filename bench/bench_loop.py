@@ -1,11 +1,11 @@
 """Benchmark of the paced loop and the CAN path (issue 5): the forklift bridge at 1 kHz over
 the host-only udp_multicast bus, against an ECU process, for 60 s; then the receive rate.
 
-Figures (DESIGN.md names):
+Figures (as ``hil bench`` names them):
 - loop_lateness_p50_us / p99 / p999 / max, loop_overruns, loop_tet_p99_frac: from the
   bridge's own stats (``hil run --summary``) over a 60 s real-time run;
 - loop_output_latency_p50_us / p99: from a cycle's start until its last sensor frame was
-  handed to the bus (by the transmit thread, hil.busio); ``loop_bus_io`` says where the
+  handed to the bus (by the transmit thread, hil.runtime.busio); ``loop_bus_io`` says where the
   bus I/O ran (``thread`` / ``cycle``; ``HIL_BENCH_BUS_IO`` overrides the profile) and
   ``loop_io_rx_cpu_us_per_cycle`` / ``loop_io_tx_cpu_us_per_cycle`` give the I/O threads'
   own CPU time per cycle, which TET does not contain; ``loop_cpu_us_per_cycle`` is the
@@ -34,42 +34,23 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+import can
+import numpy as np
 
-from hil.demo import free_udp_port, hil_command  # noqa: E402  (after the path set-up)
+from hil.contract import e2e
+from hil.runtime.loop import realtime_setup
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))   # bench/: its shared peer module
+from peer import ROOT, forklift_ecu, free_udp_port, start_bridge, stop_bridge  # noqa: E402
 
 DURATION_S = float(os.environ.get("HIL_BENCH_LOOP_S", "60"))
 BUS_IO = os.environ.get("HIL_BENCH_BUS_IO")      # "thread" / "cycle": override the profile
-
-
-def _start_bridge(port, summary, ready, extra=()):
-    ready.unlink(missing_ok=True)
-    p = subprocess.Popen(hil_command("run", "--profile", "forklift", "--bus", "udp_multicast",
-                              "--bus-opt", f"port={port}", "--summary", str(summary),
-                              "--ready-file", str(ready), *extra),
-                         cwd=ROOT, stderr=subprocess.PIPE, text=True)
-    end = time.monotonic() + 180
-    while not ready.exists():
-        if p.poll() is not None or time.monotonic() > end:
-            raise RuntimeError(f"hil run did not start: {p.stderr.read() if p.poll() is not None else 'timeout'}")
-        time.sleep(0.05)
-    return p
-
-
-def _stop(p):
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-    _o, err = p.communicate(timeout=120)
-    return err
 
 
 # ---------------------------------------------------------------- the ECU peer (subprocess)
@@ -77,17 +58,7 @@ SHOWS = 0.1    # the effect shows when the torque has gone a tenth of the way to
 
 
 def ecu_roundtrip(port: int, duration: float, out: str) -> None:
-    import can
-    from hil import e2e
-    from hil.bus import ManagedBus, bus_config
-    from hil.dbc import contract_for, profile_channels
-    from hil.loop import realtime_setup
-    from hil.profile import load_profile
-    prof = load_profile("forklift")
-    ch = profile_channels(prof)
-    c = contract_for(prof, channels=ch, warn=None)
-    bus = ManagedBus(bus_config(prof.section("bridge"), options=[f"port={port}"]))
-    bus.open()
+    ch, c, bus = forklift_ecu(port)
     realtime_setup(priority=40, cpu=0, mlock=False)
     cmd, drive, sens = c.frame("FL_Cmd"), c.frame("FL_Drive"), c.frame("FL_Sensors")
     sender = e2e.Sender(cmd.frame_id)
@@ -170,15 +141,7 @@ def ecu_roundtrip(port: int, duration: float, out: str) -> None:
 
 def blaster(port: int, rate: float, seconds: float, out: str) -> None:
     """Offer valid command frames at ``rate`` per second (paced in 1 ms batches)."""
-    import can
-    from hil import e2e
-    from hil.bus import ManagedBus, bus_config
-    from hil.dbc import contract_for, profile_channels
-    from hil.profile import load_profile
-    prof = load_profile("forklift")
-    c = contract_for(prof, channels=profile_channels(prof), warn=None)
-    bus = ManagedBus(bus_config(prof.section("bridge"), options=[f"port={port}"]))
-    bus.open()
+    _ch, c, bus = forklift_ecu(port)
     cmd = c.frame("FL_Cmd")
     s = e2e.Sender(cmd.frame_id)
     msg = can.Message(arbitration_id=cmd.frame_id, data=bytes(4), is_extended_id=False)
@@ -204,17 +167,16 @@ def blaster(port: int, rate: float, seconds: float, out: str) -> None:
 
 # ---------------------------------------------------------------- run()
 def run() -> dict:
-    import numpy as np
     tmp = Path(tempfile.mkdtemp(prefix="bench_loop_"))
     fig: dict = {}
     # 1) 60 s real time with the round-trip ECU
     port = free_udp_port()
     summ, ready = tmp / "b1.json", tmp / "r1"
-    br = _start_bridge(port, summ, ready, extra=("--bus-io", BUS_IO) if BUS_IO else ())
+    br = start_bridge(port, summ, ready, extra=("--bus-io", BUS_IO) if BUS_IO else ())
     ecu = subprocess.Popen([sys.executable, __file__, "--ecu", str(port), str(DURATION_S),
                             str(tmp / "ecu.json")], cwd=ROOT)
     ecu.wait(timeout=DURATION_S + 180)
-    _stop(br)
+    stop_bridge(br)
     s = json.loads(summ.read_text())
     t = s["timing"]
     fig.update({"loop_lateness_p50_us": t["lateness_p50_us"], "loop_lateness_p99_us": t["lateness_p99_us"],
@@ -235,7 +197,7 @@ def run() -> dict:
                 "loop_sched_fifo": bool(s["realtime"]["sched_fifo"]["applied"]),
                 "loop_mlockall": bool(s["realtime"]["mlockall"]["applied"]),
                 # the periodic interruptions of the loop's CPU found at start: rate, cost,
-                # where they fell after a deadline at the start (hil.bridge)
+                # where they fell after a deadline at the start (hil.runtime.bridge)
                 "loop_interruptions": [f"{x['hz']} Hz {x['cost_us']} us at {x['after_deadline_us']} us"
                                        for x in s["interruptions"].get("sources", [])]})
     r = json.loads((tmp / "ecu.json").read_text())
@@ -255,11 +217,11 @@ def run() -> dict:
     for rate in (5000, 10000, 15000, 20000, 30000):
         port = free_udp_port()
         summ, ready = tmp / f"b_{rate}.json", tmp / f"r_{rate}"
-        br = _start_bridge(port, summ, ready, extra=("--watchdog-cycles", "100000"))
-        bl = subprocess.run([sys.executable, __file__, "--blast", str(port), str(rate), "3",
+        br = start_bridge(port, summ, ready, extra=("--watchdog-cycles", "100000"))
+        subprocess.run([sys.executable, __file__, "--blast", str(port), str(rate), "3",
                              str(tmp / f"bl_{rate}.json")], cwd=ROOT, timeout=120)
         time.sleep(0.3)
-        _stop(br)
+        stop_bridge(br)
         s = json.loads(summ.read_text())
         sent = json.loads((tmp / f"bl_{rate}.json").read_text())["sent"]
         got = s["frames"]["commands_in"]

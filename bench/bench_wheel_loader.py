@@ -1,6 +1,6 @@
 """Wheel-loader benchmarks: real-time factor of the plant with ERS at the profile's step,
 wall time of ``hil sweep accumulator`` (2 processes), and the step-size convergence figure
-behind ``solver.dt`` in profiles/wheel_loader.yaml.
+behind ``solver.dt`` in hil/profiles/wheel_loader.yaml.
 
     wheel_loader_rtf           simulated s / wall s, Figure 11 cycle (1400 kg, 2 L, 60 bar),
                                one simulate() call per 1 ms row (as the bridge calls it)
@@ -42,7 +42,7 @@ def convergence(dt: float | None = None) -> dict:
     from hil.analysis.cycles_wheel_loader import figure_11_cycle
     from hil.analysis.sweep import sweep_vector
     from hil.analysis.tables_wheel_loader import extract_oscillation, step_lowering
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     from plant.rigs import wheel_loader as wl
     prof = load_profile("wheel_loader")
     dt = dt or prof.dt
@@ -71,7 +71,7 @@ def convergence(dt: float | None = None) -> dict:
 def run() -> dict:
     from hil.analysis.cycles_wheel_loader import figure_11_cycle
     from hil.analysis.sweep import sweep_vector
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     prof = load_profile("wheel_loader")
     p = sweep_vector(prof)
     U, _ = figure_11_cycle(34 / 64, 1000.0)
@@ -81,7 +81,7 @@ def run() -> dict:
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "hil.cli", "sweep", "accumulator", "--profile",
-                        str(ROOT / "profiles" / "wheel_loader.yaml"), "--out", d, "--jobs", "2"],
+                        "wheel_loader", "--out", d, "--jobs", "2"],
                        check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
         sweep_wall = time.perf_counter() - t0
     conv = convergence(prof.dt)

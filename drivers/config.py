@@ -1,7 +1,7 @@
 """Build an :class:`~drivers.channel.AnalogChannel` from plain dicts (the profile's data).
 
-drivers/ reads no file: the hil side loads ``profiles/sensors.yaml`` and the profile and hands
-the dicts here. Layout (see ``profiles/sensors.yaml`` for the real entries)::
+drivers/ reads no file: the hil side loads ``hil/profiles/sensors.yaml`` and the profile and hands
+the dicts here. Layout (see ``hil/profiles/sensors.yaml`` for the real entries)::
 
     sensors:                                 # sensor types
       kobold_sen8600:
@@ -110,7 +110,22 @@ def _unit_of(d: dict, key: str, units) -> tuple[str, str]:
 
 
 def _quantity(d: Any, key: str, units, dim: str | None = None) -> tuple[float, str]:
-    """A ``{value, unit}`` leaf -> (SI value, SI dimension); ``dim`` checks the dimension."""
+    """A ``{value, unit}`` leaf -> (SI value, SI dimension); ``dim`` checks the dimension.
+
+    The units table's ``si_value(leaf, dim)`` reads it when it has one (the hil side passes
+    hil.config.units, the one reader of every profile quantity; its errors carry ``sub``,
+    the part of the leaf at fault, and ``problem``); without one, SI units only."""
+    read = getattr(units, "si_value", None)
+    if read is None:
+        return _si_only_quantity(d, key, units, dim)
+    try:
+        return read(d, dim)
+    except ValueError as e:
+        raise ChannelConfigError(key + getattr(e, "sub", ""),
+                                 getattr(e, "problem", str(e))) from None
+
+
+def _si_only_quantity(d: Any, key: str, units, dim: str | None) -> tuple[float, str]:
     d = _mapping(d, key, "{value, unit}")
     if "value" not in d:
         raise ChannelConfigError(f"{key}.value", "missing")
@@ -201,8 +216,10 @@ def build_channel(name: str, entry: Any, sensors: dict, adcs: dict, units=_SIOnl
     """One channel from its profile entry and the sensor and ADC type tables (raw dicts).
 
     ``units`` converts ``{value, unit}`` leaves: anything with ``dimension(unit)`` and
-    ``to_si(value, unit)`` raising ValueError on a bad unit (the hil side passes
-    ``hil.units``). ``apply_faults``: insert the entry's ``faults`` list (events recorded).
+    ``to_si(value, unit)`` raising ValueError on a bad unit, and optionally
+    ``si_value(leaf, dim)``, the reader of a whole leaf (the hil side passes
+    ``hil.config.units``, whose ``si_value`` reads every profile quantity).
+    ``apply_faults``: insert the entry's ``faults`` list (events recorded).
     """
     key = f"channels.{name}"
     entry = _mapping(entry, key, "a channel entry {sensor, adc, unit, ...}")

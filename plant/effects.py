@@ -9,6 +9,14 @@ model bit for bit (tests/test_effects_nominal.py checks this).
 Per-channel effects (``sensor_lag``, ``sensor_offset``) act on the measured outputs, not on
 the physics; their parameters are ``effects.E.<channel>.<param>``.
 
+Alternatives are options, not numbers (PyBaMM's ``possible_options``): an effect is "none"
+(the default) or on, and an option of an effect names its choices, the first the default,
+e.g. ``pressure_friction: {form: cap_only, nominal: replaced, v_ref: {...}}``. The vector
+carries an option as its choice's code ``effects.E.<option>`` (0 = the first choice, ...), so
+the compiled step branches on an integer; an unknown choice is refused with the list of
+choices (:meth:`Effect.code`), and choices that exclude another effect are checked by
+``RigSpec.validate`` (:meth:`Effect.conflict`).
+
 Calibration (``hil.analysis.calibrate``) adds an effect by writing exactly such an entry into
 the profile's ``effects:`` section.
 """
@@ -21,11 +29,49 @@ from plant.params import Param
 
 
 @dataclass(frozen=True)
+class Option:
+    """A named alternative of an effect: ``choices[0]`` is the default."""
+
+    name: str
+    choices: tuple[str, ...]
+    description: str
+
+    def describe(self) -> str:
+        return " | ".join(f"{i} = {c}" for i, c in enumerate(self.choices))
+
+
+@dataclass(frozen=True)
 class Effect:
     name: str
     description: str
     params: tuple[Param, ...] = field(default_factory=tuple)
     per_channel: bool = False
+    options: tuple[Option, ...] = field(default_factory=tuple)
+    # (option, choice, other effect): with that choice the other effect must be "none"
+    excludes: tuple[tuple[str, str, str], ...] = field(default_factory=tuple)
+
+    def option(self, name: str) -> Option:
+        for o in self.options:
+            if o.name == name:
+                return o
+        raise KeyError(f"effect '{self.name}' has no option '{name}'"
+                       + (f" (options: {', '.join(o.name for o in self.options)})"
+                          if self.options else " (it has no options)"))
+
+    def code(self, option: str, choice: str) -> int:
+        """The code of ``choice`` of ``option``; ValueError naming the choices if unknown."""
+        o = self.option(option)
+        if choice not in o.choices:
+            raise ValueError(f"unknown choice {choice!r} of option '{option}' "
+                             f"(choices: {', '.join(o.choices)})")
+        return o.choices.index(choice)
+
+    def conflict(self, choices: dict[str, str], on: set[str]) -> str | None:
+        """A problem when, with these option choices, an effect that is on is excluded."""
+        for opt, choice, other in self.excludes:
+            if choices.get(opt) == choice and other in on:
+                return (f"{opt} = {choice} excludes effect '{other}' (set it to none)")
+        return None
 
     def param_names(self, channels: tuple[str, ...] = ()) -> list[str]:
         if self.per_channel:
@@ -42,6 +88,10 @@ class Effect:
                 name = (f"effects.{self.name}.{c}.{p.name}" if c is not None
                         else f"effects.{self.name}.{p.name}")
                 out.append(Param(name, p.unit, p.description, p.min, p.max, False, p.default))
+        for o in self.options:
+            out.append(Param(f"effects.{self.name}.{o.name}", "-",
+                             f"{o.description}: {o.describe()}", min=0.0,
+                             max=float(len(o.choices) - 1), default=0.0))
         return out
 
 
@@ -86,17 +136,20 @@ CATALOGUE: dict[str, Effect] = {e.name: e for e in (
            (Param("tau", "s", "thermal time constant", min=1e-3, default=10.0),)),
     Effect("pressure_friction",
            "Seal friction proportional to the chamber pressure force (seals pressed by the oil): "
-           "F = (p_cap*A_cap + w_rod*p_rod*A_rod)*(v/v_ref + f_c*tanh(v/v_eps))",
+           "F = (p_cap*A_cap [+ p_rod*A_rod])*(v/v_ref + f_c*tanh(v/v_eps))",
            (Param("v_ref", "m/s", "speed at which the viscous part equals the pressure force "
                   "(viscous friction per unit pressure force 1/v_ref)", min=1e-6, default=1e9),
             Param("f_c", "-", "Coulomb friction as a fraction of the pressure force (1 - eta_mh)",
                   min=0.0, max=0.5, default=0.0),
             Param("v_eps", "m/s", "regularisation velocity of sign(v) (numerical)", min=1e-9,
-                  default=1e-3),
-            # appended last: the parameter vector's existing indices stay
-            Param("w_rod", "-", "weight of the rod chamber's pressure force: 1 = both chambers' "
-                  "pressure forces press the seals, 0 = only the cap chamber's (piston seal "
-                  "pressed by the load-holding side)", min=0.0, max=1.0, default=1.0))),
+                  default=1e-3)),
+           options=(Option("form", ("both_chambers", "cap_only"),
+                           "which chambers' pressure forces press the seals: both, or only the "
+                           "cap chamber's (piston seal pressed by the load-holding side)"),
+                    Option("nominal", ("kept", "replaced"),
+                           "the cylinder's nominal friction (cyl.b, cyl.Fc, ...): kept beside this "
+                           "friction, or replaced by it")),
+           excludes=(("nominal", "replaced", "cylinder_friction"),)),
 )}
 
 

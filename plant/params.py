@@ -1,7 +1,8 @@
 """Parameter declarations: each parameter once, with its SI unit, description and bounds.
 
-A rig declares *which* parameters it needs (this module); the profile gives their *values*,
-units and sources (``profiles/*.yaml``, read by ``hil.profile``). The plant step receives
+The components declare *which* parameters they need (``plant.components``, with this
+module's :class:`Param`), a rig's spec assembles them into a :class:`ParamTable`; the profile
+gives their *values*, units and sources (``hil/profiles/*.yaml``, read by ``hil.config.profile``). The plant step receives
 them as one flat float64 vector, in the order of the rig's :class:`ParamTable`, so that the
 compiled step has no dictionaries and no globals that change.
 """
@@ -20,7 +21,7 @@ class Param:
     """One declared parameter.
 
     name: dotted name as written in the profile, e.g. ``pmsm.Rs``.
-    unit: the SI unit the plant uses (a dimension of ``hil.units``), e.g. ``ohm``, ``Pa``.
+    unit: the SI unit the plant uses (a dimension of ``hil.config.units``), e.g. ``ohm``, ``Pa``.
     description: what it is, for people.
     min, max: the physically admissible range (inclusive); a value outside is refused.
     positive: strictly greater than zero (masses, areas, volumes, inductances).
@@ -92,8 +93,3 @@ class ParamTable:
 
     def as_dict(self, vector: Sequence[float]) -> dict[str, float]:
         return {p.name: float(vector[i]) for i, p in enumerate(self.params)}
-
-
-def indices(table: ParamTable, prefix: str = "") -> dict[str, int]:
-    """Map of name -> index, handy for building module-level constants for numba."""
-    return {p.name: i for i, p in enumerate(table.params) if p.name.startswith(prefix)}

@@ -20,15 +20,16 @@ Where they live. A rig may declare them in its own ParamTable (``effect_params((
 "sensor_offset"), channels)``); then :func:`sensor_vector` takes them from the rig's vector.
 A rig that does not declare them gets them from :func:`sensor_table`, a small ParamTable of
 its own built from the same catalogue declarations; calibration keeps that vector beside the
-rig's. Either way the compiled kernel is the same (:func:`apply_sensor_effects`).
+rig's. Either way the compiled kernel is the same (``plant.sensor_kernels.apply_sensor_effects``).
+
+This module is declarations only (no numba), so a profile loads without a compiler; the
+compiled kernels are in ``plant/sensor_kernels.py``.
 """
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
-from numba import njit
 
 from plant.effects import CATALOGUE
 from plant.params import ParamTable
@@ -66,49 +67,3 @@ def sensor_vector(values: dict[str, float], channels: tuple[str, ...]) -> np.nda
         v[2 + m + i] = full[f"effects.sensor_offset.{c}.offset"]
         v[2 + 2 * m + i] = full[f"effects.sensor_offset.{c}.gain"]
     return v
-
-
-@njit(cache=True)
-def first_order_lag(u, dt, tau, out):
-    """out[k] = out[k-1] + a*(u[k] - out[k-1]), a = 1 - exp(-dt/tau); out[0] = u[0].
-    NaN samples of u hold the lag's state (the sensor keeps its last reading)."""
-    n = u.shape[0]
-    if n == 0:
-        return
-    a = 1.0 - math.exp(-dt / tau)
-    y = u[0]
-    out[0] = y
-    for k in range(1, n):
-        uk = u[k]
-        if uk == uk:  # not NaN
-            if y != y:
-                y = uk
-            else:
-                y = y + a * (uk - y)
-        out[k] = y
-
-
-@njit(cache=True)
-def apply_sensor_effects(Y, dt, s):
-    """Apply the sensor effects to the channel series ``Y`` (rows = samples, columns =
-    channels, SI) sampled every ``dt`` seconds; ``s`` from :func:`sensor_vector`.
-    Returns a new array; with both flags 0 it is an exact copy of ``Y``."""
-    n, m = Y.shape
-    out = Y.copy()
-    lag_on = s[0] > 0.5
-    off_on = s[1] > 0.5
-    if lag_on:
-        col = np.empty(n)
-        for j in range(m):
-            tau = s[2 + j]
-            if tau > 0.0:
-                first_order_lag(Y[:, j].copy(), dt, tau, col)
-                out[:, j] = col
-    if off_on:
-        for j in range(m):
-            off = s[2 + m + j]
-            gain = s[2 + 2 * m + j]
-            if off != 0.0 or gain != 1.0:
-                for k in range(n):
-                    out[k, j] = gain * out[k, j] + off
-    return out

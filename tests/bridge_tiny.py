@@ -83,7 +83,7 @@ BRIDGE = {
 
 
 def contract():
-    from hil.dbc import build_contract
+    from hil.contract.dbc import build_contract
     return build_contract("tiny", BRIDGE, inputs=MODEL.inputs, outputs=MODEL.outputs, channels=None)
 
 

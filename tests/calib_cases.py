@@ -1,6 +1,7 @@
 """Cases for the calibration tests: command cycles and the secret effects, per rig.
 
-Test side only (with tests/calib_gen.py): hil.analysis.calibrate never imports this.
+Test side only (with hil.analysis.synthetic, which makes the sessions): hil.analysis.calibrate
+never imports this.
 Magnitudes: two per effect, both chosen so that the effect's systematic residual is beyond
 the sensors' tolerance (half the stated accuracy) on at least one channel; an effect below
 that is, by the issue's own definition, "within the sensors' accuracy" and must not be named.
@@ -12,20 +13,9 @@ import math
 
 import numpy as np
 
+from hil.analysis.synthetic import forklift_commands  # noqa: F401  (the cases' forklift cycle)
+
 RPM = 2.0 * math.pi / 60.0
-
-
-def forklift_commands(row_dt: float = 2e-3, scale: float = 1.0) -> dict:
-    """Two lift-lower cycles at different speeds (about 13.8 s)."""
-    from hil.analysis.cycles import forklift_lift_cycle
-    parts = []
-    for up, dn in ((2500, 2000), (1800, 2600)):
-        parts.append(forklift_lift_cycle(speed_rpm=up * scale, t_acc=0.5, t_const=2.0 / scale, t_dec=0.5,
-                                         row_dt=row_dt)[1])
-        parts.append(forklift_lift_cycle(speed_rpm=dn * scale, t_acc=0.5, t_const=1.5 / scale, t_dec=0.5,
-                                         row_dt=row_dt, lower=True)[1])
-    U = np.vstack(parts)
-    return {"speed_ref": U[:, 0], "valve_open": U[:, 1]}
 
 
 def _on(effect, **params):
@@ -127,12 +117,12 @@ WHEEL_LOADER_CASES = [
 
 
 def profile_without(rig: str, effect: str | None, tmp_dir) -> "Path":
-    """A snapshot of ``profiles/<rig>.yaml`` in ``tmp_dir`` with ``effect`` set to none (the
+    """A snapshot of ``hil/profiles/<rig>.yaml`` in ``tmp_dir`` with ``effect`` set to none (the
     profile under test must not declare the effect the session holds). The snapshot also
     keeps a test run stable while the repository profile is being edited."""
     from pathlib import Path
     import yaml
-    from hil.profile import PROFILE_DIR
+    from hil.config.profile import PROFILE_DIR
     raw = yaml.safe_load((PROFILE_DIR / f"{rig}.yaml").read_text())
     if effect and effect in (raw.get("effects") or {}):
         raw["effects"][effect] = "none"
@@ -146,8 +136,8 @@ def run_case(rig, tmp_path, cid, effect, overrides, *, disturb=None, seed=11, co
     """Generate a session (secret: overrides/disturb) and calibrate it against the profile
     without ``effect``. Returns (report, secret)."""
     from hil.analysis.calibrate import calibrate
-    from hil.profile import load_profile
-    from tests.calib_gen import generate
+    from hil.config.profile import load_profile
+    from hil.analysis.synthetic import generate
     pp = profile_without(rig, effect if effect and not effect.startswith("sensor_") else None,
                          tmp_path)
     prof = load_profile(pp)

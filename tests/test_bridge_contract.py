@@ -9,11 +9,11 @@ import cantools
 import pytest
 import yaml
 
-from hil import e2e
-from hil.busload import bus_load, check_bus_load, frame_bits
-from hil.dbc import build_contract
+from hil.contract import e2e
+from hil.contract.busload import bus_load, check_bus_load, frame_bits
+from hil.contract.dbc import build_contract
 from hil.errors import HilError
-from hil.profile import PROFILE_DIR
+from hil.config.profile import PROFILE_DIR
 
 import bridge_tiny
 
@@ -110,7 +110,7 @@ def _profile_contract(name):
     bridge = raw.get("bridge")
     assert bridge, f"{name}.yaml has no bridge section"
     try:
-        from hil.channels import build_channels_from_raw
+        from hil.config.channels import build_channels_from_raw
         channels = build_channels_from_raw(raw, path)
     except ImportError:
         channels = {}
@@ -159,7 +159,7 @@ def test_dbc_round_trip_every_signal(name):
 
 @pytest.mark.parametrize("name", ["tiny", "forklift", "wheel_loader"])
 def test_precompiled_codec_equals_cantools_on_every_signal(name):
-    """hil.dbc.FrameCodec (what the bridge's cycle uses) against cantools itself: the same
+    """hil.contract.dbc.FrameCodec (what the bridge's cycle uses) against cantools itself: the same
     bytes from encode and the same values (and types) from decode, for every signal of
     every frame at its minimum, maximum, zero where in range, one raw step from each end,
     values that round half-way and random values; and random payloads decoded bit for
@@ -262,7 +262,7 @@ def test_bad_spec_one_line_errors():
 
 @pytest.mark.parametrize("name", ["forklift", "wheel_loader"])
 def test_shipped_dbc_matches_the_profile(name):
-    """profiles/NAME.dbc (for the ECU team) is what the bridge builds from the profile;
+    """hil/profiles/NAME.dbc (for the ECU team) is what the bridge builds from the profile;
     after a change to the frames or the channels' encoding: hil dbc --profile NAME -o it."""
     c = _profile_contract(name)
     shipped = cantools.database.load_file(str(PROFILE_DIR / f"{name}.dbc"))
@@ -270,12 +270,12 @@ def test_shipped_dbc_matches_the_profile(name):
     for f in c.frames:
         m = shipped.get_message_by_frame_id(f.frame_id)
         assert (m.name, m.length, m.cycle_time) == (f.name, f.dlc, int(f.cycle_ms)), \
-            f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o profiles/{name}.dbc"
+            f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o hil/profiles/{name}.dbc"
         got = {(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.minimum, s.maximum, s.unit or "")
                for s in m.signals}
         want = {(s.name, s.start, s.length, s.signed, s.scale, s.offset, s.minimum, s.maximum, s.unit or "")
                 for s in f.signals}
-        assert got == want, f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o profiles/{name}.dbc"
+        assert got == want, f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o hil/profiles/{name}.dbc"
 
 
 @pytest.mark.parametrize("name", ["forklift", "wheel_loader"])
@@ -292,10 +292,10 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
     import can
     import numpy as np
 
-    from hil.bridge import Bridge, BridgeConfig
-    from hil.bus import BusConfig, ManagedBus
-    from hil.dbc import contract_for, profile_channels
-    from hil.profile import load_profile
+    from hil.runtime.bridge import Bridge, BridgeConfig
+    from hil.runtime.bus import BusConfig, ManagedBus
+    from hil.contract.dbc import contract_for, profile_channels
+    from hil.config.profile import load_profile
 
     prof = load_profile(name)
     channels = profile_channels(prof)
@@ -306,7 +306,7 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
     bus.open()
     peer = can.Bus(interface="virtual", channel=chan)
     try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.section("bridge"), name),
+        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge),
                     bus, channels=channels, mode="fast", rt=False)
         assert all(f.codec.fast for f in c.sensors), "every frame is packed by the codec itself"
         outs = br.model.outputs

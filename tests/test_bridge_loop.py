@@ -10,11 +10,11 @@ import can
 import numpy as np
 import pytest
 
-from hil import e2e
-from hil.bridge import Bridge, BridgeConfig
-from hil.bus import BusConfig, ManagedBus
+from hil.contract import e2e
+from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bus import BusConfig, ManagedBus
 from hil.errors import HilError
-from hil.loop import LoopStats, Pacer, find_interruptions
+from hil.runtime.loop import LoopStats, Pacer, find_interruptions
 
 import bridge_tiny
 
@@ -121,9 +121,47 @@ def test_bridge_lockstep_against_ecu_thread():
     assert 0.09 < x < 0.11
 
 
+def test_commands_waiting_when_a_stop_request_comes_are_booked_not_lost():
+    """A stop request (SIGINT from hil demo once the controller has exited) can come while
+    the ECU's last commands wait in the bridge's socket: the bridge takes them after its
+    last cycle, checks and counts them (``frames.after_last_cycle``) and applies none. So
+    a lockstep run loses no frame, and the demo's and the procs test's exact counts hold."""
+    chan = f"st-{uuid.uuid4().hex[:8]}"
+    c = bridge_tiny.contract()
+    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    bus = ManagedBus(BusConfig("virtual", chan, {}, 0))
+    bus.open()
+    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="fast", rt=False)
+    cmd = c.frame("T_Cmd")
+    ecu = can.Bus(interface="virtual", channel=chan)
+    snd = e2e.Sender(cmd.frame_id)
+
+    def send(n):
+        for _ in range(n):
+            data = bytearray(cmd.message.encode({"CRC": 0, "AliveCounter": 0, "valve_open": 0,
+                                                 "speed_ref": 0.0}, strict=False))
+            ecu.send(can.Message(arbitration_id=cmd.frame_id, data=snd.protect(data),
+                                 is_extended_id=False))
+
+    def progress(b, k):
+        if k == 1000:                     # three commands on the bus, then the stop request
+            send(3)
+            b.stop_requested = True
+    try:
+        send(1)
+        s = br.run(duration_s=5.0, progress=progress)
+    finally:
+        ecu.shutdown()
+        bus.close()
+    fr = s["frames"]
+    assert s["timing"]["cycles"] == 1001          # stopped after cycle 1000
+    assert fr["after_last_cycle"] == 3
+    assert fr["commands_in"] == 4 and fr["rejected_total"] == 0
+
+
 @pytest.mark.parametrize("bus_io", ["thread", "cycle"])
 def test_paced_bridge_delivers_every_frame_in_order(bus_io):
-    """The paced loop (scaled x4 real time) with the bus I/O in hil.busio's threads or in
+    """The paced loop (scaled x4 real time) with the bus I/O in hil.runtime.busio's threads or in
     the cycle: the ECU thread sees every sensor frame once, in tick order, and the bridge
     counts exactly what it sent; every command arrives, in a cycle or after the last one."""
     chan = f"rt-{uuid.uuid4().hex[:8]}"
@@ -176,15 +214,17 @@ def test_paced_bridge_delivers_every_frame_in_order(bus_io):
     assert fr["out_by_id"]["0x200"] == 1000 == len(ticks)
     assert ticks == [k & 0xFFFF for k in range(1000)][:len(ticks)]
     assert fr["tx_failed"] == 0 and fr["rejected_total"] == 0
-    # no command lost: each was applied by a cycle, or arrived after the last one
-    after = s["bus_io"].get("rx_after_last_cycle", 0) + left
-    assert fr["commands_in"] + after == sent[0]
+    # no command lost: each was applied by a cycle, or booked after the last one (received
+    # before the bridge ended, not applied), or reached the bus after the bridge had ended
+    assert fr["commands_in"] + left == sent[0]
     assert fr["commands_valid"] == fr["commands_in"] - 1      # all but the first (resync)
     assert [e["kind"] for e in s["events"]] == ["ecu_connected"]
     # the output latency (cycle start -> last frame handed to the bus) is booked per cycle
     assert s["timing"]["output_latency_p50_us"] > 0
     if bus_io == "thread":
-        assert s["bus_io"]["tx_frames"] == fr["out"] and s["bus_io"]["rx_frames"] >= fr["commands_in"]
+        # what the receive thread took, and what the bridge took from the socket after it
+        assert s["bus_io"]["tx_frames"] == fr["out"]
+        assert s["bus_io"]["rx_frames"] + fr["after_last_cycle"] >= fr["commands_in"]
 
 
 def test_bus_failure_in_an_io_thread_is_an_event_of_the_loop_and_the_bus_reopens():

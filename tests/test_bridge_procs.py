@@ -16,10 +16,10 @@ import can
 import cantools
 import pytest
 
-from hil import e2e
-from hil.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
-from hil.bus import BusConfig, ManagedBus, kernel_drops, open_bus, underlying_socket
-from hil.demo import free_udp_port
+from hil.contract import e2e
+from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
+from hil.runtime.bus import BusConfig, ManagedBus, kernel_drops, open_bus, underlying_socket
+from hil.commands.demo import free_udp_port
 
 import bridge_tiny
 
@@ -177,7 +177,7 @@ def test_hil_run_scaled_mode_and_stats_on_request(tmp_path):
 
 
 def test_bus_config_from_profile_and_command_line():
-    from hil.bus import bus_config
+    from hil.runtime.bus import bus_config
     from hil.errors import HilError
     prof = {"bus": {"interface": "udp_multicast", "channel": GROUP6, "port": 43113, "hop_limit": 0},
             "receive_buffer": 1 << 20}

@@ -11,9 +11,9 @@ import uuid
 import can
 import pytest
 
-from hil import e2e
-from hil.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
-from hil.bus import BusConfig, ManagedBus
+from hil.contract import e2e
+from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
+from hil.runtime.bus import BusConfig, ManagedBus
 
 import bridge_tiny
 
@@ -142,15 +142,22 @@ def test_out_of_range_command_is_clamped_and_counted(rig):
 
 def test_unknown_ids_echo_and_error_frames_are_counted_not_applied(rig):
     br, ecu = rig
+    tap = can.Bus(interface="virtual", channel=br.bus.cfg.channel)   # sees what the bridge sends
     connect(br, ecu, speed_ref=5.0, valve=1)
+    own = [m for m in iter(lambda: tap.recv(0), None) if m.arbitration_id == 0x200][-1]
+    tap.shutdown()
     for fid in (0x123, 0x7FF, 0x101):
         ecu.bus.send(can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False))
-    ecu.bus.send(can.Message(arbitration_id=0x200, data=bytes(8), is_extended_id=False))  # a sensor id
+    # the bridge's own last sensor frame, as a loopback bus echoes it
+    ecu.bus.send(can.Message(arbitration_id=0x200, data=own.data, is_extended_id=False))
+    # a sensor id with a payload the bridge never sent: another bench's
+    ecu.bus.send(can.Message(arbitration_id=0x200, data=bytes(8), is_extended_id=False))
     ecu.bus.send(can.Message(is_error_frame=True, arbitration_id=0, data=b""))
     ecu.cmd(6.0, 1)
     br.step_cycle()
     assert br.unknown_ids == 3
     assert br.echo_frames == 1
+    assert br.foreign_frames == 1 and br.second_bench is None    # one frame is not a bench
     assert br.error_frames == 1
     assert br.u[0] == pytest.approx(6.0)
     assert sum(br.stats.rejected.values()) == 0

@@ -1,6 +1,6 @@
 """hil calibrate on forklift sessions with one undeclared catalogue effect (every effect
 the forklift supports plus the per-channel sensor effects, two magnitudes each), negative
-controls and two effects outside the catalogue. Sessions: tests/calib_gen.py (the plant at
+controls and two effects outside the catalogue. Sessions: hil.analysis.synthetic (the plant at
 half the profile's step, the real transducer drivers' bias, noise and 16-bit quantisation),
 written as CSV + YAML and read back through hil.io; the secret never reaches calibrate."""
 
@@ -64,7 +64,7 @@ def test_forklift_report_contract_and_profile(tmp_path):
     md = (out / "report.md").read_text()
     assert "mae before" in md and "fit % after" in md
     # the written profile is a profile hil reads, with the effect on and labelled
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     prof = load_profile(out / "profile.yaml")
     assert "pump_leakage" in prof.enabled_effects()
     assert prof.values["effects.pump_leakage.K"] == pytest.approx(p["value"])

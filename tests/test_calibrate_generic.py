@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from plant import sensor_effects as se
+from plant import sensor_kernels as sk
 from tests import calib_testrig as tr
 
 tr.register()
@@ -15,7 +16,7 @@ tr.register()
 
 @pytest.fixture(scope="module")
 def rig_profile(tmp_path_factory):
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     d = tmp_path_factory.mktemp("rig")
     p = d / "calib_testrig.yaml"
     p.write_text(tr.PROFILE_YAML)
@@ -34,7 +35,7 @@ def _commands(fs=500.0, T=12.0, speeds=(250.0, -150.0)):
 
 
 def _session(rig_profile, tmp_path, name, overrides, **kw):
-    from tests.calib_gen import generate
+    from hil.analysis.synthetic import generate
     path = tmp_path / f"{name}.csv"
     generate(rig_profile, kw.pop("commands", None) or _commands(), 500.0, path,
              overrides=overrides, seed=kw.pop("seed", 3), **kw)
@@ -45,11 +46,11 @@ def test_sensor_effects_off_is_identity_bit_for_bit():
     rng = np.random.default_rng(1)
     Y = rng.normal(size=(500, 3)) * 1e5
     chans = ("a", "b", "c")
-    out = se.apply_sensor_effects(Y, 1e-3, se.sensor_vector({}, chans))
+    out = sk.apply_sensor_effects(Y, 1e-3, se.sensor_vector({}, chans))
     assert np.array_equal(out, Y) and out is not Y
     # flags on but every channel at its neutral value: still identical
     s = se.sensor_vector({"effects.sensor_lag.on": 1.0, "effects.sensor_offset.on": 1.0}, chans)
-    assert np.array_equal(se.apply_sensor_effects(Y, 1e-3, s), Y)
+    assert np.array_equal(sk.apply_sensor_effects(Y, 1e-3, s), Y)
 
 
 def test_sensor_lag_and_offset_match_their_equations():
@@ -60,7 +61,7 @@ def test_sensor_lag_and_offset_match_their_equations():
     s = se.sensor_vector({"effects.sensor_lag.on": 1.0, "effects.sensor_lag.x.tau": tau,
                           "effects.sensor_offset.on": 1.0, "effects.sensor_offset.y.offset": 2.0,
                           "effects.sensor_offset.y.gain": 3.0}, ("x", "y"))
-    out = se.apply_sensor_effects(u, dt, s)
+    out = sk.apply_sensor_effects(u, dt, s)
     k = np.arange(n)
     # step at k = 1 through the exact zero-order-hold discretisation of tau*dy/dt = u - y
     np.testing.assert_allclose(out[1:, 0], 1.0 - np.exp(-dt * k[1:] / tau), rtol=1e-12)
@@ -96,7 +97,7 @@ def test_sensor_offset_written_beside_a_rig_without_sensor_params(rig_profile, t
     """The test rig does not declare the per-channel sensor parameters: the calibrated
     profile carries them in its sensor_effects: section, and calibrate reads them back."""
     from hil.analysis.calibrate import calibrate
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     ov = {"effects.sensor_offset.on": 1.0, "effects.sensor_offset.p_cyl.offset": 15e5,
           "effects.sensor_offset.p_cyl.gain": 1.0}
     path = _session(rig_profile, tmp_path, "off", ov)
@@ -115,7 +116,7 @@ def test_friction_without_motion_is_flagged_not_identifiable(rig_profile, tmp_pa
     single lifting speed still separates Coulomb from viscous friction through the
     acceleration transients: Jacobian correlation -0.75, no warning.)"""
     from hil.analysis import fit as ft
-    from hil.analysis.calibrate import load_session
+    from hil.io.sessions import load_session
     z = np.zeros(6000)
     cmds = {"speed_ref": z, "valve_open": z}
     ov = {"effects.cylinder_friction.on": 1.0, "effects.cylinder_friction.Fc": 1500.0,

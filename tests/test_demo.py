@@ -9,22 +9,22 @@ import json
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-from hil.controller import ForkliftCycle
-from hil.profile import load_profile
+from hil.ecu.controller import ForkliftCycle
+from hil.config.profile import load_profile
 
-ROOT = Path(__file__).resolve().parent.parent
 SAG = 0.010     # m: the fork's sag with speed 0 before the poppet closes, at most
 
 
 @pytest.mark.parametrize("mode", ["realtime", "fast"])
 def test_demo_runs_one_lift_hold_lower_and_writes_its_log(tmp_path, mode):
     out = tmp_path / "demo"
-    cmd = [sys.executable, "-m", "hil.cli", "demo", "--out", str(out)] + (["--fast"] if mode == "fast" else [])
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    # from a directory that is not the checkout, with a relative --out: the bridge and the
+    # controller must write where the demo then reads (the caller's directory)
+    cmd = [sys.executable, "-m", "hil.cli", "demo", "--out", "demo"] + (["--fast"] if mode == "fast" else [])
+    p = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     text = p.stdout + p.stderr
     for line in ("Timing (", "TET p50", "Energy by phase", "lifting: potential", "lowering: electric"):
@@ -50,14 +50,16 @@ def test_demo_runs_one_lift_hold_lower_and_writes_its_log(tmp_path, mode):
             assert (pos is None) if n > 10 else (len(pos) == n and all(0.0 <= p < 1000.0 for p in pos))
     fr, c = d["frames"], d["controller"]
     assert fr["rejected_total"] == 0 and fr["unknown_ids"] == 0 and fr["tx_failed"] == 0
-    assert c["commands_sent"] == fr["commands_in"]      # every command reached the bridge
+    # every command reached the bridge: the controller exits before the demo stops the
+    # bridge, which books what still waits in its socket (frames.after_last_cycle)
+    assert c["commands_sent"] == fr["commands_in"]
     assert c["tick_gaps"] == 0 and c["kernel_drops"] == 0
     assert d["events"][0]["kind"] == "ecu_connected"
     # the cycle, against the profile's own controller settings: the move ends within the
     # tolerance of the target; the fork then sags a few mm in the settle time before the
     # poppet closes (4 mm seen: SAG allows 10); the poppet holds it; the lowering ends within
     # the tolerance above the bottom height and cannot pass the end stop
-    cyc = ForkliftCycle(load_profile("forklift").section("bridge")["controller"])
+    cyc = ForkliftCycle(load_profile("forklift").controller)
     top, hold_end, bottom = (c["reached"][k] for k in ("top", "hold_end", "bottom"))
     assert cyc.target - cyc.tol - SAG <= top <= cyc.target + cyc.tol
     assert abs(hold_end - top) <= cyc.tol
@@ -68,5 +70,5 @@ def test_demo_runs_one_lift_hold_lower_and_writes_its_log(tmp_path, mode):
     assert 0.60 <= eff["lift_total_efficiency"] <= 0.67
     assert 0.45 <= eff["lower_regeneration_efficiency"] <= 0.70
     log = d["log"]
-    assert Path(log["path"]).stat().st_size > 0
+    assert (tmp_path / log["path"]).stat().st_size > 0      # relative to the run's directory
     assert log["dropped"] == 0 and log["written"] == log["logged"] > 10_000

@@ -1,6 +1,6 @@
 """The generic channel's forward and inverse paths: round trip, accuracy, quantisation, lag.
 
-Channels are built from the real ``profiles/sensors.yaml`` (the data the rig profiles use),
+Channels are built from the real ``hil/profiles/sensors.yaml`` (the data the rig profiles use),
 with an entry-level override where a test needs a noise-free sensor.
 """
 
@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-import hil.units as units
+import hil.config.units as units
 from drivers import AnalogChannel, build_channel
-from hil.channels import SENSORS_FILE, load_types
+from hil.config.channels import SENSORS_FILE, load_types
 
 SENSORS, ADCS = load_types(SENSORS_FILE)
 

@@ -6,8 +6,8 @@ import pytest
 import yaml
 
 from drivers import AnalogChannel, ChannelConfigError, build_channel
-from hil.channels import (SENSORS_FILE, build_channels, build_channels_from_raw, load_types)
-from hil.profile import PROFILE_DIR, ProfileError
+from hil.config.channels import (SENSORS_FILE, build_channels, build_channels_from_raw, load_types)
+from hil.config.profile import PROFILE_DIR, ProfileError
 
 FORKLIFT = ["speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el"]
 WHEEL_LOADER = ["p1", "p2", "p3", "p4", "dl", "p_acc"]
@@ -44,7 +44,7 @@ def test_forklift_stroke_fits_the_draw_wire_through_the_declared_ratio():
 @pytest.mark.parametrize("profile,names", [("forklift", FORKLIFT),
                                            ("wheel_loader", WHEEL_LOADER)])
 def test_build_channels_from_a_loaded_profile(profile, names):
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     prof = load_profile(profile)
     assert list(build_channels(prof)) == names
 
@@ -162,7 +162,7 @@ def test_drivers_import_nothing_but_numpy_and_drivers():
 
 
 def test_every_type_in_sensors_yaml_builds_and_cites_its_source():
-    import hil.units as units
+    import hil.config.units as units
     sensors, adcs = load_types(SENSORS_FILE)
     si = {"Pa": "Pa", "m": "m", "rad/s": "rad/s", "N*m": "N*m", "W": "W"}
     for name, s in sensors.items():

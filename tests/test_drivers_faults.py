@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-import hil.units as units
+import hil.config.units as units
 from drivers import FAULT_KINDS, Fault, build_channel, moving
-from hil.channels import SENSORS_FILE, apply_faults, load_types, parse_fault
+from hil.config.channels import SENSORS_FILE, apply_faults, load_types, parse_fault
 from hil.errors import HilError
 
 SENSORS, ADCS = load_types(SENSORS_FILE)

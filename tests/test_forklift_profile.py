@@ -1,13 +1,12 @@
 """The forklift profile: complete, every value sourced; bad copies refused with one line."""
 
 import re
-from pathlib import Path
 
 import pytest
 
-from hil.profile import ProfileError, load_profile
+from hil.config.profile import PROFILE_DIR, ProfileError, load_profile
 
-SRC = Path(__file__).resolve().parent.parent / "profiles" / "forklift.yaml"
+SRC = PROFILE_DIR / "forklift.yaml"
 
 
 def test_profile_loads_every_parameter_with_a_source():
@@ -42,9 +41,9 @@ def test_missing_parameter(tmp_path):
 
 @pytest.mark.parametrize("old, new, expected", [
     ("Rs: {value: 0.54, unit: ohm,", "Rs: {value: 0.54, unit: furlong,",
-     "params.pmsm.Rs: unknown unit 'furlong'"),
+     "params.pmsm.Rs.unit: unknown unit 'furlong'"),
     ("Rs: {value: 0.54, unit: ohm,", "Rs: {value: 0.54, unit: bar,",
-     "params.pmsm.Rs: unit 'bar' is Pa, expected a unit of ohm"),
+     "params.pmsm.Rs.unit: 'bar' is Pa, expected a unit of ohm"),
     ("payload: {value: 920, unit: kg,", "payload: {value: -920, unit: kg,",
      "params.load.payload: value -920 kg is below the physical minimum 0"),
     ("A: {value: 0.0028, unit: m^2,", "A: {value: 0, unit: m^2,",
@@ -59,7 +58,7 @@ def test_unknown_parameter_and_missing_source(tmp_path):
     assert "params.pmsm.Jx: unknown parameter of rig 'forklift'" in msg
     msg = _bad(tmp_path, 'Vth: {value: 13.3, unit: cm^3/rev, source: "minav2011 eq (16)"}',
                "Vth: {value: 13.3, unit: cm^3/rev}")
-    assert "params.pump.Vth: missing 'source'" in msg
+    assert "params.pump.Vth.source: missing" in msg
 
 
 def test_the_10kw_variant_is_selectable():

@@ -4,7 +4,6 @@ import json
 import math
 import subprocess
 import sys
-from types import SimpleNamespace
 
 import pytest
 
@@ -13,7 +12,7 @@ from hil.analysis import tables_forklift as T
 
 @pytest.fixture(scope="module")
 def tables():
-    return T.build(SimpleNamespace(profile=None, calibrate=False))
+    return T.build()
 
 
 def test_table_i_energies_within_1pct_and_efficiencies_within_1pt(tables):
@@ -51,7 +50,7 @@ def test_fig_8_9_rows_without_calibration(tables):
 
 
 def test_calibration_recovers_the_profile_values():
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     pr = load_profile("forklift")
     fitted = T.calibrate(pr, rounds=1, verbose=False)
     for k, v in fitted.items():
@@ -68,3 +67,28 @@ def test_hil_tables_cli_writes_json(tmp_path):
     assert set(data) == {"table_I", "forklift_fig_8_9"}
     assert "total lifting efficiency" in r.stdout
     assert math.isfinite(data["table_I"][-1]["ours"])
+
+
+# Figures 8-9 of Minav 2011: today's error of ours against the measured efficiency [%-points]
+# (the profile calibrated on Table I only; the paper gives no simulated values for these).
+# A change that moves a row further from the measurement turns red; the margin is 5 % of the
+# error plus 0.2 points (numerics across machines).
+FIG_8_9_ERROR_TODAY = {
+    "0 kg, gear + 4.5 kW: average lifting efficiency": 6.46,
+    "0 kg, gear + 4.5 kW: average lowering efficiency": 20.54,
+    "0 kg, gear + 10 kW: minimum lifting efficiency (0.1 m/s)": 31.19,
+    "920 kg, above 0.3 m/s: average lifting efficiency": 0.58,
+    "920 kg, above 0.3 m/s: average lowering efficiency": 1.33,
+}
+
+
+def test_fig_8_9_against_the_measurements_at_todays_error(tables):
+    """Today: 61.5 % against 55 % (0 kg lifting, 4.5 kW), 55.5 % against 35 % (0 kg
+    lowering), 66.2 % against 35 % (0 kg, the 10 kW machine at 0.1 m/s), 60.6 % against 60 %
+    and 53.7 % against 55 % (920 kg above 0.3 m/s). The rows without a value of ours (the axial
+    piston machine, 0.55 m/s) are not compared."""
+    rows = {r["name"]: r for r in tables["forklift_fig_8_9"] if r["ours"] is not None}
+    assert set(rows) == set(FIG_8_9_ERROR_TODAY)
+    for name, today in FIG_8_9_ERROR_TODAY.items():
+        r = rows[name]
+        assert abs(r["ours"] - r["measured"]) <= 1.05 * today + 0.2, (name, r["ours"], r["measured"])

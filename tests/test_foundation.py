@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hil.analysis.metrics import indices
-from hil.units import UnitError, convert, from_si, to_si
+from hil.config.units import UnitError, convert, from_si, to_si
 from plant.effects import CATALOGUE, effect_params
 from plant.params import Param, ParamTable
 
@@ -67,13 +67,21 @@ def test_metrics_against_hand_values():
     assert indices(y, y)["fit_pct"] == pytest.approx(100.0)
 
 
+def _readme_command(marker):
+    """The line after ``<!-- marker -->`` in README.md, extracted as .ci/run does."""
+    return subprocess.run(
+        ["awk", f'/<!-- {marker} -->/{{getline; while ($0 ~ /^```/) getline; print; exit}}',
+         str(ROOT / "README.md")], capture_output=True, text=True, check=True).stdout.strip()
+
+
 def test_ci_runs_the_readme_test_command():
     readme = (ROOT / "README.md").read_text()
     assert "<!-- test-command -->" in readme and "<!-- main-command -->" in readme
-    # the same extraction .ci/run performs
-    out = subprocess.run(
-        ["awk", '/<!-- test-command -->/{getline; while ($0 ~ /^```/) getline; print; exit}',
-         str(ROOT / "README.md")], capture_output=True, text=True, check=True).stdout.strip()
-    assert re.search(r"pip install -e \.", out) and "pytest" in out
+    # pytest is not a runtime dependency: the test command installs the test extra
+    out = _readme_command("test-command")
+    assert re.search(r"pip install (-e )?'\.\[test\]'", out) and "pytest" in out
+    # the user's command is a plain install (package data, no checkout needed) and the demo
+    main = _readme_command("main-command")
+    assert re.search(r"pip install \. ", main) and main.endswith("hil demo")
     ci = (ROOT / ".ci" / "run").read_text()
     assert "test-command" in ci and "README.md" in ci

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hil.errors import HilError
-from hil.io import load_session
+from hil.io.sessions import load_session
 from hil.io.session_csv import load_csv, write_csv
 from tests.io_testrig import BRIDGE, make_profile, plant_session
 
@@ -122,8 +122,8 @@ def test_write_csv_round_trip(tmp_path, prof, sess):
 
 
 def _forklift():
-    from hil.profile import load_profile
-    from hil.channels import build_channels
+    from hil.config.profile import load_profile
+    from hil.config.channels import build_channels
     p = load_profile("forklift")
     return p, build_channels(p)
 
@@ -188,7 +188,7 @@ def test_mcap_session_from_a_logged_run(tmp_path, prof, sess):
 
 
 def _contract(prof):
-    from hil.dbc import build_contract
+    from hil.contract.dbc import build_contract
     return build_contract("io_testrig", BRIDGE, inputs=prof.model.inputs, outputs=prof.model.outputs,
                           channels=None, source="test")
 
@@ -274,7 +274,7 @@ def test_trace_errors(tmp_path, prof):
         load_session(p, prof)
     q = tmp_path / "junk.log"
     q.write_text("this is not a candump line\n")
-    with pytest.raises(HilError, match=r"junk\.log: -: (cannot read as a CAN trace|no data frames)"):
+    with pytest.raises(HilError, match=r"junk\.log: line 1: not a \.log trace line \(ValueError"):
         load_session(q, prof)
     r = tmp_path / "x.parquet"
     r.write_text("x")
@@ -285,7 +285,7 @@ def test_trace_errors(tmp_path, prof):
 def test_forklift_trace_through_the_contract_and_the_drivers(tmp_path):
     """The real forklift DBC: transducer signals carry counts, decoded through the drivers."""
     prof, chans = _forklift()
-    from hil.dbc import contract_for
+    from hil.contract.dbc import contract_for
     c = contract_for(prof, channels=chans, warn=lambda m: None)
     cmd, drive, sens = c.frame("FL_Cmd"), c.frame("FL_Drive"), c.frame("FL_Sensors")
     n = 300

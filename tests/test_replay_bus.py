@@ -23,7 +23,7 @@ import can
 import numpy as np
 import pytest
 
-from hil.player import play, recorded_frames
+from hil.runtime.player import play, recorded_frames
 from tests.io_testrig import BRIDGE, make_profile
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,7 +59,7 @@ def _port(k: int) -> int:
 
 
 def _trace(tmp_path, prof, n=400, period=0.002):
-    from hil.dbc import build_contract
+    from hil.contract.dbc import build_contract
     c = build_contract("io_testrig", BRIDGE, inputs=prof.model.inputs, outputs=prof.model.outputs,
                        channels=None, source="test")
     cmd, sen = c.frame("T_Cmd").message, c.frame("T_Sens").message
@@ -154,7 +154,7 @@ def test_session_csv_cannot_go_to_the_bus(tmp_path):
 def test_cli_to_bus_from_an_mcap_log(tmp_path):
     """`hil replay LOG.mcap --to-bus` runs end to end (a virtual bus: nobody listens, so no
     other test on this machine can see the frames) and reports what it sent."""
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     load_profile("forklift")
     from hil.io.mcap_log import McapLogger
     path = tmp_path / "run.mcap"

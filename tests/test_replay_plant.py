@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from hil.analysis.replay import replay_to_plant, simulate_session
-from hil.io import load_session
+from hil.io.sessions import load_session
 from hil.io.session import Session
 from hil.io.session_csv import write_csv
 from tests.io_testrig import make_profile, plant_session
@@ -99,7 +99,7 @@ def test_fault_samples_are_left_out(tmp_path, prof):
 
 
 def _forklift():
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     return load_profile("forklift")
 
 
@@ -157,7 +157,7 @@ def test_volt_csv_with_an_open_wire_replays_with_the_fault_listed(tmp_path):
     """End to end: a forklift run recorded as transducer volts with an open wire on p_cyl;
     the drivers find the fault, the replay leaves its samples out and lists it."""
     prof = _forklift()
-    from hil.channels import build_channels
+    from hil.config.channels import build_channels
     chans = build_channels(prof)
     sess = _forklift_session(prof)
     ch = chans["p_cyl"]
@@ -200,7 +200,7 @@ def test_volt_csv_with_an_open_wire_replays_with_the_fault_listed(tmp_path):
 
 
 def test_wheel_loader_session_reproduces(tmp_path):
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     prof = load_profile("wheel_loader")
     T, n = 1e-3, 3000
     t = np.arange(n) * T
@@ -226,15 +226,13 @@ def test_profile_sensor_effects_apply_on_replay(tmp_path, prof):
     """A profile written by `hil calibrate` may carry per-channel sensor effects in its
     `sensor_effects:` section; replay applies them, so the calibrated profile replays as it
     was fitted (offset shifts the channel exactly, a lag slows it)."""
-    import copy
+    import dataclasses
     sess = plant_session(prof, duration=2.0)
     nominal = replay_to_plant(sess, prof)
-    cal = copy.copy(prof)
-    cal.raw = dict(prof.raw)
-    cal.raw["sensor_effects"] = {
+    cal = dataclasses.replace(prof, raw={**prof.raw, "sensor_effects": {   # checked when made
         "sensor_offset": {"p_cyl": {"offset": {"value": 5.0, "unit": "bar", "source": "test"}}},
         "sensor_lag": {"x_fork": {"tau": {"value": 50, "unit": "ms", "source": "test"}}},
-    }
+    }})
     shifted = replay_to_plant(sess, cal)
     d = shifted.model["p_cyl"][1:] - nominal.model["p_cyl"][1:]
     assert np.allclose(d, 5e5, rtol=0, atol=1e-6)
@@ -249,7 +247,7 @@ def test_session_starting_off_the_stop_starts_the_plant_there():
     """A recording that starts with the fork held at 0.8 m (no init.x0 in its sidecar)
     replays from 0.8 m, not from the profile's init.x0 at the bottom stop."""
     from hil.analysis.replay import effective_conditions
-    from hil.profile import load_profile
+    from hil.config.profile import load_profile
     prof = load_profile("forklift")
     held = prof.with_conditions({"init.x0": {"value": 0.8, "unit": "m"}})
     T, n = 1e-3, 1500

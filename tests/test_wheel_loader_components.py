@@ -91,7 +91,7 @@ def test_accumulator_polytropic_law():
 
 def test_paper_energy_formula_and_bound():
     from hil.analysis.sweep import paper_energy_kJ, storage_bounds_kJ
-    # FACTS.md B: about 15 kJ for 2 L, 60 -> 250 bar, adiabatic
+    # 2 L pre-charged to 60 bar, charged to the 250 bar relief, adiabatic (n = 1.4): about 15 kJ
     iso, adi = storage_bounds_kJ(60.0, 2.0, 250.0)
     assert adi == pytest.approx(15.1, abs=0.1)
     assert iso == pytest.approx(0.1 * 60 * 2 * math.log(250 / 60), rel=1e-12)

@@ -1,7 +1,8 @@
 """The pressure_friction effect (seal friction proportional to the pressure force, the
 paper's eta_mh) and what it does to Table 5's step lowering. With the seals pressed by the
-cap chamber alone (w_rod = 0, Table 5's form) the damping ratio rises with the load, as
-measured (log decrement 0.81, 0.85, 0.88); with both chambers' pressure forces (w_rod = 1)
+cap chamber alone (option form = cap_only, Table 5's) the damping ratio rises with the load,
+as measured (log decrement 0.81, 0.85, 0.88); with both chambers' pressure forces (form =
+both_chambers)
 it is about flat, falling slightly; a constant viscous friction's falls (zeta ~ 1/sqrt(m)).
 Also: the steady state carries it exactly."""
 
@@ -11,11 +12,11 @@ import numpy as np
 import pytest
 
 from hil.analysis import tables_wheel_loader as t5
-from hil.profile import load_profile
+from hil.config.profile import load_profile
 from plant.hydraulics import cylinder_double
 from plant.rigs import wheel_loader as wl
 
-I = wl._I
+I = wl.SPEC.index
 
 
 @pytest.fixture(scope="module")
@@ -35,47 +36,49 @@ def test_pressure_friction_formula(w_rod):
     assert cylinder_double.pressure_friction(0.05, -0.5e5, 0.0, A_cap, A_rod, w_rod, 2.0, 0.0, 1e-3) == 0.0
 
 
-@pytest.mark.parametrize("w_rod", [1.0, 0.0])
+@pytest.mark.parametrize("form, w_rod", [("both_chambers", 1.0), ("cap_only", 0.0)])
 @pytest.mark.parametrize("u", [0.8, -0.8])
-def test_steady_state_force_balance_with_pressure_friction(prof, u, w_rod):
+def test_steady_state_force_balance_with_pressure_friction(prof, u, form, w_rod):
     p = prof.param_vector({"load.m": 500.0, "effects.cylinder_friction.on": 0.0,
                            "effects.pressure_friction.on": 1.0,
                            "effects.pressure_friction.v_ref": 1.0,
                            "effects.pressure_friction.f_c": 0.02,
-                           "effects.pressure_friction.w_rod": w_rod})
+                           "effects.pressure_friction.form":
+                               wl.SPEC.option_code("pressure_friction", "form", form)})
     x = 0.35
     out = np.zeros(7)
     wl.steady_state(p, u, 34 / 64, x, out)
     p3, p4, v = out[2], out[3], out[4]
-    n = p[I["cyl.n"]]
-    A_cap, A_rod = cylinder_double.areas(p[I["cyl.D"]], p[I["cyl.d"]])
+    n = p[I("cyl.n")]
+    A_cap, A_rod = cylinder_double.areas(p[I("cyl.D")], p[I("cyl.d")])
     from plant import boom
-    a, rc, ph = p[I["boom.a"]], p[I["boom.rc"]], p[I["boom.phi_off"]]
-    th = boom.angle(p[I["boom.l_min"]] + x, a, rc, ph)
-    M1 = p[I["boom.m"]] * p[I["boom.r_cg"]] + 500.0 * p[I["load.R"]]
-    Fload = p[I["env.g"]] * M1 * math.cos(th) / boom.lever(th, a, rc, ph)
-    Ff = n * cylinder_double.friction(v, p[I["cyl.b"]], p[I["cyl.Fc"]], p[I["cyl.v_eps"]])
+    a, rc, ph = p[I("boom.a")], p[I("boom.rc")], p[I("boom.phi_off")]
+    th = boom.angle(p[I("boom.l_min")] + x, a, rc, ph)
+    M1 = p[I("boom.m")] * p[I("boom.r_cg")] + 500.0 * p[I("load.R")]
+    Fload = p[I("env.g")] * M1 * math.cos(th) / boom.lever(th, a, rc, ph)
+    Ff = n * cylinder_double.friction(v, p[I("cyl.b")], p[I("cyl.Fc")], p[I("cyl.v_eps")])
     Ff += n * cylinder_double.pressure_friction(v, p3, p4, A_cap, A_rod, w_rod, 1.0, 0.02,
-                                                p[I["effects.pressure_friction.v_eps"]])
+                                                p[I("effects.pressure_friction.v_eps")])
     assert n * (p3 * A_cap - p4 * A_rod) - Ff == pytest.approx(Fload, rel=1e-9)
     assert abs(Ff) > 0.02 * Fload            # the effect is really there
 
 
 def _zeta(prof, load, friction):
     p = prof.param_vector({"load.m": load})
-    p[I["cyl.b"]] = 0.0
-    p[I["cyl.Fc"]] = 0.0
+    p[I("cyl.b")] = 0.0
+    p[I("cyl.Fc")] = 0.0
     if friction.startswith("pressure"):
-        p[I["effects.pressure_friction.on"]] = 1.0
-        p[I["effects.pressure_friction.v_ref"]] = 1.5
-        p[I["effects.pressure_friction.w_rod"]] = 0.0 if friction == "pressure_cap" else 1.0
-        p[I["effects.cylinder_friction.on"]] = 0.0
+        p[I("effects.pressure_friction.on")] = 1.0
+        p[I("effects.pressure_friction.v_ref")] = 1.5
+        p[I("effects.pressure_friction.form")] = wl.SPEC.option_code(
+            "pressure_friction", "form", "cap_only" if friction == "pressure_cap" else "both_chambers")
+        p[I("effects.cylinder_friction.on")] = 0.0
     else:
-        p[I["effects.pressure_friction.on"]] = 0.0
-        p[I["effects.cylinder_friction.on"]] = 1.0
-        p[I["effects.cylinder_friction.b"]] = 5000.0
-        p[I["effects.cylinder_friction.Fc"]] = 0.0
-        p[I["effects.cylinder_friction.Fs"]] = 0.0
+        p[I("effects.pressure_friction.on")] = 0.0
+        p[I("effects.cylinder_friction.on")] = 1.0
+        p[I("effects.cylinder_friction.b")] = 5000.0
+        p[I("effects.cylinder_friction.Fc")] = 0.0
+        p[I("effects.cylinder_friction.Fs")] = 0.0
     o = t5._osc(p, prof.dt)
     assert o is not None
     return o

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from hil.analysis.cycles_wheel_loader import figure_11_cycle
-from hil.profile import load_profile
+from hil.config.profile import load_profile
+from plant.effects import CATALOGUE
 from plant.ledger import closure
 from plant.rigs import wheel_loader as wl
 
@@ -59,7 +60,7 @@ def _cycle(prof, **over):
     vals = {"load.m": 1400.0}
     vals.update(over)
     p = prof.param_vector(vals)
-    p[wl._I["init.x0"]] = p[wl._I["cyl.stroke"]]
+    p[wl.SPEC.index("init.x0")] = p[wl.SPEC.index("cyl.stroke")]
     U, phase = figure_11_cycle(34 / 64, 1000.0)
     x, Y = _run(p, U, prof.dt)
     return p, U, phase, Y
@@ -67,7 +68,7 @@ def _cycle(prof, **over):
 
 def test_accumulator_follows_polytropic_law_in_circuit(prof):
     p, U, phase, Y = _cycle(prof)
-    p0, V0, kap = p[wl._I["acc.p0"]], p[wl._I["acc.V0"]], p[wl._I["acc.kappa"]]
+    p0, V0, kap = p[wl.SPEC.index("acc.p0")], p[wl.SPEC.index("acc.V0")], p[wl.SPEC.index("acc.kappa")]
     Vs = Y[:, O["V_acc"]]
     k = Vs > 1e-6
     assert k.sum() > 1000                       # it was charged
@@ -105,12 +106,17 @@ def test_effects_off_is_nominal_bit_for_bit(prof):
     p = prof.param_vector({"load.m": 800.0})
     for name in wl.PARAMS.names:          # the nominal model: every effect flag off
         if name.startswith("effects.") and name.endswith(".on"):
-            p[wl._I[name]] = 0.0
+            p[wl.SPEC.index(name)] = 0.0
     _, Y0 = _run(p, U, prof.dt)
     q = p.copy()
-    for name in wl.PARAMS.names:          # change every effect parameter, keep the flags off
-        if name.startswith("effects.") and not name.endswith(".on"):
-            q[wl._I[name]] = q[wl._I[name]] * 1.7 + 0.3
+    options = {f"effects.{e}.{o.name}": o for e in wl.EFFECTS for o in CATALOGUE[e].options}
+    for name in wl.PARAMS.names:          # change every effect parameter and option, flags off
+        i = wl.SPEC.index(name)
+        if name in options:
+            q[i] = len(options[name].choices) - 1          # another choice than the default
+        elif name.startswith("effects.") and not name.endswith(".on"):
+            q[i] = q[i] * 1.7 + 0.3
+    assert options and all(q[wl.SPEC.index(n)] != p[wl.SPEC.index(n)] for n in options)
     _, Y1 = _run(q, U, prof.dt)
     assert np.array_equal(Y0, Y1)
     assert len(wl.init(p)) == len(wl.STATES) and "y_base" in wl.STATES   # base state always there
@@ -122,13 +128,13 @@ def test_dynamic_plant_settles_to_steady_state(prof, u, c):
     steady_state has no compressibility, so the check runs with the paper's Ec (the
     fluid_compliance effect off). With the profile's calibrated extra compliance the dynamic
     lift is about 4 % slower than the steady state at mid stroke: the flow that compresses the
-    oil while the load pressure rises along the stroke (docs/notes-wheel-loader.md)."""
+    oil while the load pressure rises along the stroke (docs/plant.md)."""
     soft, tol = 0.0, 0.01
     p = prof.param_vector({"load.m": 500.0})
-    p[wl._I["effects.base_compliance.on"]] = 0.0
-    p[wl._I["effects.fluid_compliance.on"]] = soft
-    stroke = p[wl._I["cyl.stroke"]]
-    p[wl._I["init.x0"]] = 0.05 * stroke if u > 0 else 0.95 * stroke
+    p[wl.SPEC.index("effects.base_compliance.on")] = 0.0
+    p[wl.SPEC.index("effects.fluid_compliance.on")] = soft
+    stroke = p[wl.SPEC.index("cyl.stroke")]
+    p[wl.SPEC.index("init.x0")] = 0.05 * stroke if u > 0 else 0.95 * stroke
     n = 14000
     U = np.zeros((n, 3))
     U[:, 0] = u

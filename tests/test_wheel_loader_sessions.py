@@ -1,4 +1,4 @@
-"""Wheel-loader sessions: DESIGN.md's wheel-loader commands are valve_cmd and ers_cmd; the
+"""Wheel-loader sessions: a wheel-loader session commands valve_cmd and ers_cmd; the
 rig's third input pump_cmd is filled from the profile's ``defaults:`` section when a session
 has no column for it. Every other command column stays required."""
 
@@ -9,9 +9,9 @@ import pytest
 import yaml
 
 from hil.errors import HilError
-from hil.io import load_session
+from hil.io.sessions import load_session
 from hil.io.session_csv import command_defaults, load_csv
-from hil.profile import load_profile
+from hil.config.profile import load_profile
 
 
 @pytest.fixture(scope="module")
@@ -60,9 +60,7 @@ def test_bad_defaults_entry_is_one_line_error(tmp_path, prof):
     raw["defaults"] = {"pump_speed": {"value": 1.0, "unit": "-", "source": "x"}}
     pp = tmp_path / "wl_bad.yaml"
     pp.write_text(yaml.safe_dump(raw, sort_keys=False))
-    bad = load_profile(pp)
-    p = _write(tmp_path, "t[s],valve_cmd[-],ers_cmd[-]\n0.000,0,0\n")
-    with pytest.raises(HilError) as e:
-        load_csv(p, bad)
+    with pytest.raises(HilError) as e:                      # checked when the profile loads
+        load_profile(pp)
     msg = str(e.value)
     assert "defaults.pump_speed" in msg and "not a command" in msg and "\n" not in msg

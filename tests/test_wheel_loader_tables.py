@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from hil.analysis.tables_wheel_loader import CASES, COLS, T4, T5, T5_COLS
+from hil.analysis.tables_wheel_loader import CASES, COLS, T4, T5, T5_COLS, T7_DP
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +66,22 @@ def test_table_5_damping_forms(report):
     # counting the rod chamber's pressure force lowers the friction per unit of it: to give
     # G2 the same zeta, the both-chambers form needs the larger v_ref
     assert both["v_ref_m/s"] > cap["v_ref_m/s"]
+
+
+# Table 4's accuracy against the measurements: today's leave-one-case-out mean absolute
+# error of each column (hil tables: fit on 11 cases, predict the 12th), with a margin of 5 %
+# (the fit is deterministic; numerics across machines).
+T4_CV_MAE_TODAY = {"dp1": 2.244, "dp2": 1.015, "v1": 1.725, "v2": 1.912, "Q1": 0.445, "Q2": 0.572}
+
+
+def test_table_4_held_out_error_against_the_measurements(report):
+    """Today's held-out mean absolute errors: dp1 2.24 bar, dp2 1.02 bar, v1 1.72 mm/s, v2
+    1.91 mm/s, Q1 0.44 L/min, Q2 0.57 L/min. The paper's own model (Table 7, the mean over
+    the 12 cases of its traces' mean absolute error) has 3.38 bar on dp1 and 2.75 bar on dp2:
+    our predictions of cases they were not fitted on stay within the paper's own error."""
+    cv = report["_table_4_summary"]["cv_summary"]
+    for col, today in T4_CV_MAE_TODAY.items():
+        assert cv[col]["mae"] <= 1.05 * today, (col, cv[col]["mae"])
+    for k, col in enumerate(("dp1", "dp2")):
+        paper = np.mean([T7_DP[c][k] for c in CASES])
+        assert cv[col]["mae"] < paper, (col, cv[col]["mae"], paper)

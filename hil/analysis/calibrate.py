@@ -1,7 +1,7 @@
 """``hil calibrate SESSION --profile P --out DIR``: residual -> missing effect -> fit ->
 error before and after, on data the fit did not see.
 
-Steps (issue 8, DESIGN.md "hil calibrate report"):
+Steps (issue 8):
 
 1. Replay the session's commands through the profile's plant (hil.analysis.fit.Problem:
    the rig's compiled ``simulate``, the transducers' declared response) and form each
@@ -26,16 +26,19 @@ Declared tunables: a profile parameter leaf may carry ``tunable: true`` (optiona
 ``bounds: [lo, hi]`` in the leaf's unit; default +-30 % of the value); tunables are fitted
 together with each candidate effect.
 
-Output: DIR/report.json (the DESIGN.md contract), DIR/report.md, DIR/fit.png,
+Output: DIR/report.json (verdict, selected effects, fitted ``params`` with their 95 %
+intervals, the error ``before`` and ``after`` per channel, ``unexplained``, ``warnings``,
+``method``), DIR/report.md, DIR/fit.png,
 DIR/residual.png, DIR/profile.yaml (the input profile with the selected effects under
 ``effects:``, labelled ``calibrated: hil calibrate on SESSION, ...``).
 """
 
 from __future__ import annotations
 
-import copy
 import json
 import math
+import multiprocessing as mp
+import os
 import sys
 import time
 from pathlib import Path
@@ -46,8 +49,15 @@ import yaml
 from hil.analysis import diagnose as dg
 from hil.analysis import fit as ft
 from hil.analysis.metrics import indices
+from hil.analysis.replay import read_sensor_effects
+from hil.config.profile import load_profile
+from hil.config.units import from_si
+from hil.config.yamlfile import read_yaml
 from hil.errors import HilError
+from hil.io.sessions import load_session
+from hil.io.checks import check_session
 from plant import sensor_effects as se
+from plant.effects import CATALOGUE
 
 GAIN_MIN = 0.2          # held-out robust-cost reduction needed to accept an effect
 N_PLANT_FITS = 3        # best-ranked plant candidates fitted per round
@@ -66,14 +76,15 @@ def _run_job(i):
     return fn(*a)
 
 
+PARALLEL = True         # False: pmap runs serially (a Dask worker, hil.analysis.fleet, may not fork)
+
+
 def pmap(fn, args_list):
     """Map over the machine's cores (fork: the children share the compiled plant and the
-    problem's arrays); serial for one job or one core."""
-    import os
+    problem's arrays); serial for one job, one core or ``PARALLEL`` False."""
     n = min(len(args_list), os.cpu_count() or 1, 2 if os.cpu_count() and os.cpu_count() <= 2 else 4)
-    if n <= 1:
+    if n <= 1 or not PARALLEL:
         return [fn(*a) for a in args_list]
-    import multiprocessing as mp
     global _JOBS
     _JOBS = [(fn, a) for a in args_list]     # inherited by the forked children, not pickled
     try:
@@ -84,9 +95,13 @@ def pmap(fn, args_list):
 
 
 def _fit_job(prob, c, current, cur_val, x0, max_nfev, extra):
+    """One candidate's fit; returns (result, plant runs, their wall time). The counters are
+    put back, so that the caller adds them once whether the job ran here or in a child."""
     n0, t0 = prob.n_sims, prob.sim_time
     res = ft.fit_candidate(prob, c, current, cur_val, x0=x0, max_nfev=max_nfev, extra=extra)
-    return res, prob.n_sims - n0, prob.sim_time - t0
+    n, t = prob.n_sims - n0, prob.sim_time - t0
+    prob.n_sims, prob.sim_time = n0, t0
+    return res, n, t
 
 
 def _progress(msg: str) -> None:
@@ -96,71 +111,17 @@ def _progress(msg: str) -> None:
 # --------------------------------------------------------------------------------------------
 # input
 
-def load_session(path: str | Path, profile=None):
-    """A session through hil.io.sessions (CSV + sidecar, MCAP, CAN traces)."""
-    from hil.io.sessions import load_session as _load
-    return _load(path, profile)
-
-
-def _split_commands(session, model):
-    """Commands are the model's inputs; the rest are measurements (the fallback reader puts
-    every column in both)."""
-    cmds = {k: v for k, v in session.commands.items() if k in model.inputs}
-    meas = {k: v for k, v in session.measurements.items() if k not in model.inputs}
-    session.commands, session.measurements = cmds, meas
-    return session
-
-
 def tunables(profile) -> list[ft.FitParam]:
-    """Profile leaves marked ``tunable: true``."""
+    """Profile leaves marked ``tunable: true`` (checked at load: ``Profile.tunables``)."""
     out = []
-    from hil.units import to_si
-
-    def walk(tree, prefix):
-        if isinstance(tree, dict) and "value" in tree:
-            if tree.get("tunable") is True and prefix in profile.model.params:
-                v = profile.values[prefix]
-                decl = profile.model.params.get(prefix)
-                if "bounds" in tree:
-                    lo, hi = (float(to_si(float(b), str(tree["unit"]))) for b in tree["bounds"])
-                else:
-                    lo, hi = sorted((0.7 * v, 1.3 * v))
-                lo = max(lo, decl.min) if math.isfinite(decl.min) else lo
-                hi = min(hi, decl.max) if math.isfinite(decl.max) else hi
-                out.append(ft.FitParam(prefix, lo, hi, False, v, decl.unit))
-            return
-        if isinstance(tree, dict):
-            for k, v in tree.items():
-                walk(v, f"{prefix}.{k}" if prefix else str(k))
-    walk(profile.section("params", {}) or {}, "")
+    for name, bnds in profile.tunables.items():
+        v = profile.values[name]
+        decl = profile.model.params.get(name)
+        lo, hi = bnds if bnds is not None else sorted((0.7 * v, 1.3 * v))
+        lo = max(lo, decl.min) if math.isfinite(decl.min) else lo
+        hi = min(hi, decl.max) if math.isfinite(decl.max) else hi
+        out.append(ft.FitParam(name, lo, hi, False, v, decl.unit))
     return out
-
-
-def read_sensor_effects(profile):
-    """Sensor effects of a rig that does not declare them: from the profile's top-level
-    ``sensor_effects:`` section (same entry format as ``effects:``), into profile.values."""
-    model = profile.model
-    if se.rig_declares_sensor_effects(model.params, tuple(model.channels)):
-        return profile
-    sec = profile.section("sensor_effects") or {}
-    if not sec:
-        return profile
-    from hil.profile import _flatten, _leaf_to_si
-    tab = se.sensor_table(tuple(model.channels))
-    new = copy.copy(profile)
-    new.values = dict(profile.values)
-    for ename, eparams in sec.items():
-        if eparams in (None, "none"):
-            continue
-        new.values[f"effects.{ename}.on"] = 1.0
-        leaves = {}
-        _flatten(eparams, "", leaves, str(profile.path))
-        for k, leaf in leaves.items():
-            full = f"effects.{ename}.{k}"
-            if full not in tab:
-                raise HilError(f"{profile.path}: sensor_effects.{ename}.{k}: unknown parameter")
-            new.values[full] = _leaf_to_si(str(profile.path), full, leaf, tab.get(full), True)
-    return new
 
 
 # --------------------------------------------------------------------------------------------
@@ -201,14 +162,135 @@ def _cand_key(c):
     return c.effect if c.channel is None else f"{c.effect}.{c.channel}"
 
 
+LEFTOVER_RULE = (
+    "a channel whose held-out systematic residual is within its tolerance is within_tolerance "
+    "(or carries the effects that brought it there); beyond it, a residual with no structure "
+    "(no correlation |r| >= {r:g} with the inputs, the time or any signature, no spectral "
+    "peak) is the model's plain imperfection, reported with its size, whether or not an "
+    "effect was selected; a residual with structure is unexplained").format(r=dg.R_SIGNIFICANT)
+
+
+def tolerance_rule(spec) -> str:
+    """How a channel's tolerance was set (fit.channel_specs: max(accuracy/2, 3 noise sigma))."""
+    if spec.tol > 0.5 * spec.accuracy * (1.0 + 1e-9):
+        return "3 x noise sigma (above half the stated accuracy)"
+    return f"half the stated accuracy ({spec.accuracy_source or 'accuracy'})"
+
+
+def channel_verdicts(prob, sys0, sys_f, desc_f, selected) -> dict:
+    """Per channel: ``verdict`` (effect / within_tolerance / imperfection / unexplained, see
+    LEFTOVER_RULE), the ``effects`` it carries (a selected effect whose fit lowered this
+    channel's held-out systematic residual from beyond its tolerance by at least half a
+    tolerance), the residual before and after, its signature."""
+    out = {}
+    for j, c in enumerate(prob.channels):
+        s = prob.specs[j]
+        tol = prob.tol[j]
+        carried = [_cand_key(r.candidate) for r in selected
+                   if getattr(r, "sys_before", None) is not None and r.sys_before[j] > tol
+                   and r.sys_before[j] - r.sys_after[j] >= 0.5 * tol]
+        if sys_f[j] <= tol:
+            v = "effect" if carried else "within_tolerance"
+        elif not dg.is_structured(desc_f[c]):
+            v = "imperfection"
+        else:
+            v = "unexplained"
+        u, f = DISPLAY.get(s.unit, (s.unit, 1.0))
+        out[c] = {"verdict": v, "effects": carried, "unit": s.unit,
+                  "residual_rms_before": float(sys0[j]), "residual_rms": float(sys_f[j]),
+                  "tolerance": float(tol),
+                  "signature": dg.signature_text(c, desc_f[c], u, sys_f[j] * f, tol * f),
+                  "correlations": {n: round(r, 3) for n, r in desc_f[c]["corr"][:4]},
+                  "spectral_peak_hz": desc_f[c]["peak"]["f_hz"] if desc_f[c]["peak"] else None}
+    return out
+
+
+def not_identifiable(fp, value, lo, hi) -> str | None:
+    """Why the data do not identify a fitted parameter, or None when they do: it ended at a
+    bound of its fit range (the fit pushed it there: the data want less, or more, than the
+    range allows), it has no finite 95 % interval, or the interval spans more than two
+    decades (log parameters) or twice the value (linear ones). Such a parameter is reported
+    as not identifiable, without its interval, not as a number with a meaningless one."""
+    span = fp.hi / fp.lo if fp.log and fp.lo > 0 else fp.hi - fp.lo
+    near = 0.01 * (math.log10(span) if fp.log and span > 0 else span)
+    if fp.log and value > 0 and fp.lo > 0:
+        at_lo = math.log10(value / fp.lo) <= near
+        at_hi = math.log10(fp.hi / value) <= near
+    else:
+        at_lo, at_hi = value - fp.lo <= near, fp.hi - value <= near
+    if at_lo or at_hi:
+        return f"at the {'lower' if at_lo else 'upper'} bound of its fit range ({value:.3g})"
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "no finite 95 % interval (the data carry no sensitivity to it)"
+    if fp.log and (lo <= 0 or hi / lo > 100.0):
+        return f"95 % interval {lo:.3g} .. {hi:.3g} spans more than two decades"
+    if not fp.log and hi - lo > 2.0 * abs(value):
+        return f"95 % interval {lo:.3g} .. {hi:.3g} wider than twice the value"
+    return None
+
+
+def _start_mismatch(prob, Y) -> dict:
+    """Channels whose first samples (the first 20 ms, at least 5) differ from the model's
+    start by more than twice the stated accuracy (and 5 tolerances), by a difference the
+    held-out part (the session's last 40 %) does not keep (a sensor offset stays to the end;
+    a start elsewhere has washed out by then): {channel: (measured, model)}."""
+    r = np.arange(0, min(prob.n, max(5, int(round(0.02 / prob.dt_s)))))
+    out = {}
+    for j, c in enumerate(prob.channels):
+        m = prob.meas[r, j]
+        ok = np.isfinite(m)
+        if not ok.any():
+            continue
+        a, b = float(np.median(m[ok])), float(np.median(Y[r, j][ok]))
+        thr = max(2.0 * prob.specs[j].accuracy, 5.0 * prob.tol[j])
+        d_end = float(np.nanmedian(prob.meas[prob.val_rows, j] - Y[prob.val_rows, j]))
+        if abs(a - b) > thr and abs((a - b) - d_end) > thr:
+            out[c] = (a, b)
+    return out
+
+
+def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
+    """How the replay starts, and a warning when the session does not start there.
+
+    The replay starts from the rig's initial state; a rig with ``init.x0`` starts at rest at
+    the measured position when the session starts elsewhere
+    (hil.analysis.replay.effective_conditions: the sidecar's conditions, else the position
+    channel's first samples). A session cut from a longer recording can still start in
+    motion or under a pressure that position does not set (the line of a stopped pump):
+    the difference would be fitted as an offset. Such a start is reported in a warning that
+    names the channels (see :func:`_start_mismatch`). Returns (note, warning or None)."""
+    if getattr(prob, "x0_from_start", False):
+        u, f = DISPLAY.get("m", ("m", 1.0))
+        note = (f"at rest at init.x0 = {prob.profile.values['init.x0'] * f:.4g} {u}, from the "
+                f"first samples of the position channel (pressure in equilibrium)")
+    elif "init.x0" in (prob.session.conditions or {}):
+        note = "the session's conditions (init.x0 from its sidecar)"
+    else:
+        note = "the profile's initial state"
+    bad = _start_mismatch(prob, prob.simulate({}))
+    if not bad:
+        return note, None
+    parts = []
+    for c, (a, b) in bad.items():
+        unit = prob.specs[prob.channels.index(c)].unit
+        u, f = DISPLAY.get(unit, (unit, 1.0))
+        parts.append(f"{c} {a * f:.4g} {u} measured against {b * f:.4g} {u} in the model")
+    w = ("the session does not start at the model's initial state (" + ", ".join(parts)
+         + f"): cut from a longer recording or started in motion? The replay starts from "
+           f"{note}; what follows from the start persists as offsets, so no sensor offset "
+           "is fitted on this session")
+    progress(f"warning: {w}")
+    return note, w
+
+
 def run_calibration(session, profile, progress=_progress) -> dict:
     t_start = time.perf_counter()
     profile = read_sensor_effects(profile)
-    session = _split_commands(session, profile.model)
     prob = ft.Problem(profile, session, progress)
     progress(f"session {session.name}: {prob.n} samples at {1 / prob.dt_s:.0f} Hz, "
              f"{len(prob.channels)} channels; train t < {prob.t[prob.n_train]:.2f} s, held out after")
     base: dict = {}
+    start_note, start_warning = initial_state(prob, progress)
     Y0 = prob.simulate(base)
     progress(f"nominal replay: {prob.sim_time:.2f} s wall")
     base_val = ft.robust_cost(prob.residual(Y0, prob.val_rows))
@@ -227,7 +309,9 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     candidates_report = []
     current = dict(base)
     Ycur, cur_val = Y0, base_val
-    warnings: list[str] = []
+    warnings: list[str] = [start_warning] if start_warning else []
+    warnings += [f"command {u}: {n}" for u, n in prob.command_notes.items()
+                 if "held for each logged sample" in n]
     done_keys: set[str] = set()
 
     for rnd in range(MAX_EFFECTS):
@@ -246,8 +330,12 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         g_best = max((g for *_, g in ranked), default=0.0)
         to_fit = [(c, r2, x0) for c, r2, x0, g in ranked
                   if g > max(0.05, 0.5 * g_best)][:N_PLANT_FITS]
+        # a session that starts elsewhere leaves offsets behind (oil the model's empty line
+        # takes from the cylinder lowers the load for the whole session): no sensor offset
+        # is fitted on it, the warning says why
         scands = [c for c in ft.sensor_candidates(prob, Ycur)
-                  if _cand_key(c) not in done_keys]
+                  if _cand_key(c) not in done_keys
+                  and not (start_warning and c.effect == "sensor_offset")]
         results = []
         progress(f"  fitting {', '.join(c.effect for c, *_ in to_fit) or 'no plant effect'} ...")
         fits = pmap(_fit_job, [(prob, c, current, cur_val, x0, MAX_NFEV, tun) for c, r2, x0 in to_fit])
@@ -271,6 +359,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             sysr = _channel_sys(prob, r.Y, prob.val_rows)
             r.improvement = float(np.max((sys_c - sysr) / prob.tol))
             r.sys_after = sysr
+            r.sys_before = sys_c
             candidates_report.append(_cand_json(prob, r, rnd))
         ok = [r for r in results if r.validation_gain >= GAIN_MIN and r.improvement >= 0.5
               and _plausible(prob, r)]
@@ -287,6 +376,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             if pol.val_cost < best.val_cost:
                 pol.signature_r2 = best.signature_r2
                 pol.improvement, pol.sys_after = best.improvement, best.sys_after
+                pol.sys_before = best.sys_before
                 best = pol
         progress(f"  selected {_cand_key(best.candidate)} (held-out gain {best.validation_gain:+.1%})")
         selected.append(best)
@@ -302,26 +392,21 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                     and cj["round"] == rnd + 1:
                 cj["selected"] = True
 
-    # verdict
+    # verdict, per channel and overall
     sys_f = _channel_sys(prob, Ycur, prob.val_rows)
     desc_f = dg.describe(prob, prob.raw_residual(Ycur, np.arange(prob.n)), prob.val_rows, sig)
-    remaining = [c for j, c in enumerate(prob.channels)
-                 if sys_f[j] > prob.tol[j] and (dg.is_structured(desc_f[c]) or not selected)]
-    if not selected and not significant0:
-        verdict = "no_missing_effect"
-    elif selected and not remaining:
+    channels = channel_verdicts(prob, sys0, sys_f, desc_f, selected)
+    unexplained = {c: {k: d[k] for k in ("signature", "correlations", "spectral_peak_hz")}
+                   for c, d in channels.items() if d["verdict"] == "unexplained"}
+    if unexplained:
+        verdict = "unexplained_residual"
+    elif selected:
         verdict = "effect_found"
     else:
-        verdict = "unexplained_residual"
-    unexplained = {}
-    if verdict == "unexplained_residual":
-        for j, c in enumerate(prob.channels):
-            if c in remaining:
-                s = prob.specs[j]
-                u, f = DISPLAY.get(s.unit, (s.unit, 1.0))
-                unexplained[c] = {"signature": dg.signature_text(c, desc_f[c], u, sys_f[j] * f, s.tol * f),
-                                  "correlations": {n: round(r, 3) for n, r in desc_f[c]["corr"][:4]},
-                                  "spectral_peak_hz": desc_f[c]["peak"]["f_hz"] if desc_f[c]["peak"] else None}
+        verdict = "no_missing_effect"
+    for c, d in channels.items():
+        progress(f"  {c}: {d['verdict']}" + (f" ({', '.join(d['effects'])})" if d["effects"] else "")
+                 + f", held-out systematic residual {d['residual_rms']:.3g} {d['unit']} rms")
     progress(f"verdict: {verdict}" + (f" ({', '.join(_cand_key(r.candidate) for r in selected)})" if selected else ""))
 
     # before / after on the held-out part, no nuisance (the profile as given / as written)
@@ -333,13 +418,18 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         after[c] = _ind(prob.meas[v, j], Ycur[v, j], s)
     params = {}
     for r in selected:
+        fps = {fp.name: fp for fp in r.candidate.params}
         for name, val in r.values.items():
-            if name.endswith(".on") or name not in {fp.name for fp in r.candidate.params}:
+            if name.endswith(".on") or name not in fps:
                 continue
             lo, hi = r.ci95.get(name, (math.nan, math.nan))
+            why = not_identifiable(fps[name], val, lo, hi)
             params[name.removeprefix("effects.")] = {
                 "value": val, "unit": _param_unit(prob, name),
-                "ci95": [lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None]}
+                "ci95": ([lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None]
+                         if why is None else [None, None]),
+                "identifiable": why is None,
+                **({"not_identifiable": why} if why else {})}
         for fp in tun:
             if fp.name in r.values:
                 lo, hi = r.ci95.get(fp.name, (math.nan, math.nan))
@@ -353,7 +443,11 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         "candidates": candidates_report,
         "params": params,
         "before": before, "after": after,
+        "channels": channels,
         "unexplained": unexplained,
+        "imperfections": {c: {"residual_rms": d["residual_rms"], "unit": d["unit"],
+                              "signature": d["signature"]}
+                          for c, d in channels.items() if d["verdict"] == "imperfection"},
         "warnings": warnings,
         "method": {
             "split": f"train: first {ft.TRAIN_FRAC:.0%} (t < {prob.t[prob.n_train]:.3f} s), "
@@ -362,8 +456,13 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             "tolerance": {c: {"value": prob.specs[j].tol, "unit": prob.specs[j].unit,
                               "accuracy": prob.specs[j].accuracy,
                               "accuracy_source": prob.specs[j].accuracy_source,
-                              "noise_sigma": prob.specs[j].noise}
+                              "noise_sigma": prob.specs[j].noise,
+                              "set_by": tolerance_rule(prob.specs[j])}
                           for j, c in enumerate(prob.channels)},
+            "leftover_rule": LEFTOVER_RULE,
+            "initial_state": start_note,
+            "commands": {u: prob.command_notes.get(u, "logged at the session's rate")
+                         for u in prob.model.inputs},
             "diagnosis_before": {c: {"corr": [[n, round(r, 3)] for n, r in desc0[c]["corr"][:4]],
                                      "peak": desc0[c]["peak"]} for c in prob.channels},
             "simulations": prob.n_sims, "sim_wall_s": prob.sim_time,
@@ -416,7 +515,7 @@ def _clean(o):
 def write_profile(profile_path: Path, report: dict, session_name: str, out: Path) -> Path:
     """The input profile with the selected effects written under ``effects:`` (or, for
     sensor effects of a rig that does not declare them, under ``sensor_effects:``)."""
-    raw = yaml.safe_load(Path(profile_path).read_text()) or {}
+    raw = read_yaml(profile_path, HilError) or {}
     internal = report["_internal"]
     prob = internal["prob"]
     model = prob.model
@@ -442,7 +541,6 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
                 chentry[pn] = {"value": float(r.values[fp.name]), "unit": _param_unit(prob, fp.name),
                                "source": f"{src}, ci95 [{lo:.4g}, {hi:.4g}]"}
         else:
-            from plant.effects import CATALOGUE
             for p in CATALOGUE[e].params:
                 full = f"effects.{e}.{p.name}"
                 if full in fitted:
@@ -473,7 +571,6 @@ def _set_leaf(raw, dotted, value, src):
     for p in parts[:-1]:
         node = node.setdefault(p, {})
     leaf = node.get(parts[-1], {})
-    from hil.units import from_si
     try:
         leaf["value"] = float(from_si(value, leaf.get("unit", "")))
     except Exception:
@@ -482,7 +579,8 @@ def _set_leaf(raw, dotted, value, src):
     node[parts[-1]] = leaf
 
 
-def _fmt(v, f=1.0):
+def fmt_num(v, f=1.0):
+    """A report number (times ``f``, a display factor) in 4 significant digits; ``-`` for None."""
     if v is None:
         return "-"
     return f"{v * f:.4g}"
@@ -500,16 +598,17 @@ def write_markdown(report: dict, out: Path) -> Path:
     for c, b in report["before"].items():
         a = report["after"][c]
         u, f = DISPLAY.get(b["unit"], (b["unit"], 1.0))
-        lines.append(f"| {c} | {u} | {_fmt(b['mae'], f)} | {_fmt(a['mae'], f)} | {_fmt(b['mean_rel'])} | "
-                     f"{_fmt(a['mean_rel'])} | {_fmt(b['k_ps'])} | {_fmt(a['k_ps'])} | "
-                     f"{_fmt(b['fit_pct'])} | {_fmt(a['fit_pct'])} |")
+        lines.append(f"| {c} | {u} | {fmt_num(b['mae'], f)} | {fmt_num(a['mae'], f)} | {fmt_num(b['mean_rel'])} | "
+                     f"{fmt_num(a['mean_rel'])} | {fmt_num(b['k_ps'])} | {fmt_num(a['k_ps'])} | "
+                     f"{fmt_num(b['fit_pct'])} | {fmt_num(a['fit_pct'])} |")
     lines += ["", "## Fitted parameters", ""]
     if report["params"]:
         lines += ["| parameter | value | unit | ci95 |", "|---|---|---|---|"]
         for k, v in report["params"].items():
             ci = v["ci95"]
-            lines.append(f"| {k} | {v['value']:.4g} | {v['unit']} | "
-                         f"{_fmt(ci[0])} .. {_fmt(ci[1])} |")
+            ci_txt = (f"{fmt_num(ci[0])} .. {fmt_num(ci[1])}" if v.get("identifiable", True)
+                      else f"not identifiable: {v['not_identifiable']}")
+            lines.append(f"| {k} | {v['value']:.4g} | {v['unit']} | {ci_txt} |")
     else:
         lines.append("none")
     lines += ["", "## Candidates", "", "| round | effect | channel | held-out gain | signature r2 | "
@@ -519,18 +618,30 @@ def write_markdown(report: dict, out: Path) -> Path:
         lines.append(f"| {c['round']} | {c['effect']} | {c.get('channel', '')} | "
                      f"{c['validation_gain']:+.1%} | {'-' if r2 is None else f'{r2:.2f}'} | "
                      f"{'yes' if c['selected'] else ''} | {'; '.join(c['warnings'])} |")
+    lines += ["", "## Verdict per channel", "", "| channel | verdict | effects | held-out "
+              "systematic residual before | after | tolerance |", "|---|---|---|---|---|---|"]
+    for c, d in report["channels"].items():
+        u, f = DISPLAY.get(d["unit"], (d["unit"], 1.0))
+        lines.append(f"| {c} | {d['verdict']} | {', '.join(d['effects']) or '-'} | "
+                     f"{d['residual_rms_before'] * f:.3g} {u} | {d['residual_rms'] * f:.3g} {u} | "
+                     f"{d['tolerance'] * f:.3g} {u} |")
+    lines += ["", report["method"]["leftover_rule"] + "."]
     if report["unexplained"]:
         lines += ["", "## Unexplained residual", ""]
         for c, d in report["unexplained"].items():
             lines.append(f"- {d['signature']}")
+    if report["imperfections"]:
+        lines += ["", "## Plain imperfection (no structure)", ""]
+        for c, d in report["imperfections"].items():
+            lines.append(f"- {d['signature']}")
     if report["warnings"]:
         lines += ["", "## Warnings", ""] + [f"- {w}" for w in report["warnings"]]
-    lines += ["", "## Tolerances", "", "| channel | accuracy | from | noise sigma | tolerance |",
-              "|---|---|---|---|---|"]
+    lines += ["", "## Tolerances", "", "| channel | accuracy | from | noise sigma | tolerance | set by |",
+              "|---|---|---|---|---|---|"]
     for c, t in report["method"]["tolerance"].items():
         u, f = DISPLAY.get(t["unit"], (t["unit"], 1.0))
         lines.append(f"| {c} | {t['accuracy'] * f:.3g} {u} | {t['accuracy_source']} | "
-                     f"{t['noise_sigma'] * f:.3g} {u} | {t['value'] * f:.3g} {u} |")
+                     f"{t['noise_sigma'] * f:.3g} {u} | {t['value'] * f:.3g} {u} | {t['set_by']} |")
     lines += ["", f"{report['method']['simulations']} plant runs, "
               f"{report['method']['wall_s']:.1f} s wall.", "",
               "![fit](fit.png)", "", "![residual](residual.png)", ""]
@@ -540,7 +651,7 @@ def write_markdown(report: dict, out: Path) -> Path:
 
 
 def write_plots(report: dict, out: Path) -> list[Path]:
-    import matplotlib
+    import matplotlib          # heavy: imported only when the report is written
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     it = report["_internal"]
@@ -589,22 +700,13 @@ def write_outputs(report: dict, profile_path: Path, out: Path) -> dict:
 
 
 def calibrate(session_path, profile_name, out_dir, progress=_progress) -> dict:
-    from hil.profile import load_profile
+    """Load the profile and the session, run the calibration, write DIR's files; returns
+    the public report (report.json's content)."""
     profile = load_profile(profile_name)
     session = load_session(session_path, profile)
+    check_session(session, profile)
     report = run_calibration(session, profile, progress)
     out = Path(out_dir)
     public = write_outputs(report, profile.path, out)
     progress(f"wrote {out / 'report.json'}, report.md, fit.png, residual.png, profile.yaml")
     return public
-
-
-def cmd_calibrate(args) -> int:
-    rep = calibrate(args.session, args.profile, args.out)
-    print(f"{rep['verdict']}" + (f": {', '.join(rep['selected'])}" if rep["selected"] else ""))
-    for k, v in rep["params"].items():
-        ci = v["ci95"]
-        print(f"  {k} = {v['value']:.4g} {v['unit']}  (ci95 {_fmt(ci[0])} .. {_fmt(ci[1])})")
-    for c, d in rep["unexplained"].items():
-        print(f"  unexplained: {d['signature']}")
-    return 0

@@ -44,12 +44,3 @@ def forklift_lift_cycle(speed_rpm: float = 3000.0, t_acc: float = 1.0, t_const: 
     U[:, 0] = w * np.clip(s, 0.0, 1.0)
     U[:, 1] = np.where(tc <= t_close, 1.0, 0.0)
     return t, U
-
-
-def forklift_hold_cycle(duration: float = 1.0, row_dt: float = 1e-3, valve_open: float = 0.0):
-    """Speed reference zero for ``duration`` (valve closed unless told otherwise)."""
-    n = int(round(duration / row_dt))
-    t = (np.arange(n) + 1) * row_dt
-    U = np.zeros((n, 2))
-    U[:, 1] = valve_open
-    return t, U

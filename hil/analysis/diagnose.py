@@ -24,6 +24,8 @@ import math
 import numpy as np
 from scipy.signal import savgol_filter, welch
 
+from hil.analysis.fit import SCAN_WINDOW_S, robust_cost
+
 R_SIGNIFICANT = 0.3       # |correlation| at which a residual "follows" a signature
 PEAK_PROMINENCE = 8.0     # peak PSD / median PSD of its neighbourhood (f/2 .. 2f)
 PEAK_SHARE = 0.2          # share of the residual variance within +-2 bins of the peak
@@ -164,7 +166,6 @@ def sensitivity_rank(prob, cands, base: dict, Y_base_train: np.ndarray, progress
     the training part (its first 5 s, at least half the fit window).
     Returns [(cand, r2, x0, scan_gain)], best scan gain first; x0 = starting values.
     ``pmap(fn, args_list)``: a parallel map (default: serial)."""
-    from hil.analysis.fit import SCAN_WINDOW_S
     n_scan = min(prob.n_fit, max(prob.n_fit // 2, int(SCAN_WINDOW_S / prob.dt_s)))
     jobs = [(prob, cand, base, Y_base_train[:n_scan], n_scan) for cand in cands]
     res = (pmap or (lambda f, a: [f(*x) for x in a]))(_scan_one, jobs)
@@ -182,7 +183,6 @@ def sensitivity_rank(prob, cands, base: dict, Y_base_train: np.ndarray, progress
 
 
 def _scan_one(prob, cand, base, Y_base_train, n_scan):
-    from hil.analysis.fit import robust_cost
     n0, t0 = prob.n_sims, prob.sim_time
     rows = prob.fit_rows[prob.fit_rows < n_scan]
     z0 = prob.residual(Y_base_train, rows)
@@ -237,4 +237,6 @@ def _scan_one(prob, cand, base, Y_base_train, n_scan):
                     score(10.0 ** l)
     best_c, best_v = min(scored)
     scan_gain = 1.0 - best_c / base_cost if base_cost > 0 else 0.0
-    return r2, {fp.name: best_v}, scan_gain, best_v, prob.n_sims - n0, prob.sim_time - t0
+    n, t = prob.n_sims - n0, prob.sim_time - t0
+    prob.n_sims, prob.sim_time = n0, t0      # the caller adds them, here or from a child
+    return r2, {fp.name: best_v}, scan_gain, best_v, n, t

@@ -38,8 +38,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from hil.analysis.replay import effective_conditions
+from hil.config.channels import build_channels
 from hil.errors import HilError
 from plant import sensor_effects as se
+from plant import sensor_kernels as sk
 
 TRAIN_FRAC = 0.6
 MIN_PART_S = 1.0
@@ -75,31 +78,21 @@ def noise_sigma(y: np.ndarray) -> float:
 
 
 def _driver_accuracy(profile, channels):
-    """Accuracy and full scale per channel from the transducer drivers (hil.channels), when
-    they are there; else from a profile section ``channels: {ch: {accuracy: {value, unit}}}``."""
+    """Accuracy, full scale and response time per channel from the transducer drivers
+    (hil.config.channels); a channel without a driver, or a profile whose ``channels:``
+    section the drivers refuse, falls back to :func:`channel_specs`' profile section or
+    default."""
     out = {}
     try:
-        from hil.channels import build_channels  # the drivers' own view of the profile
         chans = build_channels(profile)
-    except Exception:   # drivers absent or profile without sensors: fall back below
+    except HilError:    # a channels section the drivers refuse: fall back below
         chans = {}
     for c in channels:
-        ch = chans.get(c) if isinstance(chans, dict) else None
-        if ch is None:
+        ch = chans.get(c)
+        if ch is None or not ch.accuracy > 0:
             continue
-        acc = None
-        for attr in ("accuracy", "accuracy_si"):
-            v = getattr(ch, attr, None)
-            if isinstance(v, (int, float)) and v > 0:
-                acc = float(v)
-                break
-        fs = None
-        lo, hi = getattr(ch, "eng_min", None), getattr(ch, "eng_max", None)
-        if isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and hi > lo:
-            fs = float(hi - lo)
-        if acc is not None:
-            tau = getattr(ch, "tau", 0.0)
-            out[c] = (acc, fs, "driver", float(tau) if isinstance(tau, (int, float)) else 0.0)
+        fs = ch.eng_max - ch.eng_min if ch.eng_max > ch.eng_min else None
+        out[c] = (ch.accuracy, fs, "driver", ch.tau)
     return out
 
 
@@ -110,9 +103,7 @@ def channel_specs(profile, channels, meas: np.ndarray, rel_acc_default: float = 
     stated accuracy has its peaks within the accuracy; 3 sigma keeps pure noise below it.
     A channel without a stated accuracy gets ``rel_acc_default`` of its measured span, and
     the report says so."""
-    from hil.units import to_si
     acc = _driver_accuracy(profile, channels)
-    raw = profile.section("channels", {}) or {}
     units = profile.model.channel_units
     specs = []
     for j, c in enumerate(channels):
@@ -121,13 +112,8 @@ def channel_specs(profile, channels, meas: np.ndarray, rel_acc_default: float = 
         span = float(fin.max() - fin.min()) if fin.size else 1.0
         sigma = noise_sigma(y)
         a, fs, src, tau = acc.get(c, (None, None, "", 0.0))
-        if a is None and isinstance(raw, dict) and isinstance(raw.get(c), dict) \
-                and isinstance(raw[c].get("accuracy"), dict):
-            leaf = raw[c]["accuracy"]
-            try:
-                a, src = float(to_si(float(leaf["value"]), str(leaf["unit"]))), "profile"
-            except Exception:
-                a = None
+        if a is None and c in profile.channel_accuracy:
+            a, src = profile.channel_accuracy[c], "profile"
         if a is None:
             a, src = rel_acc_default * max(span, 1e-12), f"default {rel_acc_default:.1%} of span"
         if fs is None:
@@ -149,8 +135,10 @@ class Problem:
         model = profile.model
         self.model = model
         self.session = session
-        from hil.analysis.replay import effective_conditions
         conditions = effective_conditions(session, profile)
+        # the start position taken from the session's first samples (not from its sidecar)
+        self.x0_from_start = ("init.x0" in conditions
+                              and "init.x0" not in (session.conditions or {}))
         if conditions:
             profile = profile.with_conditions(conditions, source=f"{src}: conditions")
         self.profile = profile
@@ -197,6 +185,25 @@ class Problem:
                 np.maximum.accumulate(idx, out=idx)
                 col[:] = col[idx]
                 col[~np.isfinite(col)] = col[ok][0]
+        self.command_notes = {}
+        mode = getattr(getattr(profile, "logging", None), "commands", "hold")
+        for j, u in enumerate(model.inputs):
+            raw_col = np.asarray(session.commands[u], dtype=float)[:-1]
+            k, phase = logged_every(raw_col, self.U[:, j])
+            if k < 2:
+                continue
+            rate = 1.0 / (k * self.dt_s)
+            two_valued = np.unique(self.U[:, j]).size <= 2
+            if mode == "interpolate" and not two_valued:
+                self.U[:, j] = interpolate_logged(self.U[:, j], k, phase)
+                how = "interpolated linearly between the logged samples (profile logging.commands)"
+            else:
+                how = ("held (a two-valued command, a switch)" if two_valued else
+                       "held for each logged sample (profile logging.commands: hold; "
+                       "'interpolate' replays it as a line between the logged samples)")
+            self.command_notes[u] = (f"logged at {rate:.4g} Hz (every {k}th sample of "
+                                     f"{1 / self.dt_s:.4g} Hz), {how}")
+            self.progress(f"command {u}: {self.command_notes[u]}")
         meas = np.column_stack([np.asarray(session.measurements[c], dtype=float)[1:]
                                 for c in self.channels])
         for f in session.faults or []:
@@ -251,7 +258,7 @@ class Problem:
             for j, sp in enumerate(self.specs):   # the transducers' declared response
                 if sp.tau > 0.0:
                     col = np.empty(n)
-                    se.first_order_lag(Yc[:, j].copy(), self.dt_s, sp.tau, col)
+                    sk.first_order_lag(Yc[:, j].copy(), self.dt_s, sp.tau, col)
                     Yc[:, j] = col
             if len(self._cache) >= 4:
                 self._cache.pop(next(iter(self._cache)))
@@ -259,7 +266,7 @@ class Problem:
         if not self.rig_sensor:
             s = se.sensor_vector(vals, tuple(self.channels))
             if s[0] > 0.5 or s[1] > 0.5:
-                Yc = se.apply_sensor_effects(Yc, self.dt_s, s)
+                Yc = sk.apply_sensor_effects(Yc, self.dt_s, s)
         return Yc
 
     # ---- residuals
@@ -300,6 +307,37 @@ class Problem:
 
     def raw_residual(self, Ym, rows, nuisance=True) -> np.ndarray:
         return self.residual(Ym, rows, nuisance) * self.tol
+
+
+def logged_every(raw: np.ndarray, held: np.ndarray, min_changes: int = 8) -> tuple[int, int]:
+    """(k, phase): the command was logged every k-th sample (k = 1: at the session's rate).
+
+    From the missing cells when the recorder left them empty (the logged samples are the
+    finite ones, on a regular grid), else from where the held column changes: all changes
+    on the grid phase + m*k for the largest such k (2..50), with at least ``min_changes``
+    changes (a command that changes a few times tells nothing of its rate)."""
+    fin = np.flatnonzero(np.isfinite(raw))
+    if fin.size >= min_changes and fin.size < raw.size:
+        d = np.diff(fin)
+        k = int(np.median(d))
+        if k >= 2 and np.all(d % k == 0):
+            return k, int(fin[0] % k)
+    ch = np.flatnonzero(np.diff(held) != 0) + 1
+    if ch.size < min_changes:
+        return 1, 0
+    for k in range(50, 1, -1):
+        if np.all((ch - ch[0]) % k == 0):
+            return k, int(ch[0] % k)
+    return 1, 0
+
+
+def interpolate_logged(held: np.ndarray, k: int, phase: int) -> np.ndarray:
+    """Linear interpolation of a command between its logged samples (the grid phase + m*k,
+    each the value the recorder then held); held before the first and after the last."""
+    idx = np.arange(phase, held.size, k)
+    if idx.size < 2:
+        return held
+    return np.interp(np.arange(held.size), idx, held[idx])
 
 
 def robust_cost(z: np.ndarray) -> float:
@@ -412,7 +450,6 @@ class FitResult:
     warnings: list = field(default_factory=list)
     corr: list | None = None
     Y: np.ndarray | None = None     # full-session channel series with the effect
-    status: str = ""
 
 
 def _to_x(fp: FitParam, v: float) -> float:
@@ -537,7 +574,7 @@ def fit_candidate(prob: Problem, cand: Candidate, base: dict, base_val_cost: flo
     prob.no_nuisance = saved_skip
     return FitResult(cand, values, ci, train_cost, val_cost, base_val_cost, gain, int(res.nfev),
                      time.perf_counter() - t_start, warnings,
-                     corr.tolist() if corr is not None else None, Y, res.message)
+                     corr.tolist() if corr is not None else None, Y)
 
 
 def sensor_candidates(prob: Problem, Y_base: np.ndarray) -> list[Candidate]:

@@ -1,8 +1,14 @@
 """Replay a recorded session to the plant: the recorded commands drive the compiled plant in
 fast mode, with the session's conditions applied, and each measured channel is compared with
 the model (Rudzki indices + fit %, hil.analysis.metrics). This residual is where calibration
-starts; :func:`simulate_session` is the reusable core (calibration calls it with
-``overrides``).
+starts; :func:`simulate_session` is the reusable core (``overrides``: SI parameter values on
+top of the profile's).
+
+Sensor effects: a profile written by ``hil calibrate`` may carry per-channel sensor effects
+in a top-level ``sensor_effects:`` section (for a rig that does not declare them);
+:func:`read_sensor_effects` reads it (calibration reads it here too, so this module sits
+below hil.analysis.fit and hil.analysis.calibrate) and the replay applies them to the
+model's channels.
 
 Timing convention (the same as McapLogger.log_plant and the CSV export): row k of a session
 holds the commands applied from ``t[k]`` to ``t[k+1]`` and the measurements at ``t[k]``. The
@@ -22,6 +28,7 @@ them with the number of samples excluded.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -31,8 +38,14 @@ from pathlib import Path
 import numpy as np
 
 from hil.analysis.metrics import indices
+from hil.config.channels import build_channels
+from hil.config.units import from_si
 from hil.errors import HilError
+from hil.io.checks import check_session
 from hil.io.session import Session
+from hil.io.session_csv import DISPLAY_UNITS, signal_units
+from plant import sensor_effects as se
+from plant import sensor_kernels as sk
 
 
 def _steps(T: float, dt: float) -> tuple[int, float]:
@@ -146,11 +159,9 @@ def rel_floors(profile, session: Session) -> dict[str, float]:
     """Floor of |measured| for the relative error: the sensor's accuracy when its driver
     states one, else 1 % of the channel's largest |value|."""
     floors = {}
-    chans = {}
     try:
-        from hil.channels import build_channels
-        chans = build_channels(profile) or {}
-    except Exception:                 # drivers absent or this profile has no channels section
+        chans = build_channels(profile)
+    except HilError:                  # a channels section the drivers refuse: 1 % floors below
         chans = {}
     for name, y in session.measurements.items():
         acc = getattr(chans.get(name), "accuracy", None)
@@ -190,13 +201,26 @@ class ReplayResult:
                 "wall_s": self.wall_s, "rtf": self.rtf}
 
 
+def read_sensor_effects(profile):
+    """Sensor effects of a rig that does not declare them: from the profile's top-level
+    ``sensor_effects:`` section (same entry format as ``effects:``; checked at load,
+    ``Profile.sensor_effects``), into profile.values. ``hil calibrate`` writes that section;
+    replay and calibration both read it here."""
+    model = profile.model
+    if se.rig_declares_sensor_effects(model.params, tuple(model.channels)):
+        return profile
+    if not profile.sensor_effects:
+        return profile
+    new = copy.copy(profile)
+    new.values = {**profile.values, **profile.sensor_effects}
+    return new
+
+
 def apply_profile_sensor_effects(model_out: dict, session: Session, profile) -> dict:
     """Apply the profile's per-channel sensor effects (``sensor_lag``, ``sensor_offset``;
     plant/sensor_effects.py) to the model's channel series, so that a profile written by
     ``hil calibrate`` replays as it was fitted. With no sensor effect on, the series are
     returned unchanged."""
-    from hil.analysis.calibrate import read_sensor_effects   # calibrate imports this module
-    from plant import sensor_effects as se
     sprof = read_sensor_effects(profile)
     if not any(sprof.values.get(f"effects.{e}.on", 0.0) > 0.5 for e in se.SENSOR_EFFECTS):
         return model_out
@@ -205,7 +229,7 @@ def apply_profile_sensor_effects(model_out: dict, session: Session, profile) -> 
     n = len(session.t)
     Y = np.column_stack([model_out.get(c, np.zeros(n)) for c in chans])
     first = 1 if n and not np.isfinite(Y[0]).all() else 0   # row 0 has no model output yet
-    Y[first:] = se.apply_sensor_effects(np.ascontiguousarray(Y[first:]), session.sample_interval(), s)
+    Y[first:] = sk.apply_sensor_effects(np.ascontiguousarray(Y[first:]), session.sample_interval(), s)
     return {c: (Y[:, chans.index(c)].copy() if c in chans else v) for c, v in model_out.items()}
 
 
@@ -213,7 +237,7 @@ def replay_to_plant(session: Session, profile, out_dir=None, overrides: dict | N
                     plots: bool = True) -> ReplayResult:
     """Replay ``session`` to the plant; with ``out_dir`` write replay.json, replay.md and a
     PNG per channel (measured vs model, residual)."""
-    from hil.io.session_csv import signal_units
+    check_session(session, profile)
     # load the compiled step first (numba's on-disk cache), so that wall_s / rtf are the
     # simulation alone
     profile.make_plant(overrides).run(np.asarray(session_inputs(session, profile)[:1]), 1)
@@ -282,11 +306,9 @@ def write_outputs(res: ReplayResult, session: Session, out: Path, plots: bool = 
 
 
 def _plots(res: ReplayResult, session: Session, out: Path) -> list[Path]:
-    import matplotlib
+    import matplotlib          # heavy: imported only when plots are asked for
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from hil.io.session_csv import DISPLAY_UNITS
-    from hil.units import from_si
     files = []
     for c, ym_si in res.model.items():
         si = res.units.get(c, "")

@@ -1,4 +1,4 @@
-"""``hil sweep accumulator``: the Table 9 study of Rudzki 2025 (Figure 12) with our plant.
+"""The accumulator study (``hil sweep accumulator``, hil.commands.sweep): the Table 9 study of Rudzki 2025 (Figure 12) with our plant.
 
 25 cases: pre-charge 20, 40, 60, 80, 100 bar x nominal volume 2, 1.5, 1, 0.7, 0.5 L; load in
 the bucket 1400 kg; pump 34 L/min; the Figure 11 cycle (hil.analysis.cycles_wheel_loader)
@@ -36,6 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.analysis.cycles_wheel_loader import figure_11_cycle
+from hil.analysis.fleet import dask_map
+from hil.errors import HilError
+from plant.rigs import wheel_loader as wl
+
 PRECHARGE_BAR = (20.0, 40.0, 60.0, 80.0, 100.0)
 VOLUME_L = (2.0, 1.5, 1.0, 0.7, 0.5)
 LOAD_KG = 1400.0
@@ -45,7 +50,7 @@ N_PAPER = 1.4
 SHIFT_S = 8 * 3600.0
 RATE = 1000.0
 
-# Rudzki 2025 sec. 3 / FACTS.md B: reported figures (criterion, precharge bar, volume L, value)
+# Rudzki et al. 2025, sec. 3: the paper's reported figures (criterion, precharge bar, volume L, value)
 PAPER_FIGURES = (
     ("E_rec_kJ", 60.0, 2.0, 524.74, "max"), ("E_rec_kJ", 60.0, 0.5, 271.96, "max for 0.5 L (pre-charge assumed 60 bar)"),
     ("E_rec_kJ", 100.0, 0.5, 185.16, "min"),
@@ -119,19 +124,17 @@ def criteria(t, Y, phase, outputs, V0_L, p0_bar, E_supply_base_J, vmin_frac=0.1)
 
 def _run_case(args):
     """One case in a worker: (precharge_bar, volume_L, p vector, dt, base supply) -> dict."""
-    from hil.analysis.cycles_wheel_loader import figure_11_cycle
-    from plant.rigs import wheel_loader as wl
     pre, vol, p, dt, E_base = args
     p = p.copy()
-    p[wl._I["acc.p0"]] = pre * 1e5
-    p[wl._I["acc.V0"]] = vol * 1e-3
+    p[wl.SPEC.index("acc.p0")] = pre * 1e5
+    p[wl.SPEC.index("acc.V0")] = vol * 1e-3
     U, phase = figure_11_cycle(PUMP_CMD, RATE)
     n_sub = max(1, int(round(1.0 / (RATE * dt))))
     x = wl.init(p)
     Y = np.zeros((len(U), wl.N_OUT))
     wl.simulate(x, U, p, 1.0 / (RATE * n_sub), n_sub, Y)
     t = (np.arange(len(U)) + 1) / RATE
-    c = criteria(t, Y, phase, wl.OUTPUTS, vol, pre, E_base, p[wl._I["acc.vmin_frac"]])
+    c = criteria(t, Y, phase, wl.OUTPUTS, vol, pre, E_base, p[wl.SPEC.index("acc.vmin_frac")])
     o = {n: i for i, n in enumerate(wl.OUTPUTS)}
     # our own integral of p dV into the gas during charging (model energy)
     iA = np.where(phase == 0)[0]
@@ -140,11 +143,11 @@ def _run_case(args):
     dl = Y[:, o["dl"]]
     iB = np.where(phase == 2)[0]
     c["reached_bottom"] = bool(dl[iB].max() < 1e-3)
-    c["reached_top"] = bool(dl.max() > p[wl._I["cyl.stroke"]] - 1e-3)
-    iso, adi = storage_bounds_kJ(pre, vol, p[wl._I["relief.p_crack"]] / 1e5)
-    g = p[wl._I["env.g"]]
+    c["reached_top"] = bool(dl.max() > p[wl.SPEC.index("cyl.stroke")] - 1e-3)
+    iso, adi = storage_bounds_kJ(pre, vol, p[wl.SPEC.index("relief.p_crack")] / 1e5)
+    g = p[wl.SPEC.index("env.g")]
     th_lo, th_hi = wl.theta_limits(p)
-    M1 = p[wl._I["boom.m"]] * p[wl._I["boom.r_cg"]] + p[wl._I["load.m"]] * p[wl._I["load.R"]]
+    _, M1, _ = wl.mass_terms(p)
     pe = g * M1 * (math.sin(th_hi) - math.sin(th_lo)) / 1e3
     c.update({"precharge_bar": pre, "volume_L": vol, "bound_kJ": iso, "bound_adiabatic_kJ": adi,
               "released_pe_kJ": pe,
@@ -155,8 +158,6 @@ def _run_case(args):
 
 def _baseline_supply(p, dt):
     """Supply energy of the same lift without ERS [J] (and the trace for checks)."""
-    from hil.analysis.cycles_wheel_loader import figure_11_cycle
-    from plant.rigs import wheel_loader as wl
     U, phase = figure_11_cycle(PUMP_CMD, RATE, ers=False)
     n_sub = max(1, int(round(1.0 / (RATE * dt))))
     x = wl.init(p)
@@ -170,27 +171,35 @@ def _baseline_supply(p, dt):
     k_top = int(iD[dl[iD] >= top - 1e-3][0])
     E = float(np.sum(Y[iC[0]:k_top + 1, o["p1"]] * Y[iC[0]:k_top + 1, o["Q_pump"]]) / RATE / ETA_C)
     iB = np.where(phase == 2)[0]
-    if dl[iB].max() > 1e-3 or top < p[wl._I["cyl.stroke"]] - 1e-3:
-        from hil.errors import HilError
+    if dl[iB].max() > 1e-3 or top < p[wl.SPEC.index("cyl.stroke")] - 1e-3:
         raise HilError("sweep: baseline cycle: the boom did not reach the bottom and the top; lengthen the phases")
     return E
 
 
 def sweep_vector(profile) -> np.ndarray:
-    from plant.rigs import wheel_loader as wl
     p = profile.param_vector({"load.m": LOAD_KG})
-    p[wl._I["init.x0"]] = p[wl._I["cyl.stroke"]]            # start at the top
+    p[wl.SPEC.index("init.x0")] = p[wl.SPEC.index("cyl.stroke")]      # start at the top
     return p
 
 
-def run_sweep(profile, jobs: int | None = None, progress=print) -> dict:
+def run_sweep(profile, jobs: int | None = None, progress=print, scheduler: str | None = None) -> dict:
+    """The cases of the study: on a fork pool of ``jobs`` processes (default), or on Dask
+    with ``scheduler`` ("local": a LocalCluster of ``jobs`` workers; else a scheduler's
+    address), the engine of hil calibrate's fleet runs (hil.analysis.fleet)."""
     p = sweep_vector(profile)
     dt = profile.dt
     E_base = _baseline_supply(p, dt)
     cases = [(pre, vol, p, dt, E_base) for pre in PRECHARGE_BAR for vol in VOLUME_L]
     jobs = jobs or min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()
-    if jobs > 1:
+
+    def done(k, r):
+        progress(f"sweep: case {k + 1}/{len(cases)} p0 = {r['precharge_bar']:.0f} bar, "
+                 f"V0 = {r['volume_L']:g} L: E_rec = {r['E_rec_kJ']:.2f} kJ")
+    if scheduler:
+        res = dask_map(_run_case, [(c,) for c in cases], scheduler=scheduler, workers=jobs,
+                       on_result=done)
+    elif jobs > 1:
         ctx = mp.get_context("fork")
         with ctx.Pool(jobs) as pool:
             res = []
@@ -246,7 +255,7 @@ def audit(cases, p_relief_bar=250.0):
 
 
 def plot(cases, path):
-    import matplotlib
+    import matplotlib          # heavy: imported only when the figure is drawn
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     titles = {"E_rec_kJ": "(a) recovered energy [kJ]", "eta_uoe": "(b) efficiency eta_UOE [-]",
@@ -267,42 +276,35 @@ def plot(cases, path):
     plt.close(fig)
 
 
-def cmd_sweep(args) -> int:
-    from hil.profile import load_profile
+def accumulator_study(profile, jobs: int | None = None, progress=print,
+                      scheduler: str | None = None) -> dict:
+    """The 25 cases, the optimum per volume, the paper's figures and the energy audit
+    (sweep.json's content) for a wheel_loader profile."""
+    if profile.model.name != "wheel_loader":
+        raise HilError(f"{profile.path}: rig: the accumulator sweep needs the wheel_loader rig, "
+                       f"got '{profile.model.name}'")
     t0 = time.perf_counter()
-    prof = load_profile(args.profile)
-    if prof.model.name != "wheel_loader":
-        from hil.errors import HilError
-        raise HilError(f"{args.profile}: rig: the accumulator sweep needs the wheel_loader rig, got '{prof.model.name}'")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    res = run_sweep(prof, getattr(args, "jobs", None))
+    res = run_sweep(profile, jobs, progress, scheduler)
     cases = res["cases"]
     keys = ("precharge_bar", "volume_L", "E_rec_kJ", "eta_uoe", "soc_mean", "i_uoe", "E_8h_MJ", "saving",
             "bound_kJ", "released_pe_kJ")
     doc = {
         "cases": [{**{k: c[k] for k in keys}, **{k: v for k, v in c.items() if k not in keys}} for c in cases],
         "conditions": {"load_kg": LOAD_KG, "pump_L_min": PUMP_CMD * 64.0, "eta_c": ETA_C, "n_formula": N_PAPER,
-                       "profile": str(prof.path), "dt_s": prof.dt},
+                       "profile": str(profile.path), "dt_s": profile.dt},
         "paper_optimum_precharge_bar": PAPER_OPTIMUM_BAR,
         "ours_optimum": {c: _ours_optimum(cases, c) for c in CRITERIA},
         "paper_reported": [dict(zip(("criterion", "precharge_bar", "volume_L", "value", "what"), f)) for f in PAPER_FIGURES],
-        "audit": audit(cases, prof.values["relief.p_crack"] / 1e5),
+        "audit": audit(cases, profile.values["relief.p_crack"] / 1e5),
         "E_supply_without_ers_kJ": res["E_supply_without_ers_kJ"],
         "cases_wall_s": res["wall_s"],
     }
     doc["wall_s"] = time.perf_counter() - t0
+    return doc
+
+
+def write_study(doc: dict, out: Path) -> None:
+    """``out/sweep.json`` and the six criteria's figure ``out/sweep.png``."""
+    out.mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(json.dumps(doc, indent=2))
-    plot(cases, out / "sweep.png")
-    print(f"{'p0 bar':>7} {'V0 L':>5} {'E_rec kJ':>9} {'model kJ':>9} {'eta':>6} {'SOC':>5} {'i_UOE':>6} "
-          f"{'E8h MJ':>7} {'saving':>7} {'bound kJ':>9} {'PE kJ':>7}")
-    for c in cases:
-        print(f"{c['precharge_bar']:7.0f} {c['volume_L']:5.2g} {c['E_rec_kJ']:9.3f} {c['E_rec_model_kJ']:9.3f} "
-              f"{c['eta_uoe']:6.3f} {c['soc_mean']:5.2f} {c['i_uoe']:6.3f} {c['E_8h_MJ']:7.2f} "
-              f"{c['saving']:7.3f} {c['bound_kJ']:9.2f} {c['released_pe_kJ']:7.2f}")
-    n_flag = sum(1 for f in doc["audit"]["paper_figures"] if f.get("breaks_storage_bound") or f.get("breaks_pe_bound"))
-    print(f"audit: {n_flag} paper figures break a bound; ours within the storage bound: "
-          f"{doc['audit']['ours']['all_within_storage_bound']}, within the released PE: "
-          f"{doc['audit']['ours']['all_within_released_pe']}")
-    print(f"wrote {out / 'sweep.json'} and {out / 'sweep.png'} ({doc['wall_s']:.1f} s)")
-    return 0
+    plot(doc["cases"], out / "sweep.png")

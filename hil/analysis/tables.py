@@ -1,22 +1,26 @@
-"""``hil tables``: the papers' tables, measured beside ours.
+"""The papers' tables, measured beside ours (``hil tables``, hil.commands.tables).
 
-Each table comes from a provider module with ``build(args) -> dict[str, list[row]]`` where a
-row is ``{"name", "unit", "measured", "paper", "ours", ...}`` (DESIGN.md). This module merges
-them into ``DIR/tables.json`` and ``DIR/tables.md`` and prints the Markdown.
+Each table comes from a provider module with ``build(calibrate=False) -> dict[str,
+list[row]]`` where a row is ``{"name", "unit", "measured", "paper", "ours", ...}``; keys that
+start with ``_`` carry a table's summary, not rows. :func:`build_tables` merges the wanted
+tables (each provider built once) and, with ``calibrate``, the calibration machinery run on
+the papers' measured tables (hil.analysis.tables_calibrate); :func:`write_tables` writes
+``DIR/tables.json`` and ``DIR/tables.md``.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 from pathlib import Path
 
+from hil.analysis import tables_calibrate, tables_forklift, tables_wheel_loader
+
 # table key -> provider module
 PROVIDERS = {
-    "table_I": "hil.analysis.tables_forklift",
-    "forklift_fig_8_9": "hil.analysis.tables_forklift",
-    "table_4": "hil.analysis.tables_wheel_loader",
-    "table_5": "hil.analysis.tables_wheel_loader",
+    "table_I": tables_forklift,
+    "forklift_fig_8_9": tables_forklift,
+    "table_4": tables_wheel_loader,
+    "table_5": tables_wheel_loader,
 }
 
 
@@ -45,29 +49,29 @@ def to_markdown(tables: dict) -> str:
     return "\n".join(out)
 
 
-def cmd_tables(args) -> int:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    wanted = list(PROVIDERS) if not args.only else [t.strip() for t in args.only.split(",")]
+def build_tables(wanted=None, calibrate: bool = False) -> dict:
+    """The tables named in ``wanted`` (keys of PROVIDERS; default all) with their summaries,
+    plus the calibration tables when ``calibrate``."""
+    wanted = list(PROVIDERS) if not wanted else list(wanted)
     tables: dict = {}
-    done_modules: set[str] = set()
+    done: list = []
     for key in wanted:
-        mod = PROVIDERS.get(key)
-        if mod is None:
-            from hil.errors import HilError
-            raise HilError(f"--only: {key}: unknown table (known: {', '.join(PROVIDERS)})")
-        if mod in done_modules:
+        mod = PROVIDERS[key]
+        if mod in done:
             continue
-        done_modules.add(mod)
-        built = importlib.import_module(mod).build(args)
-        for k, rows in built.items():
+        done.append(mod)
+        for k, rows in mod.build(calibrate=calibrate).items():
             if k in wanted or k.startswith("_"):
                 tables[k] = rows
-    if getattr(args, "calibrate", False):   # calibration on the measured tables (issue 8)
-        tables.update(importlib.import_module("hil.analysis.tables_calibrate").build(args))
+    if calibrate:
+        tables.update(tables_calibrate.build())
+    return tables
+
+
+def write_tables(tables: dict, out: Path) -> str:
+    """Write ``out/tables.json`` and ``out/tables.md``; returns the Markdown."""
+    out.mkdir(parents=True, exist_ok=True)
     (out / "tables.json").write_text(json.dumps(tables, indent=2, default=float))
     md = to_markdown(tables)
     (out / "tables.md").write_text(md)
-    print(md)
-    print(f"wrote {out / 'tables.json'} and {out / 'tables.md'}")
-    return 0
+    return md

@@ -35,6 +35,11 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
+from hil.analysis import tables_forklift as tf
+from hil.analysis import tables_wheel_loader as tw
+from hil.config.profile import load_profile
+from plant.rigs import wheel_loader as wl
+
 
 def _p(msg):
     print(f"tables --calibrate: {msg}", flush=True)
@@ -51,17 +56,16 @@ T4_CANDIDATES = {
 }
 
 
-def _t4_fit(tw, p0, cases, meas, th0, extra=None, max_nfev=60):
+def _t4_fit(p0, cases, meas, th0, extra=None, max_nfev=60):
     """Re-fit the wheel-loader table's 18 parameters (+ one effect parameter) on ``cases``."""
-    wl = tw._model()
     lo = np.array([f[2] for f in tw.FIT])
     hi = np.array([f[3] for f in tw.FIT])
     x0 = np.clip(np.array(th0, dtype=float), lo, hi)
     if extra is not None:
         eff, (pn, elo, ehi, elog, est) = extra
         p0 = p0.copy()
-        p0[wl._I[f"effects.{eff}.on"]] = 1.0
-        iv = wl._I[f"effects.{eff}.{pn}"]
+        p0[wl.SPEC.index(f"effects.{eff}.on")] = 1.0
+        iv = wl.SPEC.index(f"effects.{eff}.{pn}")
         tr = (lambda z: 10.0 ** z) if elog else (lambda z: z)
         lo = np.append(lo, math.log10(elo) if elog else elo)
         hi = np.append(hi, math.log10(ehi) if elog else ehi)
@@ -88,7 +92,6 @@ def _t4_fit(tw, p0, cases, meas, th0, extra=None, max_nfev=60):
 
 
 def table_4(profile, progress=_p):
-    from hil.analysis import tables_wheel_loader as tw
     p0 = tw.base_vector(profile)
     meas = np.array([tw.T4[c] for c in tw.CASES])
     progress("table_4: nominal fit on all 12 cases (the wheel-loader table's 18 parameters) ...")
@@ -98,12 +101,11 @@ def table_4(profile, progress=_p):
     models.update({e: (e, spec) for e, spec in T4_CANDIDATES.items()})
     # sensitivity of the steady-state predictions to each candidate (start value x 10 / +0.1)
     sens = {}
-    wl = tw._model()
     pred0 = tw.predict_t4(p0, th_all)
     for e, (pn, lo, hi, lg, st) in T4_CANDIDATES.items():
         p = p0.copy()
-        p[wl._I[f"effects.{e}.on"]] = 1.0
-        p[wl._I[f"effects.{e}.{pn}"]] = st * 10 if lg else st + 0.1
+        p[wl.SPEC.index(f"effects.{e}.on")] = 1.0
+        p[wl.SPEC.index(f"effects.{e}.{pn}")] = st * 10 if lg else st + 0.1
         sens[e] = float(np.max(np.abs(tw.predict_t4(p, th_all) - pred0)))
     cv = {}
     values = {}
@@ -114,11 +116,11 @@ def table_4(profile, progress=_p):
         progress(f"table_4: {name}: leave-one-case-out ...")
         pred = np.zeros_like(meas)
         vals = []
-        _, _, v_all = _t4_fit(tw, p0, tw.CASES, meas, th_all, extra, max_nfev=100)
+        _, _, v_all = _t4_fit(p0, tw.CASES, meas, th_all, extra, max_nfev=100)
         for i, c in enumerate(tw.CASES):
             train = tuple(x for x in tw.CASES if x != c)
             mtrain = np.array([tw.T4[x] for x in train])
-            _, predict, v = _t4_fit(tw, p0, train, mtrain, th_all, extra)
+            _, predict, v = _t4_fit(p0, train, mtrain, th_all, extra)
             pred[i] = predict((c,))[0]
             vals.append(v)
         cv[name] = pred
@@ -178,9 +180,7 @@ def table_4(profile, progress=_p):
 
 # ------------------------------------------------------------------------------ Table 5
 def table_5(profile, th_all, progress=_p):
-    from hil.analysis import tables_wheel_loader as tw
-    wl = tw._model()
-    I = wl._I
+    I = wl.SPEC.index
     p0 = tw._apply(tw.base_vector(profile), th_all)
     dt = profile.dt
     loads = {g: float(th_all[tw.FIT_NAMES.index(g)]) for g in ("G1", "G2", "G3")}
@@ -197,16 +197,16 @@ def table_5(profile, th_all, progress=_p):
 
     def vec(g, th):
         p = p0.copy()
-        p[I["load.m"]] = loads[g]
-        p[I["effects.fluid_compliance.on"]] = 1.0 if "E" in th else 0.0
+        p[I("load.m")] = loads[g]
+        p[I("effects.fluid_compliance.on")] = 1.0 if "E" in th else 0.0
         if "E" in th:
-            p[I["effects.fluid_compliance.E_extra"]] = 10 ** th["E"]
-        p[I["effects.cylinder_friction.on"]] = 1.0
-        p[I["effects.cylinder_friction.b"]] = 10 ** th["b"]
-        p[I["effects.base_compliance.on"]] = 1.0 if "k" in th else 0.0
+            p[I("effects.fluid_compliance.E_extra")] = 10 ** th["E"]
+        p[I("effects.cylinder_friction.on")] = 1.0
+        p[I("effects.cylinder_friction.b")] = 10 ** th["b"]
+        p[I("effects.base_compliance.on")] = 1.0 if "k" in th else 0.0
         if "k" in th:
-            p[I["effects.base_compliance.k"]] = 10 ** th["k"]
-            p[I["effects.base_compliance.c"]] = 10 ** th.get("c", 4.0)
+            p[I("effects.base_compliance.k")] = 10 ** th["k"]
+            p[I("effects.base_compliance.c")] = 10 ** th.get("c", 4.0)
         return p
 
     def predict(g, th):
@@ -273,7 +273,6 @@ def table_5(profile, th_all, progress=_p):
 
 # ------------------------------------------------------------------------------ Table I
 def table_i(profile, progress=_p):
-    from hil.analysis import tables_forklift as tf
     meas = {"E_pot": 50800.0, "E_hyd": 53800.0, "E_shaft": 68900.0, "E_el": 80300.0}
     stated = {"load.extra": 0.0, "conv.U_loss": 0.0, "pump.Tv": 0.018}
     progress("table_I: profile as calibrated, and the stated model ...")
@@ -321,13 +320,13 @@ def table_i(profile, progress=_p):
     return rows, summary
 
 
-def build(args) -> dict:
-    from hil.profile import load_profile
+def build() -> dict:
+    """The three calibration tables (and their summaries) with the repository's profiles."""
     out = {}
-    wl = load_profile("wheel_loader")
-    rows4, s4, th_all = table_4(wl)
+    wlp = load_profile("wheel_loader")
+    rows4, s4, th_all = table_4(wlp)
     out["calibrate_table_4"], out["_calibrate_table_4"] = rows4, s4
-    rows5, s5 = table_5(wl, th_all)
+    rows5, s5 = table_5(wlp, th_all)
     out["calibrate_table_5"], out["_calibrate_table_5"] = rows5, s5
     fk = load_profile("forklift")
     rowsI, sI = table_i(fk)

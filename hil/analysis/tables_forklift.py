@@ -1,6 +1,6 @@
 """Minav 2011 reproduced: Table I (lifting 920 kg at 3000 rpm) and the Figure 8-9 results.
 
-``build(args) -> {"table_I": rows, "forklift_fig_8_9": rows}``; each row is
+``build(calibrate=False) -> {"table_I": rows, "forklift_fig_8_9": rows}``; each row is
 ``{"name", "unit", "measured", "paper", "ours", "err_ours", "err_paper", "err_unit", "note"}``
 with the errors against the measurement: relative in % for energies and the height
 (``err_unit`` "%"), the difference in percentage points for efficiencies ("pt").
@@ -23,7 +23,8 @@ import math
 import numpy as np
 
 from hil.analysis.cycles import RPM, forklift_lift_cycle
-from hil.profile import Profile, load_profile
+from hil.config.profile import Profile, load_profile
+from plant.rigs import forklift as F
 
 ROW_DT = 1e-3
 
@@ -52,27 +53,17 @@ CALIBRATED = {
 
 def variant(profile: Profile, name: str) -> Profile:
     """The profile with one of its ``variants:`` applied (e.g. ``cfm112m``, the 10 kW PMSM)."""
-    variants = profile.section("variants", {}) or {}
-    if name not in variants:
-        from hil.errors import HilError
-        raise HilError(f"{profile.path}: variants.{name}: no such variant")
-    return profile.with_conditions(variants[name], source=f"{profile.path}: variants.{name}")
-
-
-def _model(profile: Profile):
-    from plant.rigs import forklift as F
-    return F
+    return profile.variant(name)
 
 
 def simulate_cycle(profile: Profile, t, U, overrides: dict | None = None, dt: float | None = None):
     """Run the forklift plant over a cycle; returns (Y, outputs index, p, dt)."""
-    F = _model(profile)
     dt = dt or profile.dt
     n_sub = int(round(ROW_DT / dt))
     if abs(n_sub * dt - ROW_DT) > 1e-9 * ROW_DT:
         raise ValueError(f"solver.dt {dt} s does not divide the row period {ROW_DT} s")
     p = profile.param_vector(overrides)
-    F.check_step(p, dt)
+    F.SPEC.validate(p, dt)
     x = F.init(p)
     Y = np.zeros((len(t), F.N_OUT))
     F.simulate(x, np.ascontiguousarray(U), p, dt, n_sub, Y)
@@ -91,7 +82,6 @@ def lift(profile: Profile, overrides=None, speed_rpm=3000.0, height=1.7, dt=None
          t_acc=1.0, t_dec=1.0, iterations=3):
     """A full lift from the bottom to ``height`` (constant-speed time found by the secant
     rule on the fork travel). Returns the Table I quantities and the cycle's t_const."""
-    F = _model(profile)
     p = profile.param_vector(overrides)
     y0 = F.initial_outputs(p)
     v_est = speed_rpm * RPM * profile.values["pump.Vth"] / (2 * math.pi) \
@@ -119,7 +109,6 @@ def lower(profile: Profile, overrides=None, speed_rpm=3000.0, x_start=1.6, x_end
           t_acc=1.0, t_dec=1.0):
     """Lowering from rest at ``x_start`` (load held by the cylinder) by about x_start - x_end.
     Returns the energies (E_el < 0 when regenerating) and the released potential energy."""
-    F = _model(profile)
     ov = dict(overrides or {})
     ov["init.x0"] = x_start
     p = profile.param_vector(ov)
@@ -243,10 +232,11 @@ def calibrate(profile: Profile, rounds: int = 4, verbose: bool = True) -> dict:
     return ov
 
 
-def build(args) -> dict:
-    profile_name = getattr(args, "profile", None) or "forklift"
-    profile = load_profile(profile_name)
-    if getattr(args, "calibrate", False):
+def build(calibrate: bool = False) -> dict:
+    """Table I and the Figure 8-9 rows with profiles/forklift.yaml; with ``calibrate``, the
+    calibrated parameters are re-fitted first (and printed, to be written into the profile)."""
+    profile = load_profile("forklift")
+    if calibrate:
         fitted = calibrate(profile)
         print("calibrated (SI) - write into the profile with their sources:")
         for k, v in fitted.items():

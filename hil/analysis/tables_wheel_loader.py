@@ -25,11 +25,12 @@ zeta = d/sqrt(4 pi^2 + d^2), extracted from the simulated p3 trace after a pulse
 one would from a measurement (a least-squares damped sine, ``extract_oscillation``). The
 loads and the hydraulic parameters are those of the 12-case Table 4 fit. Damping model: the
 seal friction proportional to the cap chamber's pressure force (effect ``pressure_friction``
-with w_rod = 0, the paper's eta_mh made velocity dependent) replaces the profile's constant
-friction (``T5_FRICTION``): with it the damping ratio rises with the load, as measured; with
-both chambers' pressure forces (w_rod = 1, reported beside as ``damping_forms``) it is about
-flat, and a constant viscous or Coulomb friction gives a zeta that falls with the load. The
-form was chosen among five on G1 and G3 (docs/notes-wheel-loader.md). Calibrated on
+with form = cap_only, the paper's eta_mh made velocity dependent) replaces the profile's
+constant friction (nominal = replaced, ``T5_FRICTION``): with it the damping ratio rises with
+the load, as measured; with both chambers' pressure forces (form = both_chambers, reported
+beside as ``damping_forms``, keys ``w_rod_0_cap_chamber`` and ``w_rod_1_both_chambers``) it
+is about flat, and a constant viscous or Coulomb friction gives a zeta that falls with the load. The
+form was chosen among five on G1 and G3 (docs/analysis.md). Calibrated on
 Table 5: the extra hydraulic compliance E_extra (``fluid_compliance``: hose flexibility, as
 the paper tuned "flexibility of hoses") on G2's T, and the friction's v_ref on G2's zeta.
 G2's T, omega, decrement and zeta are therefore fitted, not evidence; G1's and G3's are
@@ -46,9 +47,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq, least_squares
+from scipy.optimize import brentq, curve_fit, least_squares, minimize, minimize_scalar
 
 from hil.analysis.metrics import indices
+from hil.config.profile import load_profile
+from plant.rigs import wheel_loader as wl
 
 CASES = ("1A", "1B", "1C", "1D", "2A", "2B", "2C", "2D", "3A", "3B", "3C", "3D")
 COLS = ("dp1", "dp2", "v1", "v2", "Q1", "Q2")
@@ -72,10 +75,13 @@ T5_UNITS = {"T": "s", "omega": "1/s", "log_decrement": "-", "zeta": "-"}
 
 PUMP_TEST = 34.0 / 64.0      # pump setting of the Table 5 and Table 9 tests
 # Table 5's damping model: the seal friction proportional to the cap chamber's pressure
-# force (effect pressure_friction with w_rod = 0, v_ref calibrated here on G2's zeta) replaces
-# the profile's constant friction; the form with both chambers (w_rod = 1) is reported beside
-T5_FRICTION = {"cyl.b": 0.0, "cyl.Fc": 0.0, "effects.cylinder_friction.on": 0.0,
-               "effects.pressure_friction.w_rod": 0.0}
+# force (effect pressure_friction, form = cap_only, v_ref calibrated here on G2's zeta)
+# replaces the profile's constant friction (nominal = replaced; the profile's
+# cylinder_friction switched off, which that choice excludes); the form with both chambers
+# (form = both_chambers) is reported beside. Choices, not numbers: (effect, option) -> choice.
+T5_FRICTION = {("pressure_friction", "form"): "cap_only",
+               ("pressure_friction", "nominal"): "replaced"}
+T5_OFF = ("cylinder_friction",)
 # the machine on its tyres, for the period study of Table 5 only (assumed, not fitted):
 TYRE_K = 400e3               # N/m, front tyres' vertical stiffness
 TYRE_C = 10e3                # N*s/m
@@ -94,34 +100,27 @@ FIT_NAMES = tuple(f[0] for f in FIT)
 N_FIT = len(FIT)
 
 
-def _model():
-    from plant.rigs import wheel_loader as wl
-    return wl
-
-
 def base_vector(profile) -> np.ndarray:
     return profile.param_vector()
 
 
 def _apply(p0: np.ndarray, th: np.ndarray) -> np.ndarray:
-    wl = _model()
     p = p0.copy()
     for k, n in enumerate(FIT_NAMES):
         if "." in n:
-            p[wl._I[n]] = th[k]
+            p[wl.SPEC.index(n)] = th[k]
     return p
 
 
 def predict_t4(p0: np.ndarray, th: np.ndarray, cases=CASES) -> np.ndarray:
     """Rows (dp1 bar, dp2 bar, v1 mm/s, v2 mm/s, Q1 L/min, Q2 L/min) for the cases."""
-    wl = _model()
     p = _apply(p0, th)
-    x = 0.5 * p[wl._I["cyl.stroke"]]
+    x = 0.5 * p[wl.SPEC.index("cyl.stroke")]
     out = np.zeros(7)
     rows = []
     for c in cases:
         j = "ABCD".index(c[1])
-        p[wl._I["load.m"]] = th[FIT_NAMES.index("G" + c[0])]
+        p[wl.SPEC.index("load.m")] = th[FIT_NAMES.index("G" + c[0])]
         u, cp = th[j], th[4 + j]
         wl.steady_state(p, u, cp, x, out)
         r = [(out[0] - out[1]) / 1e5, (out[1] - out[2]) / 1e5, out[4] * 1e3, 0.0, out[5] * 6e4, 0.0]
@@ -171,7 +170,6 @@ def q_v_floor() -> dict:
     |A v + l - Q|/Q and |A v + l - Q|/(A v) as err(Q) + err(v). Returned: the minimum over A
     (and l) of the mean over the 12 cases of that sum, for lifting and lowering. Both columns
     within 0.05 need the sum <= 0.10."""
-    from scipy.optimize import minimize
     M = np.array([T4[c] for c in CASES])
     g = np.array([int(c[0]) - 1 for c in CASES])
     out = {}
@@ -210,7 +208,6 @@ def shared_flow_floor(n_w: int = 41) -> dict:
     Beside it, the per-column floor if Q1 and v1 were each one value per opening with no tie
     between them (a different area per opening): their leave-one-out error from the other two
     loads' mean."""
-    from scipy.optimize import minimize_scalar
     Q = np.array([[T4[f"{g}{j}"][4] for j in "ABCD"] for g in "123"])          # L/min
     v = np.array([[T4[f"{g}{j}"][2] for j in "ABCD"] for g in "123"]) * 0.006  # L/min per cm^2
 
@@ -298,8 +295,8 @@ def table_4(profile, progress=print):
             r["paper_mean_abs_err"] = T7_DP[c][k] if k < 2 else None
             rows.append(r)
     qv = [166.667 * T4[c][4] / T4[c][2] for c in CASES] + [166.667 * T4[c][5] / T4[c][3] for c in CASES]
-    wl = _model()
     A_cap = math.pi / 4 * th_all[FIT_NAMES.index("cyl.D")] ** 2
+    n_cyl = float(p0[wl.SPEC.index("cyl.n")])
     extra = {
         "cv": "leave-one-case-out (fit on 11, predict the 12th), 12 folds",
         "n_calibrated": N_FIT,
@@ -307,7 +304,7 @@ def table_4(profile, progress=print):
         "cv_summary": _summary(meas, held),
         "in_sample_summary": _summary(meas, insample),
         "measured_Q_over_v_cm2": {"min": min(qv), "max": max(qv), "lift": qv[:12], "lower": qv[12:]},
-        "model_Q_over_v_cm2": 2 * A_cap * 1e4,
+        "model_Q_over_v_cm2": n_cyl * A_cap * 1e4,
         "flow_only_floor_bar": {"dp1": flow_only_floor(0), "dp2": flow_only_floor(1)},
         "q_v_floor": q_v_floor(),
         "shared_flow_floor": shared_flow_floor(),
@@ -319,7 +316,6 @@ def table_4(profile, progress=print):
 def step_lowering(p: np.ndarray, dt: float, t_pulse=0.3, t_total=4.0, t_start=0.5, u=-1.0):
     """Pulse lowering from mid stroke: valve_cmd = u for t_pulse, then closed. Returns (t, Y)
     at 1 kHz."""
-    wl = _model()
     n_sub = max(1, int(round(1e-3 / dt)))
     n = int(round(t_total / 1e-3))
     U = np.zeros((n, 3))
@@ -338,7 +334,6 @@ def extract_oscillation(t, p3, t_from, window=2.5):
     A exp(-sigma t) cos(w_d t + phi) + C + D t over ``window`` seconds (start value of w_d
     from the spectrum's peak). T = 2 pi / w_d, omega = 2 pi / T, log decrement
     d = sigma T, zeta = d / sqrt(4 pi^2 + d^2). Returns None if no oscillation is found."""
-    from scipy.optimize import curve_fit
     k = (t > t_from) & (t < t_from + window)
     tt = t[k] - t_from
     s = (p3[k] - np.mean(p3[k])) / 1e5
@@ -377,26 +372,28 @@ def _osc(p, dt):
 
 
 def table_5(profile, th_all, progress=print):
-    wl = _model()
     p0 = _apply(base_vector(profile), th_all)
     dt = profile.dt
-    I = wl._I
+    I = wl.SPEC.index
     loads = {g: float(th_all[FIT_NAMES.index(g)]) for g in ("G1", "G2", "G3")}
 
-    def vec(g, E, cv, base_on=0.0, fc_on=1.0, k=TYRE_K, c=TYRE_C, L=None, w_rod=None):
+    def vec(g, E, cv, base_on=0.0, fc_on=1.0, k=TYRE_K, c=TYRE_C, L=None, form=None):
         p = p0.copy()
-        p[I["load.m"]] = (L or loads)[g]
-        p[I["effects.fluid_compliance.on"]] = fc_on
-        p[I["effects.fluid_compliance.E_extra"]] = E
-        for name, val in T5_FRICTION.items():
-            p[I[name]] = val
-        if w_rod is not None:
-            p[I["effects.pressure_friction.w_rod"]] = w_rod
-        p[I["effects.pressure_friction.on"]] = 1.0
-        p[I["effects.pressure_friction.v_ref"]] = 1.0 / cv
-        p[I["effects.base_compliance.on"]] = base_on
-        p[I["effects.base_compliance.k"]] = k
-        p[I["effects.base_compliance.c"]] = c
+        p[I("load.m")] = (L or loads)[g]
+        p[I("effects.fluid_compliance.on")] = fc_on
+        p[I("effects.fluid_compliance.E_extra")] = E
+        choices = dict(T5_FRICTION)
+        if form is not None:
+            choices[("pressure_friction", "form")] = form
+        for (eff, opt), choice in choices.items():
+            p[I(f"effects.{eff}.{opt}")] = wl.SPEC.option_code(eff, opt, choice)
+        for eff in T5_OFF:
+            p[I(f"effects.{eff}.on")] = 0.0
+        p[I("effects.pressure_friction.on")] = 1.0
+        p[I("effects.pressure_friction.v_ref")] = 1.0 / cv
+        p[I("effects.base_compliance.on")] = base_on
+        p[I("effects.base_compliance.k")] = k
+        p[I("effects.base_compliance.c")] = c
         return p
 
     def _T_at(p):
@@ -465,9 +462,9 @@ def table_5(profile, th_all, progress=print):
     period["tyre_k_fit_converged"] = ok_k
     # the loads the measured periods imply if T^2 is proportional to the inertia about the
     # boom pivot (a linear spring that does not depend on the load), G1 from Table 4
-    J1 = float(p0[I["boom.J"]] + loads["G1"] * p0[I["load.R"]] ** 2)
+    J1 = float(p0[I("boom.J")] + loads["G1"] * p0[I("load.R")] ** 2)
     period["loads_implied_by_T_kg"] = {
-        g: (J1 * (T5[g][0] / T5["G1"][0]) ** 2 - float(p0[I["boom.J"]])) / float(p0[I["load.R"]]) ** 2
+        g: (J1 * (T5[g][0] / T5["G1"][0]) ** 2 - float(p0[I("boom.J")])) / float(p0[I("load.R")]) ** 2
         for g in ("G1", "G2", "G3")}
     # sensitivity (not the reported figures): Table 4 hardly identifies the loads; with the
     # loads the periods imply (T then agrees by construction), recalibrate E_extra and c_v on
@@ -498,11 +495,12 @@ def table_5(profile, th_all, progress=print):
     sens["table_4_cost_loads_held"] = float(sol.cost)
     period["sensitivity_loads_from_T"] = sens
     summ = _predicted_errors(preds)
-    # the damping form beside: the seals pressed by both chambers' pressure forces (w_rod = 1),
-    # its v_ref calibrated on G2's zeta in the same way, E_extra as above
-    progress("table_5: the damping form with both chambers' pressure forces (w_rod = 1) ...")
-    cv1, ok_1 = root(lambda lc: _z_at(vec("G2", E, math.exp(lc), w_rod=1.0)) - T5["G2"][3], 1e-3, 10.0)
-    preds1 = {g: _osc(vec(g, E, cv1, w_rod=1.0), dt) for g in ("G1", "G2", "G3")}
+    # the damping form beside: the seals pressed by both chambers' pressure forces
+    # (form = both_chambers), its v_ref calibrated on G2's zeta in the same way, E_extra as above
+    progress("table_5: the damping form with both chambers' pressure forces ...")
+    both = "both_chambers"
+    cv1, ok_1 = root(lambda lc: _z_at(vec("G2", E, math.exp(lc), form=both)) - T5["G2"][3], 1e-3, 10.0)
+    preds1 = {g: _osc(vec(g, E, cv1, form=both), dt) for g in ("G1", "G2", "G3")}
     forms = {"w_rod_0_cap_chamber": _damping_form(1.0 / cv, ok, preds),
              "w_rod_1_both_chambers": _damping_form(1.0 / cv1, ok_1, preds1)}
     extra = {"calibrated": {"effects.fluid_compliance.E_extra_Pa": E,
@@ -535,9 +533,10 @@ def _predicted_errors(preds: dict, cols=T5_COLS) -> dict:
     return out
 
 
-def build(args) -> dict:
-    from hil.profile import load_profile
-    prof = load_profile(getattr(args, "profile", None) or "wheel_loader")
+def build(calibrate: bool = False) -> dict:
+    """Tables 4 and 5 with profiles/wheel_loader.yaml. ``calibrate`` changes nothing here:
+    both tables are fits already (the 18 parameters of Table 4, E_extra and v_ref of Table 5)."""
+    prof = load_profile("wheel_loader")
     rows4, extra4, th_all = table_4(prof)
     rows5, extra5 = table_5(prof, th_all)
     return {"table_4": rows4, "table_5": rows5,

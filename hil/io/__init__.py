@@ -1,12 +1,7 @@
-"""File formats: the MCAP log (mcap_log, mcap_read), sessions (session, session_csv,
-session_mcap, cantrace) and ``load_session`` (sessions), which picks the loader by suffix."""
+"""File formats: the MCAP log (mcap_log, mcap_writer, mcap_records, mcap_read), sessions (session, session_csv,
+session_mcap, cantrace) and ``hil.io.sessions.load_session``, which picks the loader by
+suffix.
 
-from hil.io.session import Session
-
-
-def load_session(path, profile=None, dbc=None) -> Session:
-    from hil.io.sessions import load_session as _load
-    return _load(path, profile, dbc)
-
-
-__all__ = ["Session", "load_session"]
+This package's ``__init__`` imports nothing: ``python -m hil.io.mcap_read`` and the logger's
+``python -m hil.io.mcap_log --writer`` run a module of this package as ``__main__``, and a
+package that imported the loaders would import that module a second time first."""

@@ -29,11 +29,11 @@ conditions of the run.
 
 Design
 ------
-The writer is its own process (``python -m hil.io.mcap_log --writer PATH``) fed through a
-pipe. The loop side (:class:`McapLogger`) only appends tuples to a list; every
+The writer is its own process (hil.io.mcap_writer, which builds the records with
+hil.io.mcap_records) fed through a pipe. The loop side (:class:`McapLogger`) only appends tuples to a list; every
 ``batch`` (64) records or ``batch_ms`` (2 ms) of record time it pickles the batch and offers
-it to the pipe *non-blocking* (small batches: the cost per cycle stays even, ~1 us a
-record, instead of a 150 us spike every 20 ms). Bytes the pipe cannot take stay in a bounded buffer; when that buffer
+it to the pipe *non-blocking* (small batches: the cost per cycle stays even, instead of a
+spike every few tens of milliseconds). Bytes the pipe cannot take stay in a bounded buffer; when that buffer
 is full, new batches are dropped and counted (``dropped``), never waited for. JSON
 encoding, compression and disk I/O all happen in the writer process, so they never hold the
 loop's GIL.
@@ -42,112 +42,46 @@ Chunks are ZSTD-compressed and closed every ``chunk_seconds`` (of record time or
 time, whichever comes first), then flushed and fsync'ed: a crash loses at most the chunk in
 progress (about ``chunk_seconds``) plus what was still in the pipe. If only the bridge
 process dies, the writer sees end-of-file on its pipe and finishes the file cleanly.
-The writer runs in its own session and ignores SIGINT/SIGTERM (it ends when its pipe
-closes), so a Ctrl-C to the bridge's process group lets the bridge flush everything first; :func:`install_stop_handlers` gives the bridge
-clean SIGINT/SIGTERM handling.
+The writer runs in its own session and ignores SIGINT/SIGTERM/SIGHUP (it ends when its
+pipe closes), so a Ctrl-C to the bridge's process group lets the bridge flush everything
+first; :func:`install_stop_handlers` gives a caller clean SIGINT/SIGTERM/SIGHUP handling.
+
+A log that fails is never silent: when the writer cannot write (disk full, a file-size
+limit, an I/O error) it keeps what it wrote readable, reports why and ends; the logger
+notices at its next write (``failed`` holds the reason, ``on_failure(reason)`` is called
+once, later records are counted as dropped), and ``close()`` returns the reason as
+``error`` with what the file holds (``written``, ``end_s``).
 """
 
 from __future__ import annotations
 
 import atexit
 import collections
-import base64
 import fcntl
 import json
-import math
 import os
 import pickle
+import select
 import signal
-import struct
 import subprocess
 import sys
 import time
-import zlib
 from pathlib import Path
 
+from hil.config.schema import LoggingSection
 from hil.errors import HilError
+from hil.io.mcap_records import LEN
 
-FRAME_SCHEMA = {
-    "type": "object", "title": "hil.CanFrame",
-    "description": "one raw CAN frame as seen on the bus",
-    "properties": {
-        "t": {"type": "number", "description": "loop clock, s"},
-        "id": {"type": "integer", "description": "arbitration id"},
-        "extended": {"type": "boolean"},
-        "dlc": {"type": "integer"},
-        "data": {"type": "string", "contentEncoding": "base64"},
-        "dir": {"type": "string", "enum": ["rx", "tx"]},
-    },
-}
-EVENT_SCHEMA = {
-    "type": "object", "title": "hil.Event",
-    "description": "watchdog, rejected frame, inserted fault, mode change, ...",
-    "properties": {"t": {"type": "number", "description": "s"}, "kind": {"type": "string"}},
-    "additionalProperties": True,
-}
-
-DEFAULT_STATE_RATE_HZ = 100.0
-DEFAULT_CHUNK_SECONDS = 1.0
+DEFAULT_STATE_RATE_HZ = LoggingSection.state_rate_hz     # the logging: section's default
 PIPE_SIZE = 1 << 20
-_LEN = struct.Struct("<I")
 
 
 def logging_settings(profile) -> dict:
-    """The profile's ``logging:`` section in SI: state_rate (Hz), chunk_seconds (s)."""
-    out = {"state_rate": DEFAULT_STATE_RATE_HZ, "chunk_seconds": DEFAULT_CHUNK_SECONDS}
-    sec = profile.section("logging", None) if profile is not None and hasattr(profile, "section") else None
-    if not sec:
-        return out
-    from hil.units import UnitError, to_si
-    where = str(getattr(profile, "path", "profile"))
-    for key in ("state_rate", "chunk_seconds"):
-        if key in sec:
-            leaf = sec[key]
-            try:
-                if isinstance(leaf, dict):
-                    out[key] = float(to_si(float(leaf["value"]), str(leaf.get("unit", "-"))))
-                else:
-                    out[key] = float(leaf)
-            except (UnitError, KeyError, TypeError, ValueError) as e:
-                raise HilError(f"{where}: logging.{key}: {e}") from None
-            if not out[key] > 0:
-                raise HilError(f"{where}: logging.{key}: must be > 0, got {out[key]}")
-    return out
+    """The profile's checked ``logging:`` section (``Profile.logging``) in SI: state_rate
+    (Hz), chunk_seconds (s); the section's defaults without a profile."""
+    lg = getattr(profile, "logging", None) or LoggingSection()
+    return {"state_rate": lg.state_rate_hz, "chunk_seconds": lg.chunk_s}
 
-
-def infer_schema(rec, title: str = "") -> dict:
-    """A JSON schema for a record (dicts nest; numbers, booleans, strings, arrays)."""
-    if isinstance(rec, bool):
-        return {"type": "boolean"}
-    if isinstance(rec, int):
-        return {"type": "integer"}
-    if isinstance(rec, float):
-        return {"type": "number"}
-    if isinstance(rec, str):
-        return {"type": "string"}
-    if isinstance(rec, dict):
-        s = {"type": "object", "properties": {str(k): infer_schema(v) for k, v in rec.items()}}
-        if title:
-            s["title"] = title
-        return s
-    if isinstance(rec, (list, tuple)):
-        return {"type": "array", "items": infer_schema(rec[0]) if len(rec) else {}}
-    try:                                    # numpy scalars / arrays
-        import numpy as np
-        if isinstance(rec, np.ndarray):
-            return {"type": "array", "items": {"type": "number"}}
-        if isinstance(rec, np.bool_):
-            return {"type": "boolean"}
-        if isinstance(rec, np.integer):
-            return {"type": "integer"}
-        if isinstance(rec, np.floating):
-            return {"type": "number"}
-    except ImportError:                     # pragma: no cover
-        pass
-    return {}
-
-
-# ----------------------------------------------------------------------------- loop side
 
 class McapLogger:
     """Non-blocking MCAP logger for one run (the loop side; the writer is a child process).
@@ -155,7 +89,7 @@ class McapLogger:
     ``McapLogger(path, profile=None, dbc_text=None, chunk_seconds=None, state_rate=None,
     conditions=None, batch=64, batch_ms=2.0, max_pending_bytes=64 MiB, fsync=True)``; ``start()``, then ``log``,
     ``log_frame``, ``log_plant``, ``event``; ``close()`` returns the stats. ``profile`` is a
-    :class:`hil.profile.Profile` (its YAML becomes an attachment, its ``logging:`` section sets
+    :class:`hil.config.profile.Profile` (its YAML becomes an attachment, its ``logging:`` section sets
     the rates) or None. Times are ns of the caller's clock (the loop's monotonic clock).
     """
 
@@ -192,6 +126,9 @@ class McapLogger:
         self._batch_t0 = None
         self._next_state_ns = None
         self.stop_requested = False
+        self.failed: str | None = None   # why the log stopped being written, once it did
+        self.on_failure = None           # called once with that reason (the loop thread)
+        self._child: dict = {}           # the writer's last line, once it has ended
 
     # -- life cycle
     def start(self) -> "McapLogger":
@@ -199,8 +136,7 @@ class McapLogger:
         root = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        cmd = [sys.executable, "-m", "hil.io.mcap_log", "--writer", str(self.path),
-               "--chunk-seconds", repr(self.chunk_seconds)] + ([] if self.fsync else ["--no-fsync"])
+        cmd = self._child_command()
         try:                        # keep the writer off the loop's CPU when it is pinned
             aff = sorted(os.sched_getaffinity(0))
             if len(aff) == 1:
@@ -230,6 +166,12 @@ class McapLogger:
         self._send_control({"op": "init", **self._init_payload()})
         atexit.register(self.close)
         return self
+
+    def _child_command(self) -> list[str]:
+        """The child process that reads the batches (a subclass may feed another reader of
+        the same pipe protocol: hil.live.feed)."""
+        return [sys.executable, "-m", "hil.io.mcap_writer", "--writer", str(self.path),
+                "--chunk-seconds", repr(self.chunk_seconds)] + ([] if self.fsync else ["--no-fsync"])
 
     @property
     def writer_pid(self) -> int | None:
@@ -271,14 +213,16 @@ class McapLogger:
         return {"metadata": {"hil": meta, "session": session}, "attachments": attachments}
 
     def close(self) -> dict:
-        """Flush everything (this may wait: it is the end of the run) and finish the file."""
+        """Flush everything (this may wait: it is the end of the run) and finish the file.
+        Never raises: a failure is the stats' ``error``."""
         if self._closed:
             return self._stats or {}
         self._closed = True
         t_close = time.perf_counter()
-        child = {}
-        if self._proc is not None:
+        child = self._child
+        if self._proc is not None and self._fd >= 0:
             self._push()
+        if self._proc is not None and self._fd >= 0:
             try:
                 fl = fcntl.fcntl(self._fd, fcntl.F_GETFL)
                 fcntl.fcntl(self._fd, fcntl.F_SETFL, fl & ~os.O_NONBLOCK)
@@ -288,21 +232,19 @@ class McapLogger:
                     view = view[n:]
                 view.release()
                 self._pending.clear()
-            except (BrokenPipeError, OSError):
-                pass
+            except OSError:
+                self._lost()
+                child = self._child
+        if self._proc is not None and self._fd >= 0:
             try:
                 self._proc.stdin.close()
             except OSError:
                 pass
             self._fd = -1                # a log() after close() is counted as dropped
-            try:
-                out = self._proc.stdout.read()
-                self._proc.wait(timeout=120)
-                line = out.decode(errors="replace").strip().splitlines()
-                child = json.loads(line[-1]) if line else {"error": "writer ended without stats"}
-            except (subprocess.TimeoutExpired, ValueError, OSError) as e:
-                self._proc.kill()
-                child = {"error": f"writer did not finish ({e})"}
+            child = self._read_child(timeout=120)
+        elif self._proc is not None:
+            last = self._read_child(timeout=10)     # reap it; its line may have been read
+            child = child or last
         try:
             atexit.unregister(self.close)
         except Exception:           # pragma: no cover
@@ -312,10 +254,12 @@ class McapLogger:
                        "pending_max_bytes": self.pending_max_bytes,
                        "chunks": int(child.get("chunks", 0)), "bytes": int(child.get("bytes", 0)),
                        "topics": int(child.get("topics", 0)),
+                       "end_s": float(child.get("end_s", 0.0)),
                        "writer_cpu_s": float(child.get("cpu_s", 0.0)),
                        "close_wait_s": time.perf_counter() - t_close, "path": str(self.path)}
-        if "error" in child:
-            self._stats["error"] = child["error"]
+        err = child.get("error") or self.failed
+        if err:
+            self._stats["error"] = err
         return self._stats
 
     # -- hot path
@@ -381,6 +325,56 @@ class McapLogger:
         self._push()
 
     # -- internals
+    def _lost(self) -> None:
+        """The pipe broke: the writer ended (a failed write) or died. Count what was
+        waiting as dropped, stop writing, and say why once."""
+        self._fd = -1
+        self.dropped += self._queued
+        self.logged -= self._queued
+        self._queued = 0
+        self._blobs.clear()
+        self._pending.clear()
+        if self.failed is None:
+            self._child = self._error_line()
+            self.failed = self._child.get("error") or "the writer process ended"
+            if self.on_failure is not None:
+                try:
+                    self.on_failure(self.failed)
+                except Exception:          # the loop must not die of its report
+                    pass
+
+    def _error_line(self, timeout: float = 0.05) -> dict:
+        """The writer's last line when its pipe broke, without waiting for it to exit (the
+        loop is running): a writer that failed wrote the line before closing its pipe."""
+        try:
+            fd = self._proc.stdout.fileno()
+            if not select.select([fd], [], [], timeout)[0]:
+                return {}
+            lines = os.read(fd, 1 << 16).decode(errors="replace").strip().splitlines()
+            return json.loads(lines[-1]) if lines else {}
+        except (ValueError, OSError):
+            return {}
+
+    def _read_child(self, timeout: float) -> dict:
+        """The writer's last line (its stats, or its error) once it has ended."""
+        proc = self._proc
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            return {"error": f"the writer process did not end within {timeout:g} s"}
+        try:
+            lines = proc.stdout.read().decode(errors="replace").strip().splitlines()
+            child = json.loads(lines[-1]) if lines else {}
+        except (ValueError, OSError):
+            child = {}
+        if not child and proc.returncode:
+            why = (f"signal {signal.Signals(-proc.returncode).name}" if proc.returncode < 0
+                   else f"exit code {proc.returncode}")
+            child = {"error": f"the writer process died ({why})"}
+        return child
+
     def _send_control(self, item: dict) -> None:
         self._batch.append(item)
         self._push()
@@ -401,7 +395,7 @@ class McapLogger:
             self._drain()
             return
         blob = pickle.dumps(b, protocol=pickle.HIGHEST_PROTOCOL)
-        self._pending += _LEN.pack(len(blob))
+        self._pending += LEN.pack(len(blob))
         self._pending += blob
         self._blobs.append([4 + len(blob), n])
         self._queued += n
@@ -419,13 +413,8 @@ class McapLogger:
             n = os.write(self._fd, self._pending)
         except BlockingIOError:
             n = 0
-        except (BrokenPipeError, OSError):          # writer died: what waits is lost
-            self._fd = -1
-            self.dropped += self._queued
-            self.logged -= self._queued
-            self._queued = 0
-            self._blobs.clear()
-            self._pending.clear()
+        except OSError:                             # the writer ended: what waits is lost
+            self._lost()
             return
         if n:
             del self._pending[:n]
@@ -442,7 +431,7 @@ class McapLogger:
 
 
 def install_stop_handlers(logger: McapLogger | None = None, on_stop=None) -> None:
-    """SIGINT and SIGTERM finish the file cleanly.
+    """SIGINT, SIGTERM and SIGHUP finish the file cleanly.
 
     First signal: call ``on_stop()`` (the bridge sets its stop flag and leaves its loop,
     then closes the logger); without ``on_stop`` raise KeyboardInterrupt in the main thread
@@ -464,360 +453,5 @@ def install_stop_handlers(logger: McapLogger | None = None, on_stop=None) -> Non
             logger.close()
         os._exit(128 + signum)
 
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-
-
-# ----------------------------------------------------------------------------- writer side
-
-class _JsonMcapWriter:
-    """Chunked, ZSTD-compressed MCAP writer with a fast path for JSON messages.
-
-    Records (header, schema, channel, chunk, message index, attachments, metadata, summary,
-    footer) are serialised by the ``mcap`` library's record classes; only the message
-    records inside a chunk are packed here directly (the library's ``Writer.add_message``
-    costs ~5 us a message, too slow for 200k messages/s in Python).
-    """
-
-    def __init__(self, path: str, chunk_seconds: float, fsync: bool = True):
-        import zstandard
-        from mcap.data_stream import RecordBuilder
-        from mcap.records import Header
-        self.f = open(path, "wb")
-        self.fsync = fsync
-        self.chunk_ns = int(chunk_seconds * 1e9)
-        self.chunk_wall = chunk_seconds
-        self._zc = zstandard.ZstdCompressor(level=1)   # level 1: fastest, and on our JSON chunks smaller than 3 (4.9x vs 4.4x)
-        self._rb = RecordBuilder
-        self.schemas: dict[int, object] = {}
-        self.channels: dict[int, object] = {}
-        self.topic_ids: dict[str, int] = {}
-        self.topic_schema: dict[str, dict] = {}
-        self.seq: dict[int, int] = {}
-        self.counts: dict[int, int] = {}
-        self.chunk_indexes: list = []
-        self.attachment_indexes: list = []
-        self.metadata_indexes: list = []
-        self.buf = bytearray()
-        self.idx: dict[int, list] = {}
-        self.c_start = None
-        self.c_end = 0
-        self.c_wall = time.monotonic()
-        self.msg_start = None
-        self.msg_end = 0
-        self.written = 0
-        self.n_chunks = 0
-        self.f.write(b"\x89MCAP0\r\n")
-        self._write_record(Header(profile="", library="hil-bench-bridge mcap_log"))
-
-    def _write_record(self, rec) -> int:
-        b = self._rb()
-        rec.write(b)
-        data = b.end()
-        off = self.f.tell()
-        self.f.write(data)
-        return off, len(data)
-
-    def add_metadata(self, name: str, data: dict) -> None:
-        from mcap.records import Metadata, MetadataIndex
-        off, n = self._write_record(Metadata(name=name, metadata={str(k): str(v) for k, v in data.items()}))
-        self.metadata_indexes.append(MetadataIndex(offset=off, length=n, name=name))
-
-    def add_attachment(self, name: str, media_type: str, data: bytes, t_ns: int = 0) -> None:
-        from mcap.records import Attachment, AttachmentIndex
-        now = time.time_ns()
-        off, n = self._write_record(Attachment(create_time=now, log_time=t_ns, name=name,
-                                               media_type=media_type, data=data))
-        self.attachment_indexes.append(AttachmentIndex(
-            offset=off, length=n, create_time=now, log_time=t_ns, data_size=len(data),
-            name=name, media_type=media_type))
-
-    def channel(self, topic: str, schema: dict | None) -> int:
-        """Register topic (schema + channel records in the data section, before its chunk)."""
-        from mcap.records import Channel, Schema
-        cid = self.topic_ids.get(topic)
-        if cid is not None:
-            return cid
-        if schema is None:
-            schema = self.topic_schema.get(topic) or {"type": "object"}
-        sid = len(self.schemas) + 1
-        title = schema.get("title") or "hil" + topic.replace("/", ".")
-        sch = Schema(id=sid, name=title, encoding="jsonschema",
-                     data=json.dumps(schema, separators=(",", ":")).encode())
-        self.schemas[sid] = sch
-        self._write_record(sch)
-        cid = len(self.channels) + 1
-        ch = Channel(id=cid, topic=topic, message_encoding="json", schema_id=sid, metadata={})
-        self.channels[cid] = ch
-        self._write_record(ch)
-        self.topic_ids[topic] = cid
-        self.seq[cid] = 0
-        self.counts[cid] = 0
-        return cid
-
-    def message(self, cid: int, t_ns: int, data: bytes, _pack=struct.Struct("<BQHIQQ").pack) -> None:
-        cs = self.c_start
-        if cs is None:
-            self.c_start = self.c_end = t_ns
-        elif t_ns - cs >= self.chunk_ns:
-            self.finish_chunk()
-            self.c_start = self.c_end = t_ns
-        elif t_ns > self.c_end:
-            self.c_end = t_ns
-        elif t_ns < cs:
-            self.c_start = t_ns
-        buf = self.buf
-        ix = self.idx.get(cid)
-        if ix is None:
-            ix = self.idx[cid] = []
-        ix.append(t_ns)
-        ix.append(len(buf))
-        seq = self.seq[cid]
-        self.seq[cid] = seq + 1
-        buf += _pack(5, 22 + len(data), cid, seq & 0xFFFFFFFF, t_ns, t_ns)
-        buf += data
-        self.written += 1
-
-    def maybe_finish_by_wall(self) -> None:
-        if self.buf and time.monotonic() - self.c_wall >= self.chunk_wall:
-            self.finish_chunk()
-
-    def finish_chunk(self) -> None:
-        from mcap.records import Chunk, ChunkIndex
-        self.c_wall = time.monotonic()
-        if not self.buf:
-            return
-        raw = bytes(self.buf)
-        comp = self._zc.compress(raw)
-        chunk = Chunk(compression="zstd", data=comp, message_start_time=self.c_start,
-                      message_end_time=self.c_end, uncompressed_crc=zlib.crc32(raw),
-                      uncompressed_size=len(raw))
-        off, n = self._write_record(chunk)
-        # message index records (opcode 0x07: channel id, then (log time, offset) pairs),
-        # packed in one struct call per channel (the library's MessageIndex.write packs
-        # entry by entry, ~2 us each)
-        offsets = {}
-        base = self.f.tell()
-        parts = []
-        pos = 0
-        for cid, flat in self.idx.items():
-            m = len(flat) // 2
-            offsets[cid] = base + pos
-            rec = struct.pack(f"<BQHI{2 * m}Q", 0x07, 2 + 4 + 16 * m, cid, 16 * m, *flat)
-            parts.append(rec)
-            pos += len(rec)
-            self.counts[cid] += m
-        mi = b"".join(parts)
-        self.f.write(mi)
-        self.chunk_indexes.append(ChunkIndex(
-            message_start_time=self.c_start, message_end_time=self.c_end,
-            chunk_start_offset=off, chunk_length=n, message_index_offsets=offsets,
-            message_index_length=len(mi), compression="zstd", compressed_size=len(comp),
-            uncompressed_size=len(raw)))
-        if self.msg_start is None or self.c_start < self.msg_start:
-            self.msg_start = self.c_start
-        self.msg_end = max(self.msg_end, self.c_end)
-        self.n_chunks += 1
-        self.buf = bytearray()
-        self.idx = {}
-        self.c_start = None
-        self.f.flush()
-        self._sync()
-
-    def _sync(self) -> None:
-        """fsync after a chunk, so that a crash loses at most the chunk being written."""
-        if self.fsync:
-            try:
-                os.fsync(self.f.fileno())
-            except OSError:
-                pass
-
-    def close(self) -> dict:
-        from mcap.records import DataEnd, Footer, Statistics, SummaryOffset
-        from mcap.opcode import Opcode
-        self.finish_chunk()
-        self._write_record(DataEnd(data_section_crc=0))
-        summary_start = self.f.tell()
-        sb = self._rb()
-        offsets = []
-
-        def group(op, recs):
-            if not recs:
-                return
-            g0 = sb.count
-            for r in recs:
-                r.write(sb)
-            offsets.append(SummaryOffset(group_opcode=op, group_start=summary_start + g0,
-                                         group_length=sb.count - g0))
-
-        group(Opcode.SCHEMA, list(self.schemas.values()))
-        group(Opcode.CHANNEL, list(self.channels.values()))
-        group(Opcode.STATISTICS, [Statistics(
-            message_count=self.written, schema_count=len(self.schemas),
-            channel_count=len(self.channels), attachment_count=len(self.attachment_indexes),
-            metadata_count=len(self.metadata_indexes), chunk_count=self.n_chunks,
-            message_start_time=self.msg_start or 0, message_end_time=self.msg_end,
-            channel_message_counts=dict(self.counts))])
-        group(Opcode.CHUNK_INDEX, self.chunk_indexes)
-        group(Opcode.ATTACHMENT_INDEX, self.attachment_indexes)
-        group(Opcode.METADATA_INDEX, self.metadata_indexes)
-        so_start = summary_start + sb.count
-        for o in offsets:
-            o.write(sb)
-        summary = sb.end()
-        crc = zlib.crc32(summary)
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, so_start), crc)
-        self.f.write(summary)
-        self._write_record(Footer(summary_start=summary_start, summary_offset_start=so_start,
-                                  summary_crc=crc))
-        self.f.write(b"\x89MCAP0\r\n")
-        self.f.flush()
-        self._sync()
-        size = self.f.tell()
-        self.f.close()
-        return {"written": self.written, "chunks": self.n_chunks, "bytes": size,
-                "topics": len(self.channels)}
-
-
-def _json_default(o):
-    tolist = getattr(o, "tolist", None)
-    if tolist is not None:
-        return tolist()
-    if isinstance(o, (bytes, bytearray)):
-        return base64.b64encode(o).decode()
-    return str(o)
-
-
-def _clean_nan(o):
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _clean_nan(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean_nan(v) for v in o]
-    return o
-
-
-def _writer_priority(avoid_cpu: int | None) -> None:
-    """The writer is never real-time: normal scheduling, niceness +5 (under contention the
-    loop wins; the writer then falls behind and drops are counted), and off the loop's CPU
-    when the loop is pinned to one (a writer started by an already real-time process would
-    otherwise inherit SCHED_FIFO and its CPU)."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.nice(5)
-    except OSError:
-        pass
-    try:
-        cpus = set(range(os.cpu_count() or 1))
-        if avoid_cpu is not None and len(cpus) > 1:
-            cpus.discard(avoid_cpu)
-        os.sched_setaffinity(0, cpus)
-    except (AttributeError, OSError, ValueError):
-        pass
-
-
-def _writer_main(path: str, chunk_seconds: float, fsync: bool, avoid_cpu: int | None = None) -> int:
-    """The writer process: read pickled batches from stdin until EOF, then finish the file."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    _writer_priority(avoid_cpu)
-    enc = json.JSONEncoder(separators=(",", ":"), default=_json_default).encode
-    b64 = base64.b64encode
-    try:
-        w = _JsonMcapWriter(path, chunk_seconds, fsync)
-    except OSError as e:
-        sys.stdout.write(json.dumps({"error": f"cannot write the MCAP log ({e.strerror or e})"}) + "\n")
-        sys.stdout.flush()
-        return 1
-    sys.stdout.write("ready\n")         # file open, signals ignored: the logger may go on
-    sys.stdout.flush()
-    rx_id = tx_id = None
-    channel = w.channel
-    message = w.message
-    inp = sys.stdin.buffer
-    fd = inp.fileno()
-    # wake at least every chunk_seconds/4 to close chunks by wall time when data is slow
-    import selectors
-    sel = selectors.DefaultSelector()
-    try:
-        sel.register(fd, selectors.EVENT_READ)
-    except (PermissionError, OSError, ValueError):     # a regular file as stdin: just read
-        sel = None
-    rbuf = bytearray()
-    eof = False
-    while not eof:
-        if sel is not None and not sel.select(timeout=max(0.05, chunk_seconds / 4)):
-            w.maybe_finish_by_wall()
-            continue
-        chunk = os.read(fd, 1 << 20)
-        if not chunk:
-            eof = True
-        rbuf += chunk
-        pos = 0
-        while len(rbuf) - pos >= 4:
-            (n,) = _LEN.unpack_from(rbuf, pos)
-            if len(rbuf) - pos - 4 < n:
-                break
-            batch = pickle.loads(memoryview(rbuf)[pos + 4:pos + 4 + n])
-            pos += 4 + n
-            for r in batch:
-                if len(r) == 6 and type(r) is tuple:                     # raw frame
-                    t_ns, aid, ext, dlc, data, tx = r
-                    if tx:
-                        if tx_id is None:
-                            tx_id = channel("/can/tx", FRAME_SCHEMA)
-                        cid = tx_id
-                    else:
-                        if rx_id is None:
-                            rx_id = channel("/can/rx", FRAME_SCHEMA)
-                        cid = rx_id
-                    s = ('{"t":%r,"id":%d,"extended":%s,"dlc":%d,"data":"%s","dir":"%s"}' % (
-                        t_ns * 1e-9, aid, "true" if ext else "false", dlc,
-                        b64(data).decode(), "tx" if tx else "rx")).encode()
-                    message(cid, t_ns, s)
-                elif type(r) is dict:                                    # control
-                    op = r.get("op")
-                    if op == "init":
-                        for name, data in r.get("metadata", {}).items():
-                            w.add_metadata(name, data)
-                        for name, media, data in r.get("attachments", []):
-                            w.add_attachment(name, media, data)
-                    elif op == "schema":
-                        w.topic_schema[r["topic"]] = r["schema"]
-                else:
-                    topic, t_ns, rec = r
-                    cid = w.topic_ids.get(topic)
-                    if cid is None:
-                        sch = w.topic_schema.get(topic)
-                        if sch is None:
-                            sch = EVENT_SCHEMA if topic == "/events" else infer_schema(rec, "hil" + topic.replace("/", "."))
-                        cid = channel(topic, sch)
-                    s = enc(rec)
-                    if "NaN" in s or "Infinity" in s:
-                        s = enc(_clean_nan(rec))
-                    message(cid, t_ns, s.encode())
-        if pos:
-            del rbuf[:pos]
-        w.maybe_finish_by_wall()
-    stats = w.close()
-    stats["cpu_s"] = time.process_time()
-    if rbuf:
-        stats["trailing_bytes_lost"] = len(rbuf)
-    sys.stdout.write(json.dumps(stats) + "\n")
-    sys.stdout.flush()
-    return 0
-
-
-if __name__ == "__main__":
-    import argparse
-    ap = argparse.ArgumentParser(description="MCAP writer process (started by McapLogger)")
-    ap.add_argument("--writer", required=True, metavar="PATH")
-    ap.add_argument("--chunk-seconds", type=float, default=DEFAULT_CHUNK_SECONDS)
-    ap.add_argument("--no-fsync", action="store_true")
-    ap.add_argument("--avoid-cpu", type=int, default=None)
-    a = ap.parse_args()
-    sys.exit(_writer_main(a.writer, a.chunk_seconds, not a.no_fsync, a.avoid_cpu))
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, handler)

@@ -14,11 +14,16 @@ the recovery note), exit 0; bad files print one line and exit 2.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import struct
 import sys
 from dataclasses import dataclass, field
+
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError, RecordLengthLimitExceeded
+from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
 from hil.errors import HilError
 
@@ -66,10 +71,6 @@ def read_mcap(path, topics=None, strict: bool = False, decode: bool = True,
     read). ``decode``: JSON-decode message payloads (else keep the raw bytes).
     ``on_message(topic, log_time_ns, payload)``: called for each kept message instead of
     storing it (streaming: a long log need not fit in memory as dicts)."""
-    from mcap.exceptions import EndOfFile, InvalidMagic, McapError, RecordLengthLimitExceeded
-    from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
-
     spath = str(path)
     try:
         size = os.path.getsize(spath)
@@ -207,13 +208,7 @@ def read_mcap(path, topics=None, strict: bool = False, decode: bool = True,
     return log
 
 
-def iter_topic(log: McapLog, topic: str):
-    """(t_ns, dict) of one topic, in log-time order."""
-    return sorted(log.messages.get(topic, ()), key=lambda m: m[0])
-
-
 def main(argv=None) -> int:
-    import argparse
     ap = argparse.ArgumentParser(prog="python -m hil.io.mcap_read",
                                  description="channel list of an MCAP log (recovers a cut-off file)")
     ap.add_argument("file")

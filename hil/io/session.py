@@ -1,6 +1,6 @@
 """A recorded rig session, in memory: time, commands, measurements, conditions.
 
-Files (DESIGN.md): ``NAME.csv`` with an optional ``NAME.yaml`` sidecar, our own MCAP, or a
+Files: ``NAME.csv`` with an optional ``NAME.yaml`` sidecar, our own MCAP, or a
 CAN trace through python-can's LogReader. The loaders live in this package; every one of them
 returns a :class:`Session` with everything in SI.
 """

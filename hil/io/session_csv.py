@@ -1,10 +1,10 @@
-"""Session CSV (``NAME.csv``) with its optional YAML sidecar (``NAME.yaml``), DESIGN.md format.
+"""Session CSV (``NAME.csv``) with its optional YAML sidecar (``NAME.yaml``).
 
 CSV: comma separated, one header line, each column ``channel[unit]``; the first column is
 ``t[s]`` (or ``t[ms]``), strictly increasing. An empty cell is a missing sample (NaN), never
 an error. Channel names are the profile's: its rig's inputs (the commands, all required)
 and its measured channels (any subset). A ``V`` column holds raw transducer volts and goes
-through that channel's driver (``hil.channels``): engineering units, with the faults the
+through that channel's driver (``hil.config.channels``): engineering units, with the faults the
 driver detects (open wire, over range, stuck) listed in the session and their samples NaN.
 
 Missing command samples are held from the previous sample (zero-order hold; the plant needs
@@ -14,7 +14,10 @@ it a value (``command_defaults``); then it is held at that value for the whole s
 
 Every defect is one line ``FILE: line N[, column 'name[unit]']: PROBLEM``: non-monotonic
 time, unknown channel, unknown or mismatched unit, missing command column, text in a number
-field, wrong number of cells.
+field, wrong number of cells, an unclosed quote or a cell longer than the csv module's field
+limit, bytes that are no text encoding (hil.config.textfile: UTF-8 with or without a
+byte-order mark, UTF-16 with one, else Windows-1252/latin-1 as a German rig PC writes it;
+``meta["encoding"]`` says which was read).
 
 Sidecar keys: ``profile`` (name), ``conditions`` (``{dotted.key: {value, unit}}``),
 ``description``.
@@ -23,6 +26,7 @@ Sidecar keys: ``profile`` (name), ``conditions`` (``{dotted.key: {value, unit}}`
 from __future__ import annotations
 
 import csv
+import io
 import math
 import re
 from pathlib import Path
@@ -30,66 +34,41 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from drivers.faults import moving
+from hil.config.channels import build_channels
+from hil.config.profile import load_profile
+from hil.config.units import SESSION_UNITS, UNITS, dimension, from_si, to_si
+from hil.config.yamlfile import read_yaml
 from hil.errors import HilError
+from hil.config.textfile import decode_text
 from hil.io.session import Session
-from hil.yamlfile import read_yaml
-from hil.units import SESSION_UNITS, UNITS, dimension, from_si, to_si
 
 _COL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.]*)\s*\[\s*([^\]]*?)\s*\]\s*$")
 
-# unit a column is written in, per SI dimension (DESIGN.md's own examples)
+# unit a column is written in, per SI dimension (the units people read on a rig: bar, mm, rpm)
 DISPLAY_UNITS = {"Pa": "bar", "m": "mm", "rad/s": "rpm", "N*m": "N*m", "W": "W", "-": "-",
                  "m/s": "mm/s", "A": "A", "N": "N", "V": "V", "m^3/s": "L/min", "s": "s"}
 
 
 def signal_units(profile) -> dict[str, str]:
-    """SI unit of every input and measured channel of the profile's rig."""
-    model = profile.model
-    units = dict(getattr(model, "channel_units", {}) or {})
-    iu = getattr(model, "input_units", None)
-    if iu:
-        units.update(iu)
-    else:                       # from the DBC contract's frame spec (bridge.frames)
-        frames = ((profile.section("bridge") or {}).get("frames") or {}) if hasattr(profile, "section") else {}
-        for fr in frames.values():
-            for sig in (fr or {}).get("signals", {}).values():
-                if isinstance(sig, dict) and "input" in sig and "unit" in sig:
-                    u = str(sig["unit"])
-                    units.setdefault(str(sig["input"]), dimension(u) if u in UNITS else u)
+    """SI unit of every measured channel (the rig's) and input (from the units of the DBC
+    contract's command signals, ``bridge.frames``) of the profile's rig."""
+    units = dict(profile.model.channel_units)
+    frames = profile.bridge.frames or {}
+    for fr in frames.values():
+        for sig in (fr or {}).get("signals", {}).values():
+            if isinstance(sig, dict) and "input" in sig and "unit" in sig:
+                u = str(sig["unit"])
+                units.setdefault(str(sig["input"]), dimension(u) if u in UNITS else u)
     return units
-
-
-def optional_inputs(model) -> tuple[str, ...]:
-    return tuple(getattr(model, "optional_inputs", ()) or ())
 
 
 def command_defaults(profile) -> dict[str, float]:
     """SI values of the commands the profile's ``defaults:`` section gives
     (``{input: {value, unit, source}}``): a session without that command's column runs with
-    it held at this value (e.g. the wheel loader's ``pump_cmd``, not among DESIGN.md's
-    session commands). Every other command column stays required."""
-    sec = profile.section("defaults") if hasattr(profile, "section") else None
-    if not sec:
-        return {}
-    where = str(getattr(profile, "path", profile.name))
-    if not isinstance(sec, dict):
-        raise HilError(f"{where}: defaults: expected a mapping {{command: {{value, unit, source}}}}")
-    inputs = tuple(profile.model.inputs)
-    out = {}
-    for name, leaf in sec.items():
-        if name not in inputs:
-            raise HilError(f"{where}: defaults.{name}: not a command of rig '{profile.model.name}' "
-                           f"({', '.join(inputs)})")
-        if not isinstance(leaf, dict) or "value" not in leaf or "unit" not in leaf:
-            raise HilError(f"{where}: defaults.{name}: expected {{value, unit, source}}, got {leaf!r}")
-        unit = str(leaf["unit"])
-        if unit not in UNITS:
-            raise HilError(f"{where}: defaults.{name}: unknown unit '{unit}'")
-        try:
-            out[name] = float(to_si(float(leaf["value"]), unit))
-        except (TypeError, ValueError):
-            raise HilError(f"{where}: defaults.{name}: value {leaf['value']!r} is not a number") from None
-    return out
+    it held at this value (e.g. the wheel loader's ``pump_cmd``: its sessions command
+    ``valve_cmd`` and ``ers_cmd`` only). Every other command column stays required."""
+    return dict(getattr(profile, "defaults", None) or {})     # checked at load (hil.config.schema)
 
 
 def read_sidecar(csv_path: Path) -> dict:
@@ -103,6 +82,8 @@ def read_sidecar(csv_path: Path) -> dict:
         return {}
     if not isinstance(data, dict):
         raise HilError(f"{side}: -: the sidecar must be a mapping (profile, conditions, description)")
+    if "profile" in data and not isinstance(data["profile"], (str, type(None))):
+        raise HilError(f"{side}: profile: {data['profile']!r} is not a profile name")
     cond = data.get("conditions") or {}
     if not isinstance(cond, dict):
         raise HilError(f"{side}: conditions: expected a mapping {{dotted.key: {{value, unit}}}}")
@@ -116,33 +97,34 @@ def read_sidecar(csv_path: Path) -> dict:
 def load_csv(path, profile=None, channels=None) -> Session:
     """Load ``NAME.csv`` (+ ``NAME.yaml``) into a :class:`Session` (SI).
 
-    ``profile``: a :class:`hil.profile.Profile`, or None to load the sidecar's. ``channels``:
-    the transducer drivers (default ``hil.channels.build_channels(profile)``, needed only for
+    ``profile``: a :class:`hil.config.profile.Profile`, or None to load the sidecar's. ``channels``:
+    the transducer drivers (default ``hil.config.channels.build_channels(profile)``, needed only for
     ``V`` columns)."""
     path = Path(path)
     sp = str(path)
     try:
-        fh = open(path, newline="")
+        raw = path.read_bytes()
     except OSError as e:
         raise HilError(f"{sp}: -: cannot open ({e.strerror})") from None
+    text, encoding = decode_text(raw, sp)
+    del raw
     side = read_sidecar(path)
     if profile is None:
         if not side.get("profile"):
             raise HilError(f"{sp}: -: no --profile given and no 'profile:' in the sidecar {path.with_suffix('.yaml').name}")
-        from hil.profile import load_profile
         profile = load_profile(side["profile"])
     model = profile.model
     units_si = signal_units(profile)
     inputs = tuple(model.inputs)
     meas_names = tuple(model.channels)
-    with fh:
-        rd = csv.reader(fh)
+    with io.StringIO(text, newline="") as fh:
+        rd = csv.reader(fh, strict=True)
         try:
             header = next(rd)
         except StopIteration:
             raise HilError(f"{sp}: line 1: empty file, expected a header 't[s],...'") from None
         except csv.Error as e:
-            raise HilError(f"{sp}: line 1: {e}") from None
+            raise HilError(f"{sp}: line 1: {_csv_problem(e)}") from None
         cols = []           # (name, unit, label)
         for j, cell in enumerate(header):
             m = _COL.match(cell)
@@ -171,14 +153,21 @@ def load_csv(path, profile=None, channels=None) -> Session:
                 raise HilError(f"{where}: unit '{unit}' is {dimension(unit)}, '{name}' is {want}")
         defaults = command_defaults(profile)
         for name in inputs:
-            if name not in seen and name not in optional_inputs(model) and name not in defaults:
+            if name not in seen and name not in defaults:
                 raise HilError(f"{sp}: line 1: missing command column '{name}[...]' "
                                f"(every command is required: {', '.join(inputs)})")
         ncol = len(cols)
         data: list[list[float]] = [[] for _ in range(ncol)]
         t_prev = -math.inf
         t_factor = UNITS[cols[0][1]][1]
-        for row in rd:
+        while True:
+            first_line = rd.line_num + 1
+            try:
+                row = next(rd)
+            except StopIteration:
+                break
+            except csv.Error as e:
+                raise HilError(f"{sp}: line {first_line}: {_csv_problem(e)}") from None
             ln = rd.line_num
             if not row or (len(row) == 1 and not row[0].strip()):
                 continue            # a blank line
@@ -224,13 +213,7 @@ def load_csv(path, profile=None, channels=None) -> Session:
     faults: list[dict] = []
     if volts:
         if channels is None:
-            try:
-                from hil.channels import build_channels
-            except ImportError:
-                raise HilError(f"{sp}: line 1: V columns need the channel drivers (hil.channels), "
-                               f"not available in this build") from None
             channels = build_channels(profile)
-        from drivers.faults import moving
         every = {**{n: v for n, v in volts.items()}, **measurements, **commands}
         for name, v in volts.items():
             ch = channels.get(name)
@@ -240,7 +223,7 @@ def load_csv(path, profile=None, channels=None) -> Session:
             # "stuck" needs the other channels to move: every other column of the file
             others = [o for n, o in every.items() if n != name]
             om = moving(others) if others else None
-            x, segs = ch.inverse(v, om) if hasattr(ch, "inverse") else (ch.from_volts_array(v), ch.detect(v))
+            x, segs = ch.inverse(v, om)
             measurements[name] = np.asarray(x, dtype=float)
             for f in segs:
                 if f.code == "nan" and np.all(np.isnan(v[f.i_start:f.i_end])):
@@ -248,7 +231,7 @@ def load_csv(path, profile=None, channels=None) -> Session:
                 faults.append({"channel": name, "code": f.code, "t_start": float(t[f.i_start]),
                                "t_end": float(t[f.i_end - 1]), "i_start": int(f.i_start),
                                "i_end": int(f.i_end)})
-    safe = dict(zip(inputs, getattr(model, "safe_inputs", ()) or ()))
+    safe = dict(zip(inputs, model.safe_inputs))
     for name in inputs:
         if name not in commands:
             commands[name] = np.full(t.shape, float(defaults.get(name, safe.get(name, 0.0))))
@@ -260,7 +243,18 @@ def load_csv(path, profile=None, channels=None) -> Session:
                    measurements=ordered_meas, profile=side.get("profile") or profile.name,
                    conditions=dict(side.get("conditions") or {}),
                    description=str(side.get("description") or ""), faults=faults, source=sp,
-                   units=units, meta={"rows": int(t.size), "volt_columns": sorted(volts)})
+                   units=units, meta={"rows": int(t.size), "volt_columns": sorted(volts),
+                                      "encoding": encoding, "sidecar": side.get("_path")})
+
+
+def _csv_problem(e: csv.Error) -> str:
+    msg = str(e)
+    if "field larger than field limit" in msg:
+        return (f"a cell longer than {csv.field_size_limit()} characters (an unclosed quote "
+                f"takes the rest of the file into one cell)")
+    if "unexpected end of data" in msg or "EOF" in msg:
+        return "an unclosed quote (the file ends inside a quoted cell of this row)"
+    return f"not valid CSV ({msg})"
 
 
 def _hold(x: np.ndarray, first: float) -> np.ndarray:
@@ -275,8 +269,8 @@ def _hold(x: np.ndarray, first: float) -> np.ndarray:
 
 
 def write_csv(session: Session, path, profile=None, units: dict | None = None) -> Path:
-    """Write ``session`` as ``path`` (CSV) + ``path.yaml`` sidecar, in DESIGN.md's units
-    (bar, mm, rpm, N*m, W, -). Missing samples are empty cells. Returns the CSV path."""
+    """Write ``session`` as ``path`` (CSV) + ``path.yaml`` sidecar, in the units a rig
+    recording uses (bar, mm, rpm, N*m, W, -). Missing samples are empty cells. Returns the CSV path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     si = dict(session.units)

@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from hil.errors import HilError
-from hil.io.mcap_read import read_mcap
+from hil.io.mcap_read import McapLog, read_mcap
 from hil.io.session import Session
+from hil.io.session_csv import signal_units
 
 TOPIC = "/plant/state"
 FLAT_TOPIC = "plant"      # the bridge's per-cycle record: {k, state, <inputs>, <outputs>} after the step
@@ -36,7 +37,6 @@ def load_mcap_session(path, profile=None) -> Session:
         else:
             log.messages.setdefault(topic, []).append((t, payload))
 
-    from hil.io.mcap_read import McapLog
     log = McapLog(path=sp)
     got = read_mcap(path, topics=[TOPIC, FLAT_TOPIC, "/events"], on_message=sink)
     got.messages.update(log.messages)
@@ -75,7 +75,6 @@ def load_mcap_session(path, profile=None) -> Session:
     except ValueError:
         units = {}
     if profile is not None:
-        from hil.io.session_csv import signal_units
         units = {**signal_units(profile), **units}
     try:
         conditions = json.loads(log.metadata.get("session", {}).get("conditions", "{}"))

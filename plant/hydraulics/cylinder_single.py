@@ -10,8 +10,9 @@ Piston (Newton, eqs 11-12), with the lifted equivalent mass mt and load weight F
     mt*xp'' = ps*Sp - Ff(xp') - Fload                           (11)
     Ff(v) = sigma*v + sgn(v)*(Fco + Fso*exp(-|v|/Cs))           (13)
 
-The exponent of (13) is garbled in the extracted text; we use exp(-|v|/Cs), the form that the
-text shows (-x'/Cs). sgn() is regularised as tanh(v/v_eps). The "spring-damping behaviour
+(the paper's sigma, Fco, Fso, Cs are the profile's cyl.b, cyl.Fc, cyl.Fs, cyl.vs: one set of
+cylinder-friction names for every rig). The exponent of (13) is garbled in the extracted
+text; we use exp(-|v|/Cs), the form that the text shows (-x'/Cs). sgn() is regularised as tanh(v/v_eps). The "spring-damping behaviour
 with a damping coefficient of 5000 N*s/m" of sec. III.2 is read as the generic value that the
 matched sigma = 5500 N*s/m replaces for the case of sec. IV (one viscous term, not two).
 
@@ -28,9 +29,9 @@ from numba import njit
 
 
 @njit(cache=True)
-def friction(v, sigma, Fco, Fso, Cs, v_eps):
-    """Cylinder friction force [N], eq (13)."""
-    return sigma * v + math.tanh(v / v_eps) * (Fco + Fso * math.exp(-abs(v) / Cs))
+def friction(v, b, Fc, Fs, vs, v_eps):
+    """Cylinder friction force [N], eq (13): viscous b, Coulomb Fc, Stribeck Fs at vs."""
+    return b * v + math.tanh(v / v_eps) * (Fc + Fs * math.exp(-abs(v) / vs))
 
 
 @njit(cache=True)

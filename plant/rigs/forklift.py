@@ -1,5 +1,7 @@
 """The electro-hydraulic forklift lift of Minav 2011: PMSM + converter + internal gear pump +
-poppet valve + relief valve + single-acting cylinder + lifted mass. Exports ``MODEL``.
+poppet valve + relief valve + single-acting cylinder + lifted mass: the compiled step. The
+names, parameters and channels are the numba-free spec ``plant.rigs.forklift_spec``;
+``MODEL`` is ``plant.rigs.get_rig("forklift")``.
 
 Circuit (paper Fig. 1): PMSM (plant.electric.pmsm) driven by the converter emulation
 (plant.electric.converter: speed PID above a DTC-like torque loop) turns the hydraulic machine
@@ -43,156 +45,58 @@ import math
 import numpy as np
 from numba import njit
 
-from plant.effects import effect_params
 from plant.electric import converter, pmsm
 from plant.hydraulics import chamber, cylinder_single, poppet, pump, relief
-from plant.ledger import LedgerLayout
-from plant.params import Param, ParamTable
-from plant.rig import RigModel
+from plant.jit import key_cache_on_layout
+from plant.rig import indices
+from plant.rigs import get_rig
+# the spec's names, re-exported for the callers (F.OUTPUTS, F.LEDGER, ...)
+from plant.rigs.forklift_spec import (CHANNEL_UNITS, CHANNELS, EFFECTS, INPUTS, INTERNAL,
+                                      LEDGER, OUTPUTS, PARAMS, SPEC, STATES)
 
-EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compliance")
+key_cache_on_layout(__name__, SPEC.layout_key())
 
-_OWN = [
-    Param("env.g", "m/s^2", "gravitational acceleration", positive=True),
-    # PMSM (eqs 2-8)
-    Param("pmsm.p", "-", "pole pairs", min=1.0, max=50.0),
-    Param("pmsm.Rs", "ohm", "stator resistance", positive=True),
-    Param("pmsm.Lsd", "H", "d-axis stator inductance", positive=True),
-    Param("pmsm.Lsq", "H", "q-axis stator inductance", positive=True),
-    Param("pmsm.Ke", "Wb", "voltage constant (read as psi_PM: phase-peak V per electrical rad/s)", positive=True),
-    Param("pmsm.Jm", "kg*m^2", "rotor inertia", positive=True),
-    # converter (ACSM1 emulation)
-    Param("conv.Vdc", "V", "DC-link voltage", positive=True),
-    Param("conv.T_mod", "s", "modulation (and control) period, a multiple of solver.dt", positive=True),
-    Param("conv.k_db", "-", "deadbeat fraction of the flux error removed per period", min=0.01, max=1.0),
-    Param("conv.tau_obs", "s", "flux estimator's current-model correction time constant", positive=True),
-    Param("conv.T_max", "N*m", "torque limit of the speed loop", positive=True),
-    Param("conv.U_loss", "V", "equivalent device forward drop of the lumped converter loss", min=0.0),
-    # speed PID (sec. III.4)
-    Param("pid.Kp", "N*m*s/rad", "speed PID proportional gain", min=0.0),
-    Param("pid.Ki", "N*m/rad", "speed PID integral gain", min=0.0),
-    Param("pid.Kd", "N*m*s^2/rad", "speed PID derivative gain", min=0.0),
-    # hydraulic machine (eqs 14-17)
-    Param("pump.Vth", "m^3/rev", "displacement per revolution", positive=True),
-    Param("pump.eta_vol", "-", "volumetric efficiency", min=0.5, max=1.0),
-    Param("pump.Jp", "kg*m^2", "pump inertia", positive=True),
-    Param("pump.Tv", "N*m*s/rad", "viscous friction coefficient", min=0.0),
-    Param("pump.Tco", "N*m", "Coulomb friction torque", min=0.0),
-    Param("pump.Tso", "N*m", "static (Stribeck) friction torque", min=0.0),
-    Param("pump.Cs", "rad/s", "Stribeck speed", positive=True),
-    Param("pump.w_eps", "rad/s", "regularisation speed of sgn(Omega) (numerical)", positive=True),
-    # fluid and line
-    Param("fluid.Be", "Pa", "bulk modulus", positive=True),
-    Param("fluid.p_min", "Pa", "cavitation pressure (gauge)", min=-1.01325e5, max=0.0),
-    Param("line.V", "m^3", "volume between pump and poppet (pump chamber + hose)", positive=True),
-    # poppet valve
-    Param("valve.Q_nom", "m^3/s", "rated flow of the open poppet at valve.dp_nom", positive=True),
-    Param("valve.dp_nom", "Pa", "pressure drop at the rated flow", positive=True),
-    Param("valve.p_lam", "Pa", "laminar transition pressure drop (regularisation)", positive=True),
-    Param("valve.tau", "s", "opening/closing time constant", positive=True),
-    # relief valve
-    Param("relief.p_crack", "Pa", "cracking pressure", positive=True),
-    Param("relief.k_open", "m^3/(s*Pa)", "flow gradient above cracking", positive=True),
-    Param("relief.Q_max", "m^3/s", "flow at full opening", positive=True),
-    # cylinder (eqs 9-13)
-    Param("cyl.A", "m^2", "piston area Sp", positive=True),
-    Param("cyl.V0", "m^3", "dead volume", positive=True),
-    Param("cyl.V_min", "m^3", "minimum chamber volume (guard)", positive=True),
-    Param("cyl.L", "m", "stroke (piston length Lcyl)", positive=True),
-    Param("cyl.sigma", "N*s/m", "viscous friction", min=0.0),
-    Param("cyl.Fco", "N", "Coulomb friction", min=0.0),
-    Param("cyl.Fso", "N", "static (Stribeck) friction", min=0.0),
-    Param("cyl.Cs", "m/s", "Stribeck velocity", positive=True),
-    Param("cyl.v_eps", "m/s", "regularisation velocity of sgn(v) (numerical)", positive=True),
-    # load (eq 12)
-    Param("load.payload", "kg", "payload m", min=0.0),
-    Param("load.tare", "kg", "tare of the moving fork system", min=0.0),
-    Param("load.piston", "kg", "piston mass mp", min=0.0),
-    Param("load.extra", "kg", "further lifted equivalent mass at the piston (see profile)", min=0.0),
-    # initial condition and solver
-    Param("init.x0", "m", "initial piston position (at rest; pressure in equilibrium if > 0)",
-          min=0.0, default=0.0),
-    Param("solver.dt", "s", "fixed plant step", positive=True),
-]
-# Effect parameters: the ones the step uses first, in a fixed order, then any others of these
-# effects. The step's indices are numba compile-time constants and numba's disk cache does not
-# see changes in plant/effects.py: a fixed order keeps them valid if the catalogue grows.
-_USED_EFFECT_PARAMS = (
-    "effects.cylinder_friction.on", "effects.cylinder_friction.Fc", "effects.cylinder_friction.Fs",
-    "effects.cylinder_friction.vs", "effects.cylinder_friction.b", "effects.cylinder_friction.v_eps",
-    "effects.pump_leakage.on", "effects.pump_leakage.K",
-    "effects.cylinder_leakage.on", "effects.cylinder_leakage.K",
-    "effects.fluid_compliance.on", "effects.fluid_compliance.E_extra",
-)
-_EFF = {q.name: q for q in effect_params(EFFECTS)}
-PARAMS = ParamTable(_OWN + [_EFF[n] for n in _USED_EFFECT_PARAMS]
-                    + [q for n, q in _EFF.items() if n not in _USED_EFFECT_PARAMS])
 _I = PARAMS.index
-
 P_G = _I("env.g")
-P_NP = _I("pmsm.p"); P_RS = _I("pmsm.Rs"); P_LD = _I("pmsm.Lsd"); P_LQ = _I("pmsm.Lsq")
-P_KE = _I("pmsm.Ke"); P_JM = _I("pmsm.Jm")
-P_VDC = _I("conv.Vdc"); P_TMOD = _I("conv.T_mod"); P_KDB = _I("conv.k_db")
-P_TOBS = _I("conv.tau_obs"); P_TMAX = _I("conv.T_max"); P_ULOSS = _I("conv.U_loss")
-P_KP = _I("pid.Kp"); P_KI = _I("pid.Ki"); P_KD = _I("pid.Kd")
-P_VTH = _I("pump.Vth"); P_ETA = _I("pump.eta_vol"); P_JP = _I("pump.Jp"); P_TV = _I("pump.Tv")
-P_TCO = _I("pump.Tco"); P_TSO = _I("pump.Tso"); P_PCS = _I("pump.Cs"); P_WEPS = _I("pump.w_eps")
+P_NP, P_RS, P_LD, P_LQ, P_KE, P_JM = (_I(f"pmsm.{k}") for k in ("p", "Rs", "Lsd", "Lsq", "Ke", "Jm"))
+P_VDC, P_TMOD, P_KDB, P_TOBS, P_TMAX, P_ULOSS = (
+    _I(f"conv.{k}") for k in ("Vdc", "T_mod", "k_db", "tau_obs", "T_max", "U_loss"))
+P_KP, P_KI, P_KD = (_I(f"pid.{k}") for k in ("Kp", "Ki", "Kd"))
+P_VTH, P_ETA, P_JP, P_TV, P_TCO, P_TSO, P_PCS, P_WEPS = (
+    _I(f"pump.{k}") for k in ("Vth", "eta_vol", "Jp", "Tv", "Tco", "Tso", "Cs", "w_eps"))
 P_BE = _I("fluid.Be"); P_PMIN = _I("fluid.p_min"); P_VL = _I("line.V")
-P_VQN = _I("valve.Q_nom"); P_VDP = _I("valve.dp_nom"); P_VPL = _I("valve.p_lam"); P_VTAU = _I("valve.tau")
-P_RPC = _I("relief.p_crack"); P_RK = _I("relief.k_open"); P_RQ = _I("relief.Q_max")
-P_A = _I("cyl.A"); P_V0 = _I("cyl.V0"); P_VMIN = _I("cyl.V_min"); P_L = _I("cyl.L")
-P_SIG = _I("cyl.sigma"); P_FCO = _I("cyl.Fco"); P_FSO = _I("cyl.Fso"); P_CCS = _I("cyl.Cs")
-P_VEPS = _I("cyl.v_eps")
-P_MPAY = _I("load.payload"); P_MTARE = _I("load.tare"); P_MPIS = _I("load.piston")
-P_MEXTRA = _I("load.extra"); P_X0 = _I("init.x0")
-P_CF_ON = _I("effects.cylinder_friction.on"); P_CF_FC = _I("effects.cylinder_friction.Fc")
-P_CF_FS = _I("effects.cylinder_friction.Fs"); P_CF_VS = _I("effects.cylinder_friction.vs")
-P_CF_B = _I("effects.cylinder_friction.b"); P_CF_VE = _I("effects.cylinder_friction.v_eps")
+P_VQN, P_VDP, P_VPL, P_VTAU = (_I(f"valve.{k}") for k in ("Q_nom", "dp_nom", "p_lam", "tau"))
+P_RPC, P_RK, P_RQ = (_I(f"relief.{k}") for k in ("p_crack", "k_open", "Q_max"))
+P_A, P_V0, P_VMIN, P_L = (_I(f"cyl.{k}") for k in ("A", "V0", "V_min", "L"))
+P_CB, P_CFC, P_CFS, P_CVS, P_CVE = (_I(f"cyl.{k}") for k in ("b", "Fc", "Fs", "vs", "v_eps"))
+P_MPAY, P_MTARE, P_MPIS, P_MEXTRA = (_I(f"load.{k}") for k in ("payload", "tare", "piston", "extra"))
+P_X0 = _I("init.x0")
+P_CF_ON, P_CF_FC, P_CF_FS, P_CF_VS, P_CF_B, P_CF_VE = (
+    _I(f"effects.cylinder_friction.{k}") for k in ("on", "Fc", "Fs", "vs", "b", "v_eps"))
 P_PL_ON = _I("effects.pump_leakage.on"); P_PL_K = _I("effects.pump_leakage.K")
 P_CL_ON = _I("effects.cylinder_leakage.on"); P_CL_K = _I("effects.cylinder_leakage.K")
 P_FC_ON = _I("effects.fluid_compliance.on"); P_FC_E = _I("effects.fluid_compliance.E_extra")
 
-INPUTS = ("speed_ref", "valve_open")
-U_WREF = 0
-U_VALVE = 1
+U_WREF, U_VALVE = indices(INPUTS, "speed_ref", "valve_open")
 
-STATES = (
-    "isd", "isq", "omega", "p_pump", "p_cyl", "x", "v", "valve_s",
-    "psi_d_est", "psi_q_est", "usd", "usq", "T_ref", "pid_int", "pid_err", "t_mod", "t",
-    # ledger accumulators [J]
-    "E_el", "E_shaft", "E_hyd", "E_cu", "E_conv", "E_pump_fric", "E_pump_vol", "E_throttle",
-    "E_relief", "E_cyl_fric", "E_cyl_leak", "E_stop", "E_comp",
-    # signals of the last step, kept for the outputs
-    "a_Te", "a_torque", "a_p_el", "a_Q_pump", "a_Q_valve", "a_Q_relief", "a_T_est",
-)
-_S = {n: i for i, n in enumerate(STATES)}
-S_ID = 0; S_IQ = 1; S_OM = 2; S_PP = 3; S_PC = 4; S_X = 5; S_V = 6; S_VS = 7
-S_PSD = 8; S_PSQ = 9; S_UD = 10; S_UQ = 11; S_TREF = 12; S_INT = 13; S_EPREV = 14
-S_TMOD = 15; S_T = 16
-S_EEL = 17; S_ESH = 18; S_EHY = 19; S_ECU = 20; S_ECV = 21; S_EPF = 22; S_EPV = 23
-S_ETH = 24; S_ERL = 25; S_ECF = 26; S_ECL = 27; S_EST = 28; S_ECP = 29
-S_ATE = 30; S_ATQ = 31; S_APEL = 32; S_AQP = 33; S_AQV = 34; S_AQR = 35; S_ATEST = 36
 N_STATES = len(STATES)
-assert _S["a_T_est"] == S_ATEST and _S["E_comp"] == S_ECP
+(S_ID, S_IQ, S_OM, S_PP, S_PC, S_X, S_V, S_VS, S_PSD, S_PSQ, S_UD, S_UQ, S_TREF, S_INT,
+ S_EPREV, S_TMOD, S_T) = indices(
+    STATES, "isd", "isq", "omega", "p_pump", "p_cyl", "x", "v", "valve_s", "psi_d_est",
+    "psi_q_est", "usd", "usq", "T_ref", "pid_int", "pid_err", "t_mod", "t")
+(S_EEL, S_ESH, S_EHY, S_ECU, S_ECV, S_EPF, S_EPV, S_ETH, S_ERL, S_ECF, S_ECL, S_EST,
+ S_ECP) = indices(
+    STATES, "E_el", "E_shaft", "E_hyd", "E_cu", "E_conv", "E_pump_fric", "E_pump_vol",
+    "E_throttle", "E_relief", "E_cyl_fric", "E_cyl_leak", "E_stop", "E_comp")
+S_ATE, S_ATQ, S_APEL, S_AQP, S_AQV, S_AQR, S_ATEST = indices(
+    STATES, "a_Te", "a_torque", "a_p_el", "a_Q_pump", "a_Q_valve", "a_Q_relief", "a_T_est")
 
-CHANNELS = ("speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el")
-CHANNEL_UNITS = {"speed": "rad/s", "torque": "N*m", "p_pump": "Pa", "p_cyl": "Pa",
-                 "x_fork": "m", "p_el": "W"}
-INTERNAL = ("v_fork", "Te", "T_ref", "T_est", "isd", "isq", "usd", "usq", "Q_pump", "Q_valve",
-            "Q_relief", "valve_s", "t")
-LEDGER = LedgerLayout(
-    inputs=("E_el",),
-    flows=("E_shaft", "E_hyd"),
-    losses=("E_cu", "E_conv", "E_pump_fric", "E_pump_vol", "E_throttle", "E_relief",
-            "E_cyl_fric", "E_cyl_leak", "E_stop"),
-    stored=("E_pot", "E_kin", "E_comp", "E_mag"),
-)
-OUTPUTS = CHANNELS + INTERNAL + LEDGER.names
 N_OUT = len(OUTPUTS)
-_O = {n: i for i, n in enumerate(OUTPUTS)}
-O_E_EL = _O["E_el"]
-O_E_POT = _O["E_pot"]
-assert _O["t"] == 18 and O_E_EL == 19 and _O["E_mag"] == N_OUT - 1
+(O_SPEED, O_TORQUE, O_PP, O_PC, O_X, O_PEL) = indices(OUTPUTS, *CHANNELS)
+(O_V, O_TE, O_TREF, O_TEST, O_ID, O_IQ, O_UD, O_UQ, O_QP, O_QV, O_QR, O_VS, O_T) = indices(
+    OUTPUTS, *INTERNAL)
+(O_E_EL, O_E_SH, O_E_HY, O_E_CU, O_E_CV, O_E_PF, O_E_PV, O_E_TH, O_E_RL, O_E_CF, O_E_CL,
+ O_E_ST, O_E_POT, O_E_KIN, O_E_COMP, O_E_MAG) = indices(OUTPUTS, *LEDGER.names)
 
 
 @njit(cache=True)
@@ -282,7 +186,7 @@ def _advance(x, u, p, dt):
     m = lifted_mass(p)
     A = p[P_A]
     v0 = x[S_V]; xp0 = x[S_X]
-    Ff = cylinder_single.friction(v0, p[P_SIG], p[P_FCO], p[P_FSO], p[P_CCS], p[P_VEPS])
+    Ff = cylinder_single.friction(v0, p[P_CB], p[P_CFC], p[P_CFS], p[P_CVS], p[P_CVE])
     if p[P_CF_ON] > 0.5:
         vs = p[P_CF_VS]
         Ff += p[P_CF_B] * v0 + math.tanh(v0 / p[P_CF_VE]) * (
@@ -347,20 +251,21 @@ def _advance(x, u, p, dt):
 @njit(cache=True)
 def write_outputs(x, p, y):
     """Outputs (OUTPUTS order) from the state vector."""
-    y[0] = x[S_OM]; y[1] = x[S_ATQ]; y[2] = x[S_PP]; y[3] = x[S_PC]; y[4] = x[S_X]
-    y[5] = x[S_APEL]
-    y[6] = x[S_V]; y[7] = x[S_ATE]; y[8] = x[S_TREF]; y[9] = x[S_ATEST]
-    y[10] = x[S_ID]; y[11] = x[S_IQ]; y[12] = x[S_UD]; y[13] = x[S_UQ]
-    y[14] = x[S_AQP]; y[15] = x[S_AQV]; y[16] = x[S_AQR]; y[17] = x[S_VS]; y[18] = x[S_T]
+    y[O_SPEED] = x[S_OM]; y[O_TORQUE] = x[S_ATQ]; y[O_PP] = x[S_PP]; y[O_PC] = x[S_PC]
+    y[O_X] = x[S_X]; y[O_PEL] = x[S_APEL]
+    y[O_V] = x[S_V]; y[O_TE] = x[S_ATE]; y[O_TREF] = x[S_TREF]; y[O_TEST] = x[S_ATEST]
+    y[O_ID] = x[S_ID]; y[O_IQ] = x[S_IQ]; y[O_UD] = x[S_UD]; y[O_UQ] = x[S_UQ]
+    y[O_QP] = x[S_AQP]; y[O_QV] = x[S_AQV]; y[O_QR] = x[S_AQR]; y[O_VS] = x[S_VS]; y[O_T] = x[S_T]
     # ledger: E_el, E_shaft, E_hyd, losses ..., stored
-    y[19] = x[S_EEL]; y[20] = x[S_ESH]; y[21] = x[S_EHY]
-    y[22] = x[S_ECU]; y[23] = x[S_ECV]; y[24] = x[S_EPF]; y[25] = x[S_EPV]; y[26] = x[S_ETH]
-    y[27] = x[S_ERL]; y[28] = x[S_ECF]; y[29] = x[S_ECL]; y[30] = x[S_EST]
+    y[O_E_EL] = x[S_EEL]; y[O_E_SH] = x[S_ESH]; y[O_E_HY] = x[S_EHY]
+    y[O_E_CU] = x[S_ECU]; y[O_E_CV] = x[S_ECV]; y[O_E_PF] = x[S_EPF]; y[O_E_PV] = x[S_EPV]
+    y[O_E_TH] = x[S_ETH]; y[O_E_RL] = x[S_ERL]; y[O_E_CF] = x[S_ECF]; y[O_E_CL] = x[S_ECL]
+    y[O_E_ST] = x[S_EST]
     m = lifted_mass(p)
-    y[31] = m * p[P_G] * x[S_X]
-    y[32] = 0.5 * (p[P_JM] + p[P_JP]) * x[S_OM] ** 2 + 0.5 * m * x[S_V] ** 2
-    y[33] = x[S_ECP]
-    y[34] = pmsm.magnetic_energy(p[P_LD], p[P_LQ], x[S_ID], x[S_IQ])
+    y[O_E_POT] = m * p[P_G] * x[S_X]
+    y[O_E_KIN] = 0.5 * (p[P_JM] + p[P_JP]) * x[S_OM] ** 2 + 0.5 * m * x[S_V] ** 2
+    y[O_E_COMP] = x[S_ECP]
+    y[O_E_MAG] = pmsm.magnetic_energy(p[P_LD], p[P_LQ], x[S_ID], x[S_IQ])
 
 
 @njit(cache=True)
@@ -372,42 +277,36 @@ def step(x, u, p, dt, y):
 
 @njit(cache=True)
 def simulate(x, U, p, dt, n_sub, Y):
-    """For each row k of U: n_sub steps with inputs U[k], then the outputs into Y[k]."""
+    """For each row k of U: n_sub steps with inputs U[k], then the outputs into Y[k].
+
+    The converter's own figures, ``torque`` and ``p_el``, are the means over the row's n_sub
+    steps (the output period), as a converter reports them. A point sample at the period's
+    end would read a fixed phase of what happens within it: the voltage is held over each
+    125 us modulation period, and on a speed ramp every held step of the reference kicks
+    the torque, which has decayed by the period's end (Kp/Jeq ~ 1800 1/s): the lift ramp's
+    power read that way is 7 % low at 500 Hz rows (2 ms), while the energy ledger E_el, the
+    integral of the same power, is not. The states (speed, pressures, position) are the
+    values at the period's end."""
     for k in range(U.shape[0]):
         u = U[k]
+        s_tq = 0.0
+        s_pel = 0.0
         for _ in range(n_sub):
             _advance(x, u, p, dt)
+            s_tq += x[S_ATQ]
+            s_pel += x[S_APEL]
         write_outputs(x, p, Y[k])
+        Y[k, O_TORQUE] = s_tq / n_sub
+        Y[k, O_PEL] = s_pel / n_sub
 
 
-def check_step(p: np.ndarray, dt: float) -> None:
-    """Refuse a step that does not divide the modulation period (the converter would then
-    update every ceil(T_mod/dt) steps, a different drive). Raises ValueError."""
-    T_mod = float(p[P_TMOD])
-    n = round(T_mod / dt)
-    if n < 1 or abs(n * dt - T_mod) > 1e-9 * T_mod:
-        raise ValueError(f"solver.dt = {dt:g} s must divide conv.T_mod = {T_mod:g} s")
-
-
-def initial_outputs(p: np.ndarray) -> np.ndarray:
-    """The output row of the initial state (for ledger closure from t = 0)."""
+def initial_outputs(p: np.ndarray, u=None) -> np.ndarray:
+    """The output row of the initial state (for ledger closure from t = 0); the outputs do
+    not read the inputs, ``u`` is accepted for the one signature of every rig."""
     x = init(p)
     y = np.zeros(N_OUT)
     write_outputs(x, p, y)
     return y
 
 
-MODEL = RigModel(
-    name="forklift",
-    params=PARAMS,
-    states=STATES,
-    inputs=INPUTS,
-    outputs=OUTPUTS,
-    channels=CHANNELS,
-    channel_units=CHANNEL_UNITS,
-    effects=EFFECTS,
-    init=init,
-    step=step,
-    simulate=simulate,
-    safe_inputs=(0.0, 0.0),
-)
+MODEL = get_rig("forklift")

@@ -1,5 +1,7 @@
 """The valve-controlled boom lift of the Terex TL70s wheel loader with the accumulator
-energy-recovery system (ERS), after Rudzki 2025 (Figures 7, 8, 10). Exports ``MODEL``.
+energy-recovery system (ERS), after Rudzki 2025 (Figures 7, 8, 10): the compiled step.
+The names, parameters and channels are the numba-free spec ``plant.rigs.wheel_loader_spec``;
+``MODEL`` is ``plant.rigs.get_rig("wheel_loader")``.
 
 Circuit (pressures gauge, tank at 0):
 
@@ -55,167 +57,71 @@ import numpy as np
 from numba import njit
 
 from plant import boom
-from plant.effects import effect_params
 from plant.hydraulics import accumulator, cylinder_double, fluid, line, orifice, relief, valve
-from plant.ledger import LedgerLayout
-from plant.params import Param, ParamTable
-from plant.rig import RigModel
+from plant.jit import key_cache_on_layout
+from plant.rig import indices
+from plant.rigs import get_rig
+# the spec's names, re-exported for the callers (wl.OUTPUTS, wl.LEDGER, ...)
+from plant.rigs.wheel_loader_spec import (CHANNEL_UNITS, CHANNELS, EFFECTS, INPUTS, INTERNAL,
+                                          LEDGER, OUTPUTS, PARAMS, SPEC, STATES)
 
-EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compliance",
-           "valve_deadband", "base_compliance", "viscosity_drift", "accumulator_heat",
-           "pressure_friction")      # new effects at the end: existing indices stay
+key_cache_on_layout(__name__, SPEC.layout_key())
 
-_POS = dict(positive=True)
+_I = PARAMS.index
+P_G = _I("env.g")
+P_RHO, P_NU, P_EC, P_PMIN = (_I(f"fluid.{k}") for k in ("rho", "nu", "Ec", "p_min"))
+P_QMAX = _I("pump.Q_max")
+P_RPC, P_RK, P_RQ = (_I(f"relief.{k}") for k in ("p_crack", "k_open", "Q_max"))
+P_L1L, P_L1D, P_L2L, P_L2D, P_L3L, P_L3D, P_L4L, P_L4D = (
+    _I(f"line.{h}.{k}") for h in ("L1", "L2", "L3", "L4") for k in ("L", "D"))
+P_EPS = _I("line.eps")
+P_RET = _I("orifice.Re_T"); P_FD = _I("fitting.D"); P_FCD = _I("fitting.Cd")
+P_VCD, P_APA, P_ABT, P_APB, P_AAT, P_ABYP, P_UC, P_ALEAK, P_VIN = (
+    _I(f"valve.{k}") for k in ("Cd", "a_PA", "a_BT", "a_PB", "a_AT", "a_byp", "u_c", "A_leak", "V_in"))
+P_MUPC = _I("makeup.p_crack"); P_MUA = _I("makeup.A")
+P_ERSA = _I("ers.A"); P_ERSCD = _I("ers.Cd"); P_PRPC = _I("port_relief.p_crack")
+P_AP0, P_AV0, P_AK, P_AGAM, P_AT0, P_AVP, P_AVMIN = (
+    _I(f"acc.{k}") for k in ("p0", "V0", "kappa", "gamma", "T0", "V_port", "vmin_frac"))
+P_CN, P_CD, P_Cd, P_CS, P_CV0C, P_CV0R, P_CB, P_CFC, P_CVE, P_CLK = (
+    _I(f"cyl.{k}") for k in ("n", "D", "d", "stroke", "V0_cap", "V0_rod", "b", "Fc", "v_eps", "leak_K"))
+P_BA, P_BRC, P_BPHI, P_BLMIN, P_BM, P_BRCG, P_BJ = (
+    _I(f"boom.{k}") for k in ("a", "rc", "phi_off", "l_min", "m", "r_cg", "J"))
+P_LM = _I("load.m"); P_LR = _I("load.R"); P_MB = _I("base.m_b"); P_X0 = _I("init.x0")
+E_CF, E_CF_FC, E_CF_FS, E_CF_VS, E_CF_B, E_CF_VE = (
+    _I(f"effects.cylinder_friction.{k}") for k in ("on", "Fc", "Fs", "vs", "b", "v_eps"))
+E_PL = _I("effects.pump_leakage.on"); E_PL_K = _I("effects.pump_leakage.K")
+E_CL = _I("effects.cylinder_leakage.on"); E_CL_K = _I("effects.cylinder_leakage.K")
+E_FC = _I("effects.fluid_compliance.on"); E_FC_E = _I("effects.fluid_compliance.E_extra")
+E_VD = _I("effects.valve_deadband.on"); E_VD_D = _I("effects.valve_deadband.d")
+E_BC, E_BC_K, E_BC_C = (_I(f"effects.base_compliance.{k}") for k in ("on", "k", "c"))
+E_VS, E_VS_R, E_VS_TAU = (_I(f"effects.viscosity_drift.{k}") for k in ("on", "r", "tau"))
+E_AH = _I("effects.accumulator_heat.on"); E_AH_TAU = _I("effects.accumulator_heat.tau")
+E_PF, E_PF_VR, E_PF_FC, E_PF_VE, E_PF_FORM, E_PF_NOM = (
+    _I(f"effects.pressure_friction.{k}") for k in ("on", "v_ref", "f_c", "v_eps", "form", "nominal"))
+# option codes (integers the step compares with)
+PF_CAP_ONLY = SPEC.option_code("pressure_friction", "form", "cap_only")
+PF_REPLACED = SPEC.option_code("pressure_friction", "nominal", "replaced")
 
-_OWN = [
-    Param("env.g", "m/s^2", "gravitational acceleration", **_POS),
-    # oil
-    Param("fluid.rho", "kg/m^3", "oil density", **_POS),
-    Param("fluid.nu", "m^2/s", "kinematic viscosity", **_POS),
-    Param("fluid.Ec", "Pa", "oil elasticity modulus with some air (eq 17)", **_POS),
-    Param("fluid.p_min", "Pa", "cavitation clamp (gauge)", min=-1.0e5, max=0.0),
-    # pump and relief
-    Param("pump.Q_max", "m^3/s", "pump flow at pump_cmd = 1", **_POS),
-    Param("relief.p_crack", "Pa", "relief cracking pressure", **_POS),
-    Param("relief.k_open", "m^3/(s*Pa)", "relief override gradient", **_POS),
-    Param("relief.Q_max", "m^3/s", "relief full-open flow", **_POS),
-    # hoses
-    Param("line.L1.L", "m", "hose L1 length (pump -> valve)", **_POS),
-    Param("line.L1.D", "m", "hose L1 bore", **_POS),
-    Param("line.L2.L", "m", "hose L2 length (valve A -> cap ends)", **_POS),
-    Param("line.L2.D", "m", "hose L2 bore", **_POS),
-    Param("line.L3.L", "m", "hose L3 length (valve B -> rod ends)", **_POS),
-    Param("line.L3.D", "m", "hose L3 bore", **_POS),
-    Param("line.L4.L", "m", "hose L4 length (valve T -> tank)", **_POS),
-    Param("line.L4.D", "m", "hose L4 bore", **_POS),
-    Param("line.eps", "m", "hose wall absolute roughness", min=0.0),
-    # fittings (orifices, eq 12-13)
-    Param("orifice.Re_T", "-", "laminar/turbulent transition Reynolds number of orifices", **_POS),
-    Param("fitting.D", "m", "equivalent bore of the cylinder-port fittings", **_POS),
-    Param("fitting.Cd", "-", "discharge coefficient of the fittings", **_POS),
-    # directional valve section
-    Param("valve.Cd", "-", "discharge coefficient of the spool lands", **_POS),
-    Param("valve.a_PA", "m^2", "P->A land area at u = 1", **_POS),
-    Param("valve.a_BT", "m^2", "B->T land area at u = 1", **_POS),
-    Param("valve.a_PB", "m^2", "P->B land area at u = -1", **_POS),
-    Param("valve.a_AT", "m^2", "A->T land area at u = -1", **_POS),
-    Param("valve.a_byp", "m^2", "open-centre gallery area at u = 0", **_POS),
-    Param("valve.u_c", "-", "|u| at which the open-centre gallery is closed", min=0.01, max=1.0),
-    Param("valve.A_leak", "m^2", "leakage area of a closed land (stability guard)", **_POS),
-    Param("valve.V_in", "m^3", "oil volume of pump, valve inlet and gallery (node p_v, plus L1)", **_POS),
-    Param("makeup.p_crack", "Pa", "anti-cavitation check cracking pressure", min=0.0),
-    Param("makeup.A", "m^2", "anti-cavitation check area", **_POS),
-    # ERS section and accumulator
-    Param("ers.A", "m^2", "ERS directional section area when open", **_POS),
-    Param("ers.Cd", "-", "ERS section discharge coefficient", **_POS),
-    Param("port_relief.p_crack", "Pa", "cylinder-port shock (relief) valves, cap and rod ends", **_POS),
-    Param("acc.p0", "Pa", "accumulator gas pre-charge pressure", **_POS),
-    Param("acc.V0", "m^3", "accumulator nominal (gas) volume", **_POS),
-    Param("acc.kappa", "-", "polytropic exponent of the gas (nominal model)", min=1.0, max=1.67),
-    Param("acc.gamma", "-", "adiabatic exponent of the gas (accumulator_heat effect)", min=1.0, max=1.67),
-    Param("acc.T0", "K", "gas and wall temperature", **_POS),
-    Param("acc.V_port", "m^3", "oil volume of the accumulator port and ERS line", **_POS),
-    Param("acc.vmin_frac", "-", "smallest gas volume as a fraction of V0 (bladder limit)", min=0.01, max=0.9),
-    # cylinders
-    Param("cyl.n", "-", "number of lift cylinders in parallel", min=1.0, max=4.0),
-    Param("cyl.D", "m", "piston diameter", **_POS),
-    Param("cyl.d", "m", "rod diameter", **_POS),
-    Param("cyl.stroke", "m", "stroke", **_POS),
-    Param("cyl.V0_cap", "m^3", "dead volume of one cap-end chamber", **_POS),
-    Param("cyl.V0_rod", "m^3", "dead volume of one rod-end chamber", **_POS),
-    Param("cyl.b", "N*s/m", "nominal viscous friction of one cylinder", min=0.0),
-    Param("cyl.Fc", "N", "nominal Coulomb friction of one cylinder", min=0.0),
-    Param("cyl.v_eps", "m/s", "regularisation velocity of sign(v)", **_POS),
-    Param("cyl.leak_K", "m^3/(s*Pa)", "nominal piston leakage cap->rod (all cylinders)", min=0.0),
-    # attachment (plant.boom)
-    Param("boom.a", "m", "boom pivot to cylinder base pivot", **_POS),
-    Param("boom.rc", "m", "boom pivot to cylinder rod eye", **_POS),
-    Param("boom.phi_off", "rad", "angle BOC minus boom angle", **_POS),
-    Param("boom.l_min", "m", "cylinder pin-to-pin length, retracted", **_POS),
-    Param("boom.m", "kg", "attachment mass (both halves, Table 6 x 2)", **_POS),
-    Param("boom.r_cg", "m", "radius of the attachment centre of gravity from the boom pivot (M1 = m r_cg)", **_POS),
-    Param("boom.J", "kg*m^2", "attachment inertia about the boom pivot", **_POS),
-    Param("load.m", "kg", "mass in the bucket", min=0.0),
-    Param("load.R", "m", "radius of the load's centre of gravity from the boom pivot", **_POS),
-    Param("base.m_b", "kg", "machine body mass carried by the tyres under the attachment (base_compliance)", **_POS),
-    Param("init.x0", "m", "initial cylinder extension", min=0.0),
-    Param("solver.dt", "s", "integration step", **_POS),
-]
-
-PARAMS = ParamTable(_OWN + effect_params(EFFECTS))
-_I = {p.name: i for i, p in enumerate(PARAMS.params)}
-
-P_G = _I["env.g"]
-P_RHO = _I["fluid.rho"]; P_NU = _I["fluid.nu"]; P_EC = _I["fluid.Ec"]; P_PMIN = _I["fluid.p_min"]
-P_QMAX = _I["pump.Q_max"]
-P_RPC = _I["relief.p_crack"]; P_RK = _I["relief.k_open"]; P_RQ = _I["relief.Q_max"]
-P_L1L = _I["line.L1.L"]; P_L1D = _I["line.L1.D"]; P_L2L = _I["line.L2.L"]; P_L2D = _I["line.L2.D"]
-P_L3L = _I["line.L3.L"]; P_L3D = _I["line.L3.D"]; P_L4L = _I["line.L4.L"]; P_L4D = _I["line.L4.D"]
-P_EPS = _I["line.eps"]
-P_RET = _I["orifice.Re_T"]; P_FD = _I["fitting.D"]; P_FCD = _I["fitting.Cd"]
-P_VCD = _I["valve.Cd"]; P_APA = _I["valve.a_PA"]; P_ABT = _I["valve.a_BT"]; P_APB = _I["valve.a_PB"]
-P_AAT = _I["valve.a_AT"]; P_ABYP = _I["valve.a_byp"]; P_UC = _I["valve.u_c"]; P_ALEAK = _I["valve.A_leak"]
-P_VIN = _I["valve.V_in"]; P_MUPC = _I["makeup.p_crack"]; P_MUA = _I["makeup.A"]
-P_ERSA = _I["ers.A"]; P_ERSCD = _I["ers.Cd"]; P_PRPC = _I["port_relief.p_crack"]
-P_AP0 = _I["acc.p0"]; P_AV0 = _I["acc.V0"]; P_AK = _I["acc.kappa"]; P_AGAM = _I["acc.gamma"]
-P_AT0 = _I["acc.T0"]; P_AVP = _I["acc.V_port"]; P_AVMIN = _I["acc.vmin_frac"]
-P_CN = _I["cyl.n"]; P_CD = _I["cyl.D"]; P_Cd = _I["cyl.d"]; P_CS = _I["cyl.stroke"]
-P_CV0C = _I["cyl.V0_cap"]; P_CV0R = _I["cyl.V0_rod"]; P_CB = _I["cyl.b"]; P_CFC = _I["cyl.Fc"]
-P_CVE = _I["cyl.v_eps"]; P_CLK = _I["cyl.leak_K"]
-P_BA = _I["boom.a"]; P_BRC = _I["boom.rc"]; P_BPHI = _I["boom.phi_off"]; P_BLMIN = _I["boom.l_min"]
-P_BM = _I["boom.m"]; P_BRCG = _I["boom.r_cg"]; P_BJ = _I["boom.J"]
-P_LM = _I["load.m"]; P_LR = _I["load.R"]; P_MB = _I["base.m_b"]; P_X0 = _I["init.x0"]
-E_CF = _I["effects.cylinder_friction.on"]; E_CF_FC = _I["effects.cylinder_friction.Fc"]
-E_CF_FS = _I["effects.cylinder_friction.Fs"]; E_CF_VS = _I["effects.cylinder_friction.vs"]
-E_CF_B = _I["effects.cylinder_friction.b"]; E_CF_VE = _I["effects.cylinder_friction.v_eps"]
-E_PL = _I["effects.pump_leakage.on"]; E_PL_K = _I["effects.pump_leakage.K"]
-E_CL = _I["effects.cylinder_leakage.on"]; E_CL_K = _I["effects.cylinder_leakage.K"]
-E_FC = _I["effects.fluid_compliance.on"]; E_FC_E = _I["effects.fluid_compliance.E_extra"]
-E_VD = _I["effects.valve_deadband.on"]; E_VD_D = _I["effects.valve_deadband.d"]
-E_BC = _I["effects.base_compliance.on"]; E_BC_K = _I["effects.base_compliance.k"]
-E_BC_C = _I["effects.base_compliance.c"]
-E_VS = _I["effects.viscosity_drift.on"]; E_VS_R = _I["effects.viscosity_drift.r"]
-E_VS_TAU = _I["effects.viscosity_drift.tau"]
-E_AH = _I["effects.accumulator_heat.on"]; E_AH_TAU = _I["effects.accumulator_heat.tau"]
-E_PF = _I["effects.pressure_friction.on"]; E_PF_VR = _I["effects.pressure_friction.v_ref"]
-E_PF_FC = _I["effects.pressure_friction.f_c"]; E_PF_VE = _I["effects.pressure_friction.v_eps"]
-E_PF_WR = _I["effects.pressure_friction.w_rod"]
-
-STATES = ("theta", "omega", "y_base", "v_base", "p_v", "p3", "p4", "V_acc", "T_gas",
-          "Q_PA", "Q_AT", "Q_PB", "Q_BT", "t",
-          "E_pump", "E_line", "E_orifice", "E_relief", "E_leak", "E_friction", "E_damping",
-          "E_stop", "W_gas", "U_pot0")
 N_STATE = len(STATES)
-S_TH, S_OM, S_Y, S_VY, S_PV, S_P3, S_P4, S_VS, S_TG = 0, 1, 2, 3, 4, 5, 6, 7, 8
-S_QPA, S_QAT, S_QPB, S_QBT, S_T = 9, 10, 11, 12, 13
-S_EPUMP, S_ELINE, S_EORI, S_EREL, S_ELEAK, S_EFRIC, S_EDAMP, S_ESTOP, S_WGAS, S_U0 = (
-    14, 15, 16, 17, 18, 19, 20, 21, 22, 23)
+(S_TH, S_OM, S_Y, S_VY, S_PV, S_P3, S_P4, S_VS, S_TG, S_QPA, S_QAT, S_QPB, S_QBT, S_T) = indices(
+    STATES, "theta", "omega", "y_base", "v_base", "p_v", "p3", "p4", "V_acc", "T_gas",
+    "Q_PA", "Q_AT", "Q_PB", "Q_BT", "t")
+(S_EPUMP, S_ELINE, S_EORI, S_EREL, S_ELEAK, S_EFRIC, S_EDAMP, S_ESTOP, S_WGAS, S_U0) = indices(
+    STATES, "E_pump", "E_line", "E_orifice", "E_relief", "E_leak", "E_friction", "E_damping",
+    "E_stop", "W_gas", "U_pot0")
 
-INPUTS = ("valve_cmd", "ers_cmd", "pump_cmd")
-CHANNELS = ("p1", "p2", "p3", "p4", "dl", "p_acc")
-CHANNEL_UNITS = {"p1": "Pa", "p2": "Pa", "p3": "Pa", "p4": "Pa", "dl": "m", "p_acc": "Pa"}
-INTERNAL = ("v_cyl", "theta", "y_base", "p_v", "Q_pump", "Q_cap", "Q_relief", "Q_ers",
-            "V_acc", "T_gas", "F_load", "h_load")
-LEDGER = LedgerLayout(
-    inputs=("E_pump",),
-    losses=("E_line", "E_orifice", "E_relief", "E_leak", "E_friction", "E_damping", "E_stop",
-            "E_heat"),
-    stored=("E_pot", "E_kin", "E_acc", "E_fluid"),
-)
-OUTPUTS = CHANNELS + INTERNAL + LEDGER.names
 N_OUT = len(OUTPUTS)
-_O = {n: i for i, n in enumerate(OUTPUTS)}
-O_P1, O_P2, O_P3, O_P4, O_DL, O_PACC = 0, 1, 2, 3, 4, 5
-O_V, O_TH, O_Y, O_PV, O_QP, O_QCAP, O_QREL, O_QERS, O_VACC, O_TG, O_FL, O_HL = range(6, 18)
-O_EPUMP = _O["E_pump"]; O_ELINE = _O["E_line"]; O_EORI = _O["E_orifice"]; O_EREL = _O["E_relief"]
-O_ELEAK = _O["E_leak"]; O_EFRIC = _O["E_friction"]; O_EDAMP = _O["E_damping"]
-O_ESTOP = _O["E_stop"]; O_EHEAT = _O["E_heat"]; O_EPOT = _O["E_pot"]; O_EKIN = _O["E_kin"]
-O_EACC = _O["E_acc"]; O_EFLUID = _O["E_fluid"]
+O_P1, O_P2, O_P3, O_P4, O_DL, O_PACC = indices(OUTPUTS, *CHANNELS)
+O_V, O_TH, O_Y, O_PV, O_QP, O_QCAP, O_QREL, O_QERS, O_VACC, O_TG, O_FL, O_HL = indices(OUTPUTS, *INTERNAL)
+(O_EPUMP, O_ELINE, O_EORI, O_EREL, O_ELEAK, O_EFRIC, O_EDAMP, O_ESTOP, O_EHEAT, O_EPOT, O_EKIN,
+ O_EACC, O_EFLUID) = indices(OUTPUTS, "E_pump", "E_line", "E_orifice", "E_relief", "E_leak",
+                             "E_friction", "E_damping", "E_stop", "E_heat", "E_pot", "E_kin",
+                             "E_acc", "E_fluid")
 
 
 # ----------------------------------------------------------------------------- helpers
 @njit(cache=True)
-def _mass_terms(p):
+def mass_terms(p):
     """(m_all, M1, J) of attachment + load (+ body when the base is compliant)."""
     mL = p[P_LM]
     R = p[P_LR]
@@ -226,16 +132,32 @@ def _mass_terms(p):
 
 
 @njit(cache=True)
+def _pf_w_rod(p):
+    """Weight of the rod chamber's pressure force in pressure_friction: 1 with the option
+    form = both_chambers, 0 with form = cap_only."""
+    return 0.0 if p[E_PF_FORM] == PF_CAP_ONLY else 1.0
+
+
+@njit(cache=True)
+def _nominal_friction(v, n, p):
+    """The n cylinders' nominal friction [N] (plant.hydraulics.cylinder_double.friction), 0
+    when pressure_friction is on with nominal = replaced."""
+    if p[E_PF] > 0.5 and p[E_PF_NOM] == PF_REPLACED:
+        return 0.0
+    return n * cylinder_double.friction(v, p[P_CB], p[P_CFC], p[P_CVE])
+
+
+@njit(cache=True)
 def _friction(v, p3, p4, n, A_cap, A_rod, p):
-    """Friction force [N] of the n cylinders at velocity v: nominal (plant.hydraulics.
-    cylinder_double.friction) + cylinder_friction + pressure_friction, each effect only when
-    its flag is on. pressure_friction: F = n (p3 A_cap + w_rod p4 A_rod) (v/v_ref + f_c
-    tanh(v/v_eps)), the seals pressed by the oil (cylinder_double.pressure_friction)."""
-    Ff = n * cylinder_double.friction(v, p[P_CB], p[P_CFC], p[P_CVE])
+    """Friction force [N] of the n cylinders at velocity v: nominal + cylinder_friction +
+    pressure_friction, each effect only when its flag is on. pressure_friction: F = n (p3
+    A_cap + w_rod p4 A_rod) (v/v_ref + f_c tanh(v/v_eps)), the seals pressed by the oil
+    (cylinder_double.pressure_friction), w_rod from the option form."""
+    Ff = _nominal_friction(v, n, p)
     if p[E_CF] > 0.5:
         Ff += n * cylinder_double.stribeck(v, p[E_CF_FC], p[E_CF_FS], p[E_CF_VS], p[E_CF_B], p[E_CF_VE])
     if p[E_PF] > 0.5:
-        Ff += n * cylinder_double.pressure_friction(v, p3, p4, A_cap, A_rod, p[E_PF_WR], p[E_PF_VR],
+        Ff += n * cylinder_double.pressure_friction(v, p3, p4, A_cap, A_rod, _pf_w_rod(p), p[E_PF_VR],
                                                     p[E_PF_FC], p[E_PF_VE])
     return Ff
 
@@ -315,7 +237,7 @@ def init(p):
     A_cap, A_rod = cylinder_double.areas(p[P_CD], p[P_Cd])
     x0 = min(max(p[P_X0], 0.0), p[P_CS])
     th = boom.angle(p[P_BLMIN] + x0, a, rc, ph)
-    m_all, M1, J = _mass_terms(p)
+    m_all, M1, J = mass_terms(p)
     h = boom.lever(th, a, rc, ph)
     x[S_TH] = th
     x[S_P3] = p[P_G] * M1 * math.cos(th) / (h * n * A_cap)   # static holding pressure, p4 = 0
@@ -358,7 +280,7 @@ def _advance(x, u, p, dt, M, F, dP):
     a, rc, ph = p[P_BA], p[P_BRC], p[P_BPHI]
     n = p[P_CN]
     A_cap, A_rod = cylinder_double.areas(p[P_CD], p[P_Cd])
-    m_all, M1, J = _mass_terms(p)
+    m_all, M1, J = mass_terms(p)
     base_on = p[E_BC]
     kb = p[E_BC_K]
     cb = p[E_BC_C]
@@ -604,7 +526,7 @@ def write_outputs(x, u, p, y):
     a, rc, ph = p[P_BA], p[P_BRC], p[P_BPHI]
     n = p[P_CN]
     A_cap, A_rod = cylinder_double.areas(p[P_CD], p[P_Cd])
-    m_all, M1, J = _mass_terms(p)
+    m_all, M1, J = mass_terms(p)
     th, om = x[S_TH], x[S_OM]
     h = boom.lever(th, a, rc, ph)
     pc = min(max(u[2], 0.0), 1.0)
@@ -695,11 +617,12 @@ def simulate(x, U, p, dt, n_sub, Y):
         write_outputs(x, u, p, Y[k])
 
 
-def initial_outputs(p: np.ndarray, u=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """The output row of the initial state (for ledger closure from t = 0)."""
+def initial_outputs(p: np.ndarray, u=None) -> np.ndarray:
+    """The output row of the initial state (for ledger closure from t = 0) under the inputs
+    ``u`` (default: the safe inputs)."""
     x = init(p)
     y = np.zeros(N_OUT)
-    write_outputs(x, np.asarray(u, dtype=float), p, y)
+    write_outputs(x, np.asarray(SPEC.safe_inputs if u is None else u, dtype=float), p, y)
     return y
 
 
@@ -721,7 +644,7 @@ def steady_state(p, u, pump_cmd, x_cyl, out):
     a, rc, ph = p[P_BA], p[P_BRC], p[P_BPHI]
     n = p[P_CN]
     A_cap, A_rod = cylinder_double.areas(p[P_CD], p[P_Cd])
-    m_all, M1, J = _mass_terms(p)
+    m_all, M1, J = mass_terms(p)
     th = boom.angle(p[P_BLMIN] + x_cyl, a, rc, ph)
     h = boom.lever(th, a, rc, ph)
     Fload = g * M1 * math.cos(th) / h
@@ -744,13 +667,13 @@ def steady_state(p, u, pump_cmd, x_cyl, out):
         Q = 0.5 * (lo + hi)
         if u >= 0.0:
             v = Q / (n * A_cap)
-            Ff = n * cylinder_double.friction(v, p[P_CB], p[P_CFC], p[P_CVE])
+            Ff = _nominal_friction(v, n, p)
             if p[E_CF] > 0.5:
                 Ff += n * cylinder_double.stribeck(v, p[E_CF_FC], p[E_CF_FS], p[E_CF_VS], p[E_CF_B], p[E_CF_VE])
             QB = n * A_rod * v
             p4, _ = _path_R(QB, A_BT, Cd, L3, D3, L4, D4, True, Dfit, Cdfit, rho, nu, eps, ReT)
             phi = _pf_phi(v, p)
-            p3 = (Fload + Ff + p4 * n * A_rod * (1.0 + p[E_PF_WR] * phi)) / (n * A_cap * (1.0 - phi))
+            p3 = (Fload + Ff + p4 * n * A_rod * (1.0 + _pf_w_rod(p) * phi)) / (n * A_cap * (1.0 - phi))
             R, _ = _path_R(Q, A_PA, Cd, L2, D2, L4, D4, False, Dfit, Cdfit, rho, nu, eps, ReT)
             pv = p3 + R
             res = Qp - Kpl * pv - Q - orifice.flow(pv, A_byp, Cd, rho, nu, ReT) \
@@ -761,7 +684,7 @@ def steady_state(p, u, pump_cmd, x_cyl, out):
                 hi = Q
         else:
             v = -Q / (n * A_cap)
-            Ff = n * cylinder_double.friction(v, p[P_CB], p[P_CFC], p[P_CVE])
+            Ff = _nominal_friction(v, n, p)
             if p[E_CF] > 0.5:
                 Ff += n * cylinder_double.stribeck(v, p[E_CF_FC], p[E_CF_FS], p[E_CF_VS], p[E_CF_B], p[E_CF_VE])
             Qr = n * A_rod * (-v)
@@ -779,7 +702,7 @@ def steady_state(p, u, pump_cmd, x_cyl, out):
                 p4 = pmu
                 pv = 0.0
             phi = _pf_phi(v, p)
-            p3_req = (Fload + Ff + p4 * n * A_rod * (1.0 + p[E_PF_WR] * phi)) / (n * A_cap * (1.0 - phi))
+            p3_req = (Fload + Ff + p4 * n * A_rod * (1.0 + _pf_w_rod(p) * phi)) / (n * A_cap * (1.0 - phi))
             p3, _ = _path_R(Q, A_AT, Cd, L2, D2, L4, D4, True, Dfit, Cdfit, rho, nu, eps, ReT)
             if p3 < p3_req:
                 lo = Q
@@ -798,17 +721,4 @@ def steady_state(p, u, pump_cmd, x_cyl, out):
     out[6] = pv
 
 
-MODEL = RigModel(
-    name="wheel_loader",
-    params=PARAMS,
-    states=STATES,
-    inputs=INPUTS,
-    outputs=OUTPUTS,
-    channels=CHANNELS,
-    channel_units=CHANNEL_UNITS,
-    effects=EFFECTS,
-    init=init,
-    step=step,
-    simulate=simulate,
-    safe_inputs=(0.0, 0.0, 0.0),
-)
+MODEL = get_rig("wheel_loader")          # the spec module's model (one object)

@@ -10,7 +10,7 @@ What it checks (exit status 0 only if all hold):
   of them, in order (frames sent == frames received).
 * The receiver's python-can socket had its receive buffer enlarged with ``SO_RCVBUFFORCE``
   (raw CAN sockets have no flow control: with the default ~212 KB a receiver that the slow
-  guest deschedules loses frames, see ../shared/vcan-vm.md), and the kernel's drop counter of
+  guest deschedules loses frames), and the kernel's drop counter of
   that socket is 0.
 * The drop counter itself is real: a second, *probe* socket on the same bus is given the
   smallest receive buffer the kernel allows and is not read until the burst is over. It must

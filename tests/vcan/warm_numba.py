@@ -6,8 +6,8 @@
 Why: the guest runs under qemu TCG, whose CPU is not the host's. Numba keys its on-disk cache
 on the CPU name and features, and code compiled for this host (AVX-512 here) would not run
 under TCG anyway, so the in-tree caches that earlier tests wrote are of no use in the guest.
-Compiling in the guest costs about 90 s of TCG time for the forklift rig (3.5 s on the host);
-loading a cache it can use costs about half that. So run_guest.sh runs this script on the
+Compiling in the guest takes many times longer under TCG than on the host, and loading a
+cache it can use about half of that (docs/benchmarks.md). So run_guest.sh runs this script on the
 host with the guest's settings (NUMBA_CPU_NAME=generic: portable x86-64 code, and a cache
 folder on the writable share), and the guest, with the same settings, loads what it finds.
 

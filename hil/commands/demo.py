@@ -1,0 +1,168 @@
+"""``hil demo``: the bridge and the reference controller as two processes over a loopback
+bus, one full forklift lift-hold-lower cycle in real time. No CAN hardware, no set-up.
+
+The bus is python-can's ``udp_multicast`` on this host only (the profile's IPv6 group, hop
+limit 0) on a free UDP port. The bridge (``hil run``) writes the MCAP log and its stats as
+JSON; the controller (``hil controller``) its
+counts. The demo prints the timing and an energy summary per phase from the plant's energy
+ledger (cumulative joules, sampled every 10 cycles), and writes ``OUT/demo.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from hil.config.profile import load_profile
+from hil.errors import HilError
+from hil.live.feed import parse_live
+from hil.runtime.report import interruptions_line, io_line
+
+
+def free_udp_port() -> int:
+    """A UDP port nobody on this host uses now (for the loopback multicast bus)."""
+    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
+        s.bind(("::", 0))
+        return s.getsockname()[1]
+
+
+def hil_command(*args) -> list[str]:
+    """A ``hil`` command line run with this interpreter (no console script needed). Run it in
+    this process's directory (the default): the child then imports the same ``hil`` (installed,
+    or found from this directory) and reads relative ``--out``/``--profile`` paths as we do."""
+    return [sys.executable, "-m", "hil.cli", *args]
+
+
+def energy_by_phase(bridge: dict, ctl: dict, period_s: float) -> list[dict]:
+    """Ledger differences between the controller's phase changes (from the bridge's trace)."""
+    cols = bridge["trace"]["columns"]
+    rows = bridge["trace"]["rows"]
+    e_names = [c for c in cols if c.startswith("E_")]
+    if not rows or not e_names or ctl.get("first_k") is None:
+        return []
+
+    def at(k):
+        best = min(rows, key=lambda r: abs(r[0] - k))
+        return {n: best[cols.index(n)] for n in e_names + ["x_fork"]}
+    k0 = ctl["first_k"]
+    marks = [(p["phase"], k0 + int(round(p["t"] / period_s))) for p in ctl["phases"]]
+    out = []
+    for (name, ka), (_n2, kb) in zip(marks, marks[1:]):
+        a, b = at(ka), at(kb)
+        d = {n: b[n] - a[n] for n in e_names}
+        out.append({"phase": name, "t_s": round((kb - ka) * period_s, 3),
+                    "dx_m": round(b["x_fork"] - a["x_fork"], 4),
+                    **{n: round(v, 1) for n, v in d.items()}})
+    return out
+
+
+def cmd_demo(args) -> int:
+    prof = load_profile(args.profile)
+    if prof.model.name != "forklift":
+        raise HilError(f"--profile: {args.profile}: the demo runs the forklift lift-hold-lower cycle")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    port = args.port or free_udp_port()
+    bus_args = ["--bus", "udp_multicast", "--bus-opt", f"port={port}"]
+    log_path = out / "demo.mcap"
+    ready = out / ".bridge_ready"
+    ready.unlink(missing_ok=True)
+    run_args = ["run", "--profile", args.profile, *bus_args, "--summary", str(out / "bridge.json"),
+                "--trace-every", "10", "--ready-file", str(ready), "--log", str(log_path)]
+    if args.fast:
+        run_args.append("--fast")
+    if getattr(args, "live", None) is not None:
+        run_args += ["--live", args.live] if args.live else ["--live"]
+    ctl_args = ["controller", "--profile", args.profile, *bus_args, "--record",
+                str(out / "controller.json"), "--linger", "0.3"]
+    if args.target_height is not None:
+        ctl_args += ["--target", str(args.target_height)]
+    if args.hold is not None:
+        ctl_args += ["--hold", str(args.hold)]
+    print(f"hil demo: bridge and controller over udp_multicast port {port} "
+          f"({'lockstep' if args.fast else 'real time'}), output in {out}", flush=True)
+    if getattr(args, "live", None) is not None:
+        try:
+            host, lport = parse_live(args.live)
+        except ValueError as e:
+            raise HilError(f"--live: {e}") from None
+        print(f"  live view: Foxglove at ws://{host}:{lport}, the page at http://{host}:{lport + 1}/",
+              flush=True)
+    t0 = time.monotonic()
+    bridge = subprocess.Popen(hil_command(*run_args), stderr=subprocess.PIPE, text=True)
+    ctl = None
+    try:
+        end = time.monotonic() + 180
+        while not ready.exists():
+            if bridge.poll() is not None:
+                raise HilError(f"hil run: exited with {bridge.returncode}: {bridge.stderr.read().strip()}")
+            if time.monotonic() > end:
+                raise HilError("hil run: not ready after 180 s")
+            time.sleep(0.05)
+        print("  bridge up; starting the controller (lift, hold, lower) ...", flush=True)
+        ctl = subprocess.run(hil_command(*ctl_args), capture_output=True, text=True, timeout=600)
+    finally:
+        if bridge.poll() is None:
+            bridge.send_signal(signal.SIGINT)
+        try:
+            bridge.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            bridge.kill()
+            bridge.communicate()
+        ready.unlink(missing_ok=True)
+    if ctl is None or ctl.returncode != 0:
+        raise HilError(f"hil controller: failed: {(ctl.stderr if ctl else '').strip()}")
+    b = json.loads((out / "bridge.json").read_text())
+    c = json.loads((out / "controller.json").read_text())
+    period = b["period_s"]
+    phases = energy_by_phase(b, c, period)
+    t = b["timing"]
+    fr = b["frames"]
+    print(f"\nTiming ({b['mode']}, period {period * 1e3:g} ms, {b['n_sub']} plant steps per cycle, "
+          f"{t['cycles']} cycles in {b['wall_s']:.1f} s):")
+    if "lateness_p99_us" in t:
+        print(f"  lateness p50 {t['lateness_p50_us']} us, p99 {t['lateness_p99_us']} us, "
+              f"p99.9 {t['lateness_p999_us']} us, max {t['lateness_max_us']} us; overruns {t['overruns']}")
+    print(f"  TET p50 {t['tet_p50_us']} us, p99 {t['tet_p99_us']} us ({100 * t['tet_p99_frac']:.1f} % of the period)")
+    print(f"  {io_line(b)}")
+    print(f"  {interruptions_line(b)}")
+    rt = b["realtime"]
+    print("  " + ", ".join(f"{k} {'applied' if v.get('applied') else 'not applied'}" for k, v in rt.items()))
+    print(f"  frames: bridge sent {fr['out']}, received {fr['commands_in']} commands "
+          f"(controller sent {c['commands_sent']}), rejected {fr['rejected_total']}, "
+          f"missed sensor ticks {c['tick_gaps']}, kernel drops {b['bus']['kernel_drops']}")
+    print("  events: " + ", ".join(f"{e['kind']} at {e['t']:.3f} s" for e in b["events"]))
+    print(f"\nCycle: target {c['target']:.3f} m; reached top {c['reached'].get('top', float('nan')):.4f} m, "
+          f"bottom {c['reached'].get('bottom', float('nan')):.4f} m")
+    print("\nEnergy by phase (J, from the plant's ledger):")
+    keys = ["E_el", "E_shaft", "E_hyd", "E_pot", "E_throttle", "E_pump_fric", "E_pump_vol", "E_cu", "E_conv"]
+    keys = [k for k in keys if phases and k in phases[0]]
+    print("  " + f"{'phase':12s} {'t [s]':>7s} {'dx [m]':>8s} " + " ".join(f"{k:>11s}" for k in keys))
+    for p in phases:
+        print("  " + f"{p['phase']:12s} {p['t_s']:7.2f} {p['dx_m']:8.3f} " + " ".join(f"{p[k]:11.1f}" for k in keys))
+    lift = next((p for p in phases if p["phase"] == "lift"), None)
+    lower = next((p for p in phases if p["phase"] == "lower"), None)
+    eff = {}
+    if lift and lift.get("E_el", 0) > 0:
+        eff["lift_total_efficiency"] = lift["E_pot"] / lift["E_el"]
+        print(f"\n  lifting: potential {lift['E_pot']:.0f} J / electric {lift['E_el']:.0f} J = "
+              f"{100 * eff['lift_total_efficiency']:.1f} % total efficiency")
+    if lower and lower.get("E_pot", 0) < 0:
+        eff["lower_regeneration_efficiency"] = -lower["E_el"] / -lower["E_pot"]
+        print(f"  lowering: electric {-lower['E_el']:.0f} J regenerated of {-lower['E_pot']:.0f} J "
+              f"potential = {100 * eff['lower_regeneration_efficiency']:.1f} %")
+    summary = {"profile": prof.name, "mode": b["mode"], "wall_s": round(time.monotonic() - t0, 2),
+               "timing": t, "frames": fr, "events": b["events"], "realtime": rt,
+               "controller": {k: c[k] for k in ("commands_sent", "sensor_frames", "tick_gaps",
+                                                 "kernel_drops", "reached", "phases", "target")},
+               "energy_by_phase": phases, "efficiency": eff,
+               "log": b["log"]}
+    (out / "demo.json").write_text(json.dumps(summary, indent=2))
+    where = f"{log_path} ({b['log'].get('written')} messages, {b['log'].get('dropped')} dropped)"
+    print(f"\nwrote {out / 'demo.json'}, {out / 'bridge.json'}, {out / 'controller.json'}; log {where}")
+    return 0

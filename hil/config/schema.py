@@ -1,0 +1,628 @@
+"""The checked sections of a profile: one frozen dataclass each, read and validated when the
+profile loads (hil.config.profile.load_profile), so a bad value fails there with one line
+``FILE: dotted.place: problem`` and the users read typed SI values, never the raw YAML.
+
+The sections that need only the YAML (``bridge:`` with its ``controller:``, ``logging:``)
+are read by :func:`check_sections`, which the ECU side uses too (it does not load the rig).
+The sections whose keys are names of the rig (``solver:``, ``defaults:``, ``variants:``,
+``sensor_effects:``) are read with the rig's tables by :func:`solver_section`,
+:func:`defaults_section`, :func:`variants_section` and :func:`sensor_effects_section`.
+
+Each field of a section dataclass carries in its metadata the YAML key, the SI unit, the
+bounds and a description; the dataclass default is the value used when the key is absent
+(its source is in the description).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable
+
+from hil.config.quantity import bounds, quantity
+from hil.config.units import UNITS
+from hil.errors import HilError
+
+
+class ProfileError(HilError, ValueError):
+    """A broken profile; the message is one line: file, dotted place, problem."""
+
+
+# ------------------------------------------------------------------------------ field kinds
+def q(key: str, dim: str, default, doc: str, *, lo: float = -math.inf, hi: float = math.inf,
+      positive: bool = False, bare: str | None = None):
+    """A quantity field: ``{value, unit, source}`` in any unit of ``dim``, stored in SI.
+    ``bare``: the unit a bare number is taken in (None: a bare number is refused)."""
+    return field(default=default, metadata={"key": key, "kind": "q", "dim": dim, "doc": doc,
+                                            "lo": lo, "hi": hi, "positive": positive,
+                                            "bare": bare})
+
+
+def n(key: str, default: int, doc: str, *, lo: int, hi: int, unit: str = "-"):
+    """An integer field (``unit`` is what it counts)."""
+    return field(default=default, metadata={"key": key, "kind": "int", "doc": doc,
+                                            "lo": lo, "hi": hi, "unit": unit})
+
+
+def choice(key: str, default: str, doc: str, options: tuple[str, ...]):
+    return field(default=default, metadata={"key": key, "kind": "choice", "doc": doc,
+                                            "options": options})
+
+
+def text(key: str, doc: str):
+    """An optional string field (a name: cycle, signal)."""
+    return field(default=None, metadata={"key": key, "kind": "str", "doc": doc})
+
+
+def names(key: str, doc: str):
+    """A list of names (dotted parameter names, signal names), empty by default."""
+    return field(default=(), metadata={"key": key, "kind": "names", "doc": doc})
+
+
+def mapping(key: str, doc: str, parse: Callable[[Any, str, str], Any] | None = None):
+    """A mapping field, checked by ``parse(value, file, place)`` (default: a mapping)."""
+    return field(default=None, metadata={"key": key, "kind": "map", "doc": doc,
+                                         "parse": parse})
+
+
+def unknown_key(file: str, place: str, key: Any, known) -> ProfileError:
+    """The error for a key a section does not have, with the nearest known key
+    (``place`` '' for a top-level key)."""
+    close = difflib.get_close_matches(str(key), [str(k) for k in known], n=1)
+    known = sorted(str(k) for k in known)
+    if close:
+        hint = f" (did you mean '{close[0]}'?)"
+    else:
+        hint = f" (known: {', '.join(known)})" if len(known) <= 20 else ""
+    return ProfileError(f"{file}: {place + '.' if place else ''}{key}: unknown key{hint}")
+
+
+def _mapping_of(value: Any, file: str, place: str, what: str) -> dict:
+    if not isinstance(value, dict):
+        raise ProfileError(f"{file}: {place}: expected {what}, got {value!r}")
+    return value
+
+
+def parse_section(cls, raw: Any, file: str, place: str):
+    """An instance of the section dataclass ``cls`` from its raw YAML mapping."""
+    if raw is None:
+        raw = {}
+    raw = _mapping_of(raw, file, place, f"a mapping ({place} section)")
+    by_key = {f.metadata["key"]: f for f in fields(cls) if "key" in f.metadata}
+    for k in raw:
+        if k not in by_key:
+            raise unknown_key(file, place, k, by_key)
+    kw = {}
+    for key, f in by_key.items():
+        if key not in raw or raw[key] is None:
+            continue
+        v, m, where = raw[key], f.metadata, f"{place}.{key}"
+        kind = m["kind"]
+        if kind == "q":
+            kw[f.name] = quantity(v, file, where, m["dim"], bare=m["bare"], error=ProfileError,
+                                  check=bounds(m["lo"], m["hi"], m["dim"], m["positive"]))
+        elif kind == "int":
+            if isinstance(v, bool) or not isinstance(v, int) or not m["lo"] <= v <= m["hi"]:
+                what = "" if m["unit"] == "-" else f" ({m['unit']})"
+                raise ProfileError(f"{file}: {where}: {v!r} must be an integer "
+                                   f"{m['lo']}..{m['hi']}{what}")
+            kw[f.name] = v
+        elif kind == "choice":
+            if v not in m["options"]:
+                opts = " or ".join(f"'{o}'" for o in m["options"])
+                raise ProfileError(f"{file}: {where}: {v!r} must be {opts}")
+            kw[f.name] = v
+        elif kind == "str":
+            if not isinstance(v, str) or not v:
+                raise ProfileError(f"{file}: {where}: {v!r} must be a name")
+            kw[f.name] = v
+        elif kind == "names":
+            if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+                raise ProfileError(f"{file}: {where}: {v!r} must be a list of names")
+            if len(set(v)) != len(v):
+                dup = next(x for x in v if v.count(x) > 1)
+                raise ProfileError(f"{file}: {where}: '{dup}' is listed twice")
+            kw[f.name] = tuple(v)
+        elif kind == "map":
+            kw[f.name] = (m["parse"] or _plain_mapping)(v, file, where)
+    return cls(**kw)
+
+
+def _plain_mapping(v: Any, file: str, place: str) -> dict:
+    return dict(_mapping_of(v, file, place, "a mapping"))
+
+
+# ------------------------------------------------------------------------------ controller
+def _openings(v: Any, file: str, place: str) -> dict[str, dict[str, float]]:
+    """``{name: {valve, pump}}``: command fractions 0..1 of one wheel-loader test opening."""
+    out = {}
+    for name, op in _mapping_of(v, file, place, "a mapping name -> {valve, pump}").items():
+        op = _mapping_of(op, file, f"{place}.{name}", "{valve, pump}")
+        entry = {}
+        for k, x in op.items():
+            if k not in ("valve", "pump"):
+                raise unknown_key(file, f"{place}.{name}", k, ("valve", "pump"))
+            entry[k] = quantity(x, file, f"{place}.{name}.{k}", "-", bare="-",
+                                check=bounds(0.0, 1.0, "-"), error=ProfileError)
+        out[str(name)] = entry
+    return out
+
+
+def cq(key: str, dim: str, doc: str, **kw):
+    """A controller quantity: optional (None), a bare number taken in SI."""
+    return q(key, dim, None, doc, bare=dim, **kw)
+
+
+@dataclass(frozen=True)
+class ControllerSection:
+    """``bridge.controller:``, the reference controller's cycle (hil.ecu.controller). A key
+    left out is None: the cycle of the rig then uses its own default or asks for it. A bare
+    number is taken in SI."""
+    cycle: str | None = text("cycle", "the cycle run by default (forklift lift_hold_lower; "
+                                      "wheel loader S1..S4 or ers)")
+    position: str | None = text("position", "decoded sensor signal the cycle moves on")
+    speed: str | None = text("speed", "decoded motor speed signal (forklift)")
+    openings: dict | None = mapping("openings", "wheel loader: test openings {name: {valve, "
+                                                "pump}} as command fractions 0..1", _openings)
+    target_height: float | None = cq("target_height", "m", "forklift: lift target")
+    bottom_height: float | None = cq("bottom_height", "m", "forklift: lowering stop")
+    speed_max: float | None = cq("speed_max", "rad/s", "forklift: motor speed of a move",
+                                 positive=True)
+    speed_min: float | None = cq("speed_min", "rad/s", "forklift: creep speed at the end of "
+                                 "a move", lo=0.0)
+    ramp_time: float | None = cq("ramp_time", "s", "forklift: 0 to speed_max", positive=True)
+    settle: float | None = cq("settle", "s", "forklift: standstill before the poppet closes",
+                              lo=0.0)
+    top: float | None = cq("top", "m", "wheel loader: lift target")
+    bottom: float | None = cq("bottom", "m", "wheel loader: lowering stop")
+    max_move_time: float | None = cq("max_move_time", "s", "wheel loader: a move that takes "
+                                     "longer is ended", positive=True)
+    still_speed: float | None = cq("still_speed", "m/s", "wheel loader: the boom counts as "
+                                   "stopped below this", positive=True)
+    tolerance: float | None = cq("tolerance", "m", "position band that ends a move",
+                                 positive=True)
+    fault_debounce: float | None = cq("fault_debounce", "s", "a decoded channel that reads "
+                                      "a fault (NaN: open wire, short, over range) this long "
+                                      "stops the machine (default 5 ms)", lo=0.0)
+    hold: float | None = cq("hold", "s", "hold time at the top", lo=0.0)
+    idle: float | None = cq("idle", "s", "wait before the first move", lo=0.0)
+
+
+# ------------------------------------------------------------------------------ bridge
+def _frames(v: Any, file: str, place: str) -> dict:
+    """The frame spec stays raw (hil.contract.dbc builds it); here only its shape."""
+    specs = _mapping_of(v, file, place, "a mapping of frame name -> spec")
+    for name, spec in specs.items():
+        _mapping_of(spec, file, f"{place}.{name}", "a frame spec {id, direction, signals, ...}")
+    return specs
+
+
+def _bus(v: Any, file: str, place: str) -> dict:
+    """python-can bus arguments: ``interface``, ``channel`` and any option of the interface."""
+    spec = _mapping_of(v, file, place, "a mapping {interface, channel, options...}")
+    if "interface" in spec and not isinstance(spec["interface"], str):
+        raise ProfileError(f"{file}: {place}.interface: {spec['interface']!r} must be a name")
+    return dict(spec)
+
+
+def _controller(v: Any, file: str, place: str) -> ControllerSection:
+    return parse_section(ControllerSection, v, file, place)
+
+
+@dataclass(frozen=True)
+class BridgeSection:
+    """``bridge:``, the real-time bridge and its CAN side (hil.runtime.bridge, hil.contract)."""
+    period_s: float = q("period", "s", 1e-3, "bridge cycle period (default: issue 5, 1 ms)",
+                        positive=True)
+    watchdog_cycles: int = n("watchdog_cycles", 50, "cycles without a valid command before "
+                             "the safe state", lo=1, hi=10**7, unit="cycles")
+    resume_frames: int = n("resume_frames", 2, "consecutive valid commands that leave the "
+                           "safe state", lo=1, hi=1000, unit="frames")
+    counter_max_delta: int = n("counter_max_delta", 1, "largest accepted alive-counter step "
+                               "(4-bit counter)", lo=1, hi=15)
+    bitrate: int = n("bitrate", 500000, "CAN bit rate for the bus-load check", lo=1,
+                     hi=10**8, unit="bit/s")
+    receive_buffer: int = n("receive_buffer", 4 * 1024 * 1024, "socket receive buffer",
+                            lo=0, hi=2**31 - 1, unit="bytes")
+    lockstep_timeout_s: float = q("lockstep_timeout", "s", 0.2,
+                                  "--fast: longest wait for the ECU per cycle", positive=True)
+    spin_s: float = q("spin", "s", 500e-6, "sleep until this long before a deadline, then "
+                      "spin (measured: docs/runtime.md, docs/benchmarks.md)", positive=True)
+    bus_io: str = choice("bus_io", "thread", "frames in and out on threads or in the cycle",
+                         ("thread", "cycle"))
+    bus: dict | None = mapping("bus", "python-can bus: interface, channel, options", _bus)
+    frames: dict | None = mapping("frames", "the DBC frame spec (hil.contract.dbc)", _frames)
+    tunable: tuple[str, ...] = names("tunable", "plant parameters a running bench may change "
+                                   "(hil ctl set, hil.runtime.control); checked against "
+                                   "the rig's parameters when the profile loads")
+    controller: ControllerSection = field(default_factory=ControllerSection,
+                                          metadata={"key": "controller", "kind": "map",
+                                                    "doc": "the reference controller",
+                                                    "parse": _controller})
+
+    @classmethod
+    def parse(cls, raw: Any, file: str) -> "BridgeSection":
+        return parse_section(cls, raw, file, "bridge")
+
+
+# ------------------------------------------------------------------------------ contract
+# The external contract: the ECU team's DBC, ARXML or KCD and how its signals bind to the
+# rig (hil.contract.external builds the frame set from it). Example::
+#
+#     contract:
+#       file: forklift_ecu.dbc          # relative to the profile; .dbc, .arxml, .kcd
+#       bench_node: HIL                 # the DBC node that is the bench (checks senders)
+#       j1939: {source_address: 0x80, name: 0x...}   # J1939: the bench's address and NAME
+#       data_bitrate: 2000000           # CAN FD data phase, for the bus load
+#       frames:
+#         LiftCtrlReq:                  # a DBC message name
+#           direction: command          # ECU -> bench ("sensor": bench -> ECU)
+#           e2e: ours                   # none | ours | profile2 | profile5
+#           signals:
+#             LiftCtrlReq_Chk: {role: crc}
+#             LiftCtrlReq_Ctr: {role: counter}
+#             PumpSpdReq: {input: speed_ref}             # DBC unit rpm -> rad/s
+#             ValveOpenReq: {input: valve_open}
+#         LiftSens:
+#           direction: sensor
+#           signals:
+#             ForkPos_cnt: {channel: x_fork, as: counts}
+#             CylPress: {channel: p_cyl, as: value}      # engineering units (DBC: bar)
+#             PumpPress_mV: {channel: p_pump, as: volts} # DBC unit mV
+#             HilTick: {role: tick}
+#
+# A signal's unit is the DBC's (``unit:`` overrides it when the DBC's is not one of
+# hil.config.units); values cross to the bench in SI. Unmapped signals of a sensor frame
+# are sent at their initial value; a multiplexed frame's multiplexer needs no mapping.
+CONTRACT_FORMATS = {".dbc": "dbc", ".arxml": "arxml", ".kcd": "kcd"}
+CONTRACT_KINDS = ("input", "output", "channel", "role")
+CONTRACT_ROLES = ("tick", "state", "crc", "counter")
+CHANNEL_FORMS = ("counts", "volts", "value")
+E2E_SCHEMES = ("none", "ours", "profile2", "profile5")
+
+
+@dataclass(frozen=True)
+class ContractSignal:
+    name: str
+    kind: str                 # input | output | channel | tick | state | crc | counter
+    ref: str | None           # plant input / output / channel name
+    carries: str | None       # channel signals: counts | volts | value
+    unit: str | None          # override of the DBC unit
+
+
+@dataclass(frozen=True)
+class ContractFrame:
+    name: str
+    direction: str
+    e2e: str
+    data_ids: tuple[int, ...] | None
+    signals: dict
+
+
+@dataclass(frozen=True)
+class ContractSection:
+    """``contract:``, an external contract (hil.contract.external)."""
+    file: Any                 # pathlib.Path of the DBC/ARXML/KCD
+    format: str
+    bench_node: str | None
+    data_bitrate: int | None
+    frames: dict              # name -> ContractFrame
+    j1939: tuple[int, int] | None = None    # the bench's (source address, NAME)
+    place: str = "contract"
+
+
+def _int_field(v: Any, file: str, place: str, lo: int, hi: int, what: str = "") -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise ProfileError(f"{file}: {place}: {v!r} must be an integer {lo}..{hi}{what}")
+    return v
+
+
+def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
+    """The shape of ``contract:`` (the DBC and the rig are checked against it by
+    hil.contract.external.check_contract when the contract is built)."""
+    if raw is None:
+        return None
+    raw = _mapping_of(raw, file, "contract", "a mapping {file, frames, ...}")
+    known = ("file", "bench_node", "data_bitrate", "frames", "j1939")
+    for k in raw:
+        if k not in known:
+            raise unknown_key(file, "contract", k, known)
+    if not isinstance(raw.get("file"), str) or not raw["file"]:
+        raise ProfileError(f"{file}: contract.file: missing (the ECU's DBC, ARXML or KCD)")
+    path = Path(raw["file"])
+    if not path.is_absolute():
+        path = Path(base_dir) / path
+    fmt = CONTRACT_FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        raise ProfileError(f"{file}: contract.file: {raw['file']}: not a .dbc, .arxml or .kcd file")
+    if not path.is_file():
+        raise ProfileError(f"{file}: contract.file: {path}: no such file")
+    node = raw.get("bench_node")
+    if node is not None and (not isinstance(node, str) or not node):
+        raise ProfileError(f"{file}: contract.bench_node: {node!r} must be a node name")
+    dbr = raw.get("data_bitrate")
+    if dbr is not None:
+        dbr = _int_field(dbr, file, "contract.data_bitrate", 1, 10**8, " (bit/s)")
+    j1939 = None
+    if raw.get("j1939") is not None:
+        jr = _mapping_of(raw["j1939"], file, "contract.j1939", "a mapping {source_address, name}")
+        for k in jr:
+            if k not in ("source_address", "name"):
+                raise unknown_key(file, "contract.j1939", k, ("source_address", "name"))
+        if "source_address" not in jr or "name" not in jr:
+            raise ProfileError(f"{file}: contract.j1939: give source_address and name")
+        j1939 = (_int_field(jr["source_address"], file, "contract.j1939.source_address", 0, 253),
+                 _int_field(jr["name"], file, "contract.j1939.name", 0, 2**64 - 1,
+                            " (the 64-bit J1939 NAME)"))
+    frames_raw = _mapping_of(raw.get("frames"), file, "contract.frames",
+                             "a mapping of DBC frame name -> mapping")
+    frames = {}
+    fkeys = ("direction", "e2e", "data_id", "data_ids", "signals")
+    for fname, spec in frames_raw.items():
+        place = f"contract.frames.{fname}"
+        spec = _mapping_of(spec, file, place, "a mapping {direction, e2e, signals}")
+        for k in spec:
+            if k not in fkeys:
+                raise unknown_key(file, place, k, fkeys)
+        direction = spec.get("direction")
+        if direction not in ("command", "sensor"):
+            raise ProfileError(f"{file}: {place}.direction: {direction!r} must be 'command' "
+                               f"or 'sensor'")
+        scheme = spec.get("e2e", "none")
+        if scheme not in E2E_SCHEMES:
+            raise ProfileError(f"{file}: {place}.e2e: {scheme!r} must be "
+                               + " or ".join(f"'{o}'" for o in E2E_SCHEMES))
+        ids = None
+        if "data_ids" in spec:
+            lst = spec["data_ids"]
+            if not isinstance(lst, list) or len(lst) != 16:
+                raise ProfileError(f"{file}: {place}.data_ids: expected a list of 16 data ids "
+                                   f"(one per counter value, AUTOSAR profile 2)")
+            ids = tuple(_int_field(x, file, f"{place}.data_ids[{i}]", 0, 255)
+                        for i, x in enumerate(lst))
+        if "data_id" in spec:
+            hi = 0xFF if scheme == "profile2" else 0xFFFF
+            d = _int_field(spec["data_id"], file, f"{place}.data_id", 0, hi)
+            ids = (d,) * 16 if scheme == "profile2" else (d,)
+        if scheme in ("profile2", "profile5") and ids is None:
+            raise ProfileError(f"{file}: {place}.data_id: missing (AUTOSAR {scheme} needs its "
+                               f"data id{'s' if scheme == 'profile2' else ''})")
+        sigs = {}
+        for sname, sspec in _mapping_of(spec.get("signals") or {}, file, f"{place}.signals",
+                                        "a mapping of DBC signal name -> binding").items():
+            sp = f"{place}.signals.{sname}"
+            sspec = _mapping_of(sspec, file, sp, "a binding {input|output|channel|role: NAME}")
+            for k in sspec:
+                if k not in CONTRACT_KINDS + ("as", "unit"):
+                    raise unknown_key(file, sp, k, CONTRACT_KINDS + ("as", "unit"))
+            kinds = [k for k in CONTRACT_KINDS if k in sspec]
+            if len(kinds) != 1:
+                raise ProfileError(f"{file}: {sp}: give exactly one of "
+                                   + ", ".join(CONTRACT_KINDS))
+            kind, ref = kinds[0], sspec[kinds[0]]
+            if not isinstance(ref, str) or not ref:
+                raise ProfileError(f"{file}: {sp}.{kind}: {ref!r} must be a name")
+            if kind == "role":
+                if ref not in CONTRACT_ROLES:
+                    raise ProfileError(f"{file}: {sp}.role: {ref!r} must be "
+                                       + " or ".join(f"'{o}'" for o in CONTRACT_ROLES))
+                kind, ref = ref, None
+            carries = sspec.get("as")
+            if carries is not None and kind != "channel":
+                raise ProfileError(f"{file}: {sp}.as: only a channel signal says what it carries")
+            if kind == "channel":
+                carries = carries or "counts"
+                if carries not in CHANNEL_FORMS:
+                    raise ProfileError(f"{file}: {sp}.as: {carries!r} must be "
+                                       + " or ".join(f"'{o}'" for o in CHANNEL_FORMS))
+            unit = sspec.get("unit")
+            if unit is not None and str(unit) not in UNITS:
+                raise ProfileError(f"{file}: {sp}.unit: unknown unit '{unit}'")
+            sigs[str(sname)] = ContractSignal(str(sname), kind, ref, carries,
+                                              None if unit is None else str(unit))
+        frames[str(fname)] = ContractFrame(str(fname), direction, scheme, ids, sigs)
+    if not frames:
+        raise ProfileError(f"{file}: contract.frames: no frame mapped")
+    return ContractSection(file=path, format=fmt, bench_node=node, data_bitrate=dbr,
+                           frames=frames, j1939=j1939)
+
+
+# ------------------------------------------------------------------------------ logging
+@dataclass(frozen=True)
+class LoggingSection:
+    """``logging:``, the MCAP logger (hil.io.mcap_log). A bare number is taken in SI."""
+    state_rate_hz: float = q("state_rate", "1/s", 100.0, "rate of the state records "
+                             "(default: 100 Hz)", positive=True, bare="1/s")
+    chunk_s: float = q("chunk_seconds", "s", 1.0, "MCAP chunk length, the most a crash loses "
+                       "(default: issue 7, about 1 s)", positive=True, bare="s")
+    commands: str = choice("commands", "hold", "how hil calibrate replays a command logged at "
+                           "a lower rate than the session's samples: 'hold' (zero-order, as "
+                           "the recorder held it; default) or 'interpolate' (linear between "
+                           "the logged samples; a two-valued command, a switch, is held)",
+                           ("hold", "interpolate"))
+
+    @classmethod
+    def parse(cls, raw: Any, file: str) -> "LoggingSection":
+        return parse_section(cls, raw, file, "logging")
+
+
+@dataclass(frozen=True)
+class Sections:
+    """The sections that need only the YAML."""
+    bridge: BridgeSection
+    logging: LoggingSection
+
+
+def check_sections(raw: dict, file: str) -> Sections:
+    """Check ``bridge:`` (with ``controller:``) and ``logging:`` of a raw profile."""
+    return Sections(bridge=BridgeSection.parse(raw.get("bridge"), file),
+                    logging=LoggingSection.parse(raw.get("logging"), file))
+
+
+# ------------------------------------------------------------------------------ rig-named
+def _params_flat(tree: Any, prefix: str, file: str, place: str, out: dict) -> dict:
+    """Nested groups to dotted keys; a leaf is a mapping with a 'value' key."""
+    if isinstance(tree, dict) and "value" in tree:
+        out[prefix] = tree
+        return out
+    if not isinstance(tree, dict):
+        raise ProfileError(f"{file}: {place}{'.' if prefix else ''}{prefix}: expected "
+                           f"{{value, unit, source}}, got {tree!r}")
+    for k, v in tree.items():
+        _params_flat(v, f"{prefix}.{k}" if prefix else str(k), file, place, out)
+    return out
+
+
+def flatten(tree: Any, file: str, place: str) -> dict[str, Any]:
+    """The leaves of a nested group, by dotted key (``place`` prefixes errors)."""
+    return _params_flat(tree, "", file, place, {})
+
+
+def param_leaf(leaf: Any, file: str, place: str, decl, *, need_source: bool = True,
+               error: type[HilError] = ProfileError) -> float:
+    """SI value of a leaf for the declared parameter ``decl`` (plant.params.Param): its
+    unit's dimension (any unit when the plant declares 'SI') and its physical bounds."""
+    dim = None if decl is None or decl.unit == "SI" else decl.unit
+    return quantity(leaf, file, place, dim, need_source=need_source,
+                    check=None if decl is None else decl.check, error=error)
+
+
+def tunable(leaf: dict, file: str, place: str, decl) -> tuple[float, float] | None | bool:
+    """A parameter leaf's ``tunable: true`` (hil calibrate may fit it) and ``bounds: [lo, hi]``
+    (in the leaf's unit): False when not tunable, else the SI bounds or None."""
+    flag = leaf.get("tunable", False)
+    if not isinstance(flag, bool):
+        raise ProfileError(f"{file}: {place}.tunable: {flag!r} must be true or false")
+    if "bounds" not in leaf:
+        return None if flag else False
+    b = leaf["bounds"]
+    if not isinstance(b, (list, tuple)) or len(b) != 2:
+        raise ProfileError(f"{file}: {place}.bounds: expected [min, max] in {leaf['unit']}, "
+                           f"got {b!r}")
+    dim = None if decl is None or decl.unit == "SI" else decl.unit
+    lo, hi = (quantity({"value": x, "unit": leaf["unit"]}, file, f"{place}.bounds[{i}]", dim,
+                       error=ProfileError) for i, x in enumerate(b))
+    if not lo < hi:
+        raise ProfileError(f"{file}: {place}.bounds: {b!r} must be [min, max] with min < max")
+    return (lo, hi) if flag else False
+
+
+@dataclass(frozen=True)
+class SolverSection:
+    """``solver:``: the plant's fixed step (the rig declares its bounds, solver.dt)."""
+    dt_s: float
+
+
+def solver_section(raw: Any, file: str, table) -> tuple[dict[str, float], dict[str, str]]:
+    """The ``solver:`` leaves against the rig's parameter table (``solver.*``, with their
+    bounds): (SI values by dotted name, sources). :class:`SolverSection` is built from the
+    values, so a default the rig declares applies too."""
+    values, sources = {}, {}
+    if raw is None:
+        return values, sources
+    known = [p.name.split(".", 1)[1] for p in table if p.name.startswith("solver.")]
+    for key, leaf in flatten(raw, file, "solver").items():
+        full = f"solver.{key}"
+        if full not in table:
+            raise unknown_key(file, "solver", key, known)
+        values[full] = param_leaf(leaf, file, full, table.get(full))
+        sources[full] = str(leaf["source"])
+    return values, sources
+
+
+def defaults_section(raw: Any, file: str, inputs: tuple[str, ...],
+                     input_units: dict | None = None, rig: str = "") -> dict[str, float]:
+    """``defaults: {command: {value, unit, source}}`` (hil.io.session_csv): the value a
+    command is held at when a session has no column for it. SI by command name."""
+    if raw is None:
+        return {}
+    raw = _mapping_of(raw, file, "defaults", "a mapping {command: {value, unit, source}}")
+    out = {}
+    for name, leaf in raw.items():
+        if name not in inputs:
+            close = difflib.get_close_matches(str(name), list(inputs), n=1)
+            hint = f"did you mean '{close[0]}'?" if close else ", ".join(inputs)
+            raise ProfileError(f"{file}: defaults.{name}: not a command of rig '{rig}' "
+                               f"({hint})")
+        dim = (input_units or {}).get(name)
+        out[str(name)] = quantity(leaf, file, f"defaults.{name}", dim, error=ProfileError)
+    return out
+
+
+def channel_accuracy(raw: Any, file: str, channel_units: dict | None = None
+                     ) -> dict[str, float]:
+    """The ``accuracy`` of each ``channels:`` entry that states one, in SI of the channel's
+    unit (hil.analysis.fit's tolerance where no transducer driver gives it). The rest of a
+    channel entry is the drivers' to check (hil.config.channels builds them)."""
+    if raw is None:
+        return {}
+    raw = _mapping_of(raw, file, "channels", "a mapping of channel name -> entry")
+    out = {}
+    for name, entry in raw.items():
+        if isinstance(entry, dict) and entry.get("accuracy") not in (None, "none"):
+            out[str(name)] = quantity(entry["accuracy"], file, f"channels.{name}.accuracy",
+                                      (channel_units or {}).get(name), error=ProfileError,
+                                      check=bounds(0.0, unit="", positive=True))
+    return out
+
+
+def frame_input_units(frames: dict | None) -> dict[str, str]:
+    """SI dimension of each plant input a command frame signal carries (``input`` + ``unit``
+    of a ``bridge.frames`` signal), for a rig that does not declare its input units."""
+    out: dict[str, str] = {}
+    for fr in (frames or {}).values():
+        sigs = fr.get("signals") if isinstance(fr, dict) else None
+        for sig in (sigs or {}).values() if isinstance(sigs, dict) else ():
+            if isinstance(sig, dict) and "input" in sig and str(sig.get("unit")) in UNITS:
+                out.setdefault(str(sig["input"]), UNITS[str(sig["unit"])][0])
+    return out
+
+
+def variants_section(raw: Any, file: str, table) -> dict[str, dict[str, float]]:
+    """``variants: {name: {dotted.param: {value, unit, source}}}``: alternative parameter
+    sets of the same rig (e.g. another motor). SI by variant, then parameter name."""
+    if raw is None:
+        return {}
+    raw = _mapping_of(raw, file, "variants", "a mapping {variant: {parameter: leaf}}")
+    out = {}
+    for vname, entries in raw.items():
+        place = f"variants.{vname}"
+        entries = _mapping_of(entries, file, place, "a mapping {dotted.parameter: leaf}")
+        vals = {}
+        for key, leaf in entries.items():
+            if key not in table:
+                raise unknown_key(file, place, key, table.names)
+            vals[str(key)] = param_leaf(leaf, file, f"{place}.{key}", table.get(key),
+                                        need_source=False)
+        out[str(vname)] = vals
+    return out
+
+
+def sensor_effects_section(raw: Any, file: str, table, effect_names,
+                           channel_units: dict | None = None) -> dict[str, float]:
+    """``sensor_effects: {effect: none | {channel: {param: leaf}}}`` for a rig that does not
+    declare its sensor effects (plant.sensor_effects); ``table`` is the per-channel sensor
+    parameter table, ``channel_units`` the SI unit of each channel (a parameter declared in
+    the channel's unit, an offset, must have its dimension). SI by dotted name, with
+    ``effects.NAME.on`` = 1 for each one given."""
+    if raw is None:
+        return {}
+    raw = _mapping_of(raw, file, "sensor_effects", "a mapping {effect: none | parameters}")
+    out = {}
+    for ename, eparams in raw.items():
+        if ename not in effect_names:
+            raise unknown_key(file, "sensor_effects", ename, effect_names)
+        if eparams in (None, "none"):
+            continue
+        out[f"effects.{ename}.on"] = 1.0
+        for k, leaf in flatten(eparams, file, f"sensor_effects.{ename}").items():
+            full = f"effects.{ename}.{k}"
+            if full not in table:
+                raise ProfileError(f"{file}: sensor_effects.{ename}.{k}: unknown parameter")
+            decl = table.get(full)
+            dim = (channel_units or {}).get(k.split(".")[0]) if decl.unit == "SI" else decl.unit
+            out[full] = quantity(leaf, file, f"sensor_effects.{ename}.{k}", dim,
+                                 need_source=True, check=decl.check, error=ProfileError)
+    return out

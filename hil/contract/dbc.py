@@ -1,0 +1,277 @@
+"""The ECU contract: the DBC of a profile, built with cantools from the profile's
+``bridge.frames`` section (a declarative frame spec), and ``hil dbc`` that exports it.
+
+Frame spec (YAML, one entry per frame)::
+
+    FL_Cmd:
+      id: 0x100
+      direction: command        # ECU -> bench; "sensor" is bench -> ECU
+      cycle_ms: 1
+      dlc: 4                    # default 8
+      signals:
+        speed_ref: {start: 16, length: 16, signed: true, scale: 0.02, input: speed_ref,
+                    min: -471, max: 471, unit: rad/s}
+
+A signal is one of:
+- ``input: NAME``: a plant input (command frames), SI, ``scale``/``offset``/``min``/``max``;
+- ``output: NAME``: a plant output in SI (sensor frames), e.g. the drive's speed and torque;
+- ``channel: NAME``: a transducer channel (hil.config.channels): the signal carries the channel's
+  counts (unit "counts", 0..counts_max) or volts (unit "V", 1 mV per bit) as the profile's
+  channel chooses, so that the ECU does its own scaling;
+- ``role: tick`` (bench cycle counter mod 2^length) or ``role: state`` (0 running, 1 safe).
+
+Every command frame gets the E2E signals ``CRC`` (byte 0) and ``AliveCounter`` (byte 1,
+bits 0..3), see hil.contract.e2e. Byte order is little endian (Intel) throughout; ``start`` is the
+DBC start bit. Cycle times go into the DBC as ``GenMsgCycleTime``.
+"""
+
+from __future__ import annotations
+
+import sys
+import math
+from pathlib import Path
+
+import cantools
+from cantools.database.can import Database, Message, Node, Signal
+from cantools.database.conversion import BaseConversion
+
+from hil.config.schema import BridgeSection
+from hil.config.channels import build_channels
+from hil.config.profile import load_profile
+from hil.contract.busload import check_bus_load
+from hil.contract.external import describe as external_describe, external_contract
+from hil.contract.model import Contract, FrameDef, SignalDef
+from hil.errors import HilError
+
+NODE_ECU = "ECU"
+NODE_BENCH = "BENCH"
+KINDS = ("input", "output", "channel", "role")
+
+
+def _num(where: str, v, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise HilError(f"{where}: {what}: {v!r} is not a finite number")
+    return float(v)
+
+
+def _int(where: str, v, what: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise HilError(f"{where}.{what}: {v!r} is not a whole number")
+    return v
+
+
+def _channel_layout(where: str, ch, length: int) -> tuple[float, float, float, str]:
+    """(scale, min, max, unit) of a signal that carries a transducer channel."""
+    enc = getattr(ch, "encoding", "counts")
+    if enc == "counts":
+        cmax = int(getattr(ch, "counts_max"))
+        if cmax > (1 << length) - 1:
+            raise HilError(f"{where}: length: {length} bits cannot hold {cmax} counts")
+        return 1.0, 0.0, float(cmax), "counts"
+    if enc == "volts":
+        vmin = float(getattr(ch, "out_min", 0.0) or 0.0)
+        vmax = getattr(ch, "out_max", None)
+        scale = 0.001
+        signed = vmin < 0
+        rlo = -(1 << (length - 1)) if signed else 0
+        rhi = (1 << (length - 1)) - 1 if signed else (1 << length) - 1
+        vmax = rhi * scale if vmax is None else float(vmax)
+        if vmax > rhi * scale + 1e-9 or vmin < rlo * scale - 1e-9:
+            raise HilError(f"{where}: length: {length} bits at 1 mV cannot hold {vmin}..{vmax} V")
+        return scale, vmin, vmax, "V"
+    raise HilError(f"{where}: channel encoding {enc!r} is neither counts nor volts")
+
+
+def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, channels: dict | None,
+                   source: str = "profile") -> Contract:
+    """Build the frame set and its cantools database from the checked ``bridge:`` section
+    (``Profile.bridge``; a raw mapping is checked first, hil.config.schema)."""
+    b = bridge if isinstance(bridge, BridgeSection) else BridgeSection.parse(bridge, source)
+    if b.frames is None:
+        raise HilError(f"{source}: bridge.frames: missing (the DBC frame spec)")
+    specs = b.frames
+    if not specs:
+        raise HilError(f"{source}: bridge.frames: expected a mapping of frame name -> spec")
+    bitrate = b.bitrate
+    frames: list[FrameDef] = []
+    messages: list[Message] = []
+    seen_ids: dict[int, str] = {}
+    for fname, spec in specs.items():
+        where = f"{source}: bridge.frames.{fname}"
+        if not isinstance(spec, dict):
+            raise HilError(f"{where}: expected a mapping")
+        fid = spec.get("id")
+        if isinstance(fid, bool) or not isinstance(fid, int) or not 0 <= fid <= 0x1FFFFFFF:
+            raise HilError(f"{where}.id: {fid!r} is not a CAN id")
+        extended = bool(spec.get("extended", fid > 0x7FF))
+        if fid in seen_ids:
+            raise HilError(f"{where}.id: 0x{fid:X} already used by {seen_ids[fid]}")
+        seen_ids[fid] = fname
+        direction = spec.get("direction")
+        if direction not in ("command", "sensor"):
+            raise HilError(f"{where}.direction: {direction!r} must be command or sensor")
+        cycle_ms = _num(where, spec.get("cycle_ms"), "cycle_ms")
+        if cycle_ms <= 0:
+            raise HilError(f"{where}.cycle_ms: must be > 0")
+        dlc = _int(where, spec.get("dlc", 8), "dlc")
+        if not 1 <= dlc <= 8:
+            raise HilError(f"{where}.dlc: {dlc} must be 1..8 (classic CAN)")
+        sigs: list[SignalDef] = []
+        if direction == "command":
+            sigs.append(SignalDef("CRC", "crc", None, 0, 8, False, 1.0, 0.0, 0, 255, ""))
+            sigs.append(SignalDef("AliveCounter", "counter", None, 8, 4, False, 1.0, 0.0, 0, 15, ""))
+        for sname, s in (spec.get("signals") or {}).items():
+            w = f"{where}.signals.{sname}"
+            if not isinstance(s, dict):
+                raise HilError(f"{w}: expected a mapping")
+            keys = [k for k in KINDS if k in s]
+            if len(keys) != 1:
+                raise HilError(f"{w}: give exactly one of {', '.join(KINDS)}")
+            kind, ref = keys[0], str(s[keys[0]])
+            if kind == "role":
+                if ref not in ("tick", "state"):
+                    raise HilError(f"{w}.role: {ref!r} must be tick or state")
+                kind, ref = ref, None
+            if kind == "input" and direction != "command":
+                raise HilError(f"{w}: a plant input belongs in a command frame")
+            if kind in ("output", "channel", "tick", "state") and direction != "sensor":
+                raise HilError(f"{w}: {kind} signals belong in a sensor frame")
+            if kind == "input" and ref not in inputs:
+                raise HilError(f"{w}.input: {ref!r} is not an input of the rig ({', '.join(inputs)})")
+            if kind == "output" and ref not in outputs:
+                raise HilError(f"{w}.output: {ref!r} is not an output of the rig")
+            start = _int(w, s.get("start", -1), "start")
+            length = _int(w, s.get("length", 0), "length")
+            if start < 0 or length < 1 or start + length > 8 * dlc:
+                raise HilError(f"{w}: start {start} / length {length} do not fit in {dlc} bytes")
+            signed = bool(s.get("signed", False))
+            scale = _num(w, s.get("scale", 1.0), "scale")
+            if scale == 0:
+                raise HilError(f"{w}.scale: 0 (a signal's scale must not be zero)")
+            offset = _num(w, s.get("offset", 0.0), "offset")
+            unit = str(s.get("unit", "-"))
+            if kind == "channel":
+                if channels is None or ref not in channels:
+                    raise HilError(f"{w}.channel: {ref!r} is not a transducer channel of the profile")
+                scale, lo, hi, unit = _channel_layout(w, channels[ref], length)
+                signed = lo < 0          # volts of a bipolar channel (-1..1 drive signals)
+                offset = 0.0
+            elif kind in ("tick", "state"):
+                lo, hi, unit = 0.0, float((1 << length) - 1), "-"
+                scale, offset = 1.0, 0.0
+            else:
+                lo = _num(w, s.get("min"), "min")
+                hi = _num(w, s.get("max"), "max")
+                if not lo < hi:
+                    raise HilError(f"{w}: min {lo} must be below max {hi}")
+            sd = SignalDef(sname, kind, ref, start, length, signed, scale, offset, lo, hi, unit)
+            rlo, rhi = sd.raw_limits()
+            if (lo - offset) / scale < rlo - 1e-6 or (hi - offset) / scale > rhi + 1e-6:
+                raise HilError(f"{w}: range {lo}..{hi} {unit} does not fit {length} bits at scale {scale}")
+            sigs.append(sd)
+        # overlap check
+        used = [0] * (8 * dlc)
+        for sd in sigs:
+            for b in range(sd.start, sd.start + sd.length):
+                if used[b]:
+                    raise HilError(f"{where}.signals.{sd.name}: bit {b} overlaps another signal")
+                used[b] = 1
+        sender, receiver = (NODE_ECU, NODE_BENCH) if direction == "command" else (NODE_BENCH, NODE_ECU)
+        csigs = []
+        for sd in sigs:
+            choices = {0: "running", 1: "safe_state"} if sd.kind == "state" else None
+            conv = BaseConversion.factory(scale=sd.scale, offset=sd.offset, choices=choices,
+                                          is_float=False)
+            sd.signal = Signal(sd.name, sd.start, sd.length, "little_endian", sd.signed,
+                               conversion=conv, minimum=sd.minimum, maximum=sd.maximum,
+                               unit=sd.unit, receivers=[receiver],
+                               comment=(f"{sd.kind}: {sd.ref}" if sd.ref else sd.kind))
+            csigs.append(sd.signal)
+        msg = Message(frame_id=fid, name=fname, length=dlc, signals=csigs, senders=[sender],
+                      cycle_time=int(round(cycle_ms)) if float(cycle_ms).is_integer() else None,
+                      is_extended_frame=extended,
+                      comment=f"{direction}; cycle {cycle_ms:g} ms"
+                              + ("; E2E: CRC-8/SAE-J1850 byte 0, alive counter byte 1 bits 0-3" if direction == "command" else ""))
+        messages.append(msg)
+        frames.append(FrameDef(fname, fid, direction, cycle_ms, dlc, sigs, extended, msg))
+    if not any(f.direction == "command" for f in frames):
+        raise HilError(f"{source}: bridge.frames: no command frame")
+    db = Database(messages=messages, nodes=[Node(NODE_ECU), Node(NODE_BENCH)])
+    db.refresh()
+    return Contract(name=name, frames=frames, bitrate=int(bitrate), db=db)
+
+
+def profile_channels(profile):
+    """The profile's transducer channels (hil.config.channels: ``{name: AnalogChannel}``)."""
+    return build_channels(profile)
+
+
+def contract_for(profile, channels=None, warn=print, problems: list | None = None) -> Contract:
+    """The profile's contract: the external one of its ``contract:`` section (the ECU's DBC
+    and the mapping, hil.contract.external) or ours, built from ``bridge.frames``.
+    ``problems``: a list collects every problem of an external contract instead of raising
+    the first."""
+    if channels is None:
+        channels = profile_channels(profile)
+    if profile.contract is not None:
+        c = external_contract(profile.name, profile.contract, inputs=profile.model.inputs,
+                              outputs=profile.model.outputs, channels=channels,
+                              bitrate=profile.bridge.bitrate, period_s=profile.bridge.period_s,
+                              source=str(profile.path), problems=problems)
+    else:
+        c = build_contract(profile.name, profile.bridge, inputs=profile.model.inputs,
+                           outputs=profile.model.outputs, channels=channels,
+                           source=str(profile.path))
+    check_bus_load(c.bus_load(), str(profile.path), warn=warn)
+    return c
+
+
+def cmd_contract_check(args) -> int:
+    """``hil contract check --profile P``: the mapped frame set, its bus load at the
+    profile's bit rate, and every problem, one line each (exit 2 when there is one)."""
+    prof = load_profile(args.profile)
+    problems: list[str] = []
+    warnings: list[str] = []
+    try:
+        c = contract_for(prof, warn=warnings.append, problems=problems)
+    except HilError as e:           # the bus load refused: still a problem to show
+        problems.append(str(e))
+        c = None
+    src = prof.contract.file if prof.contract is not None else f"{prof.path} (bridge.frames)"
+    print(f"contract of {prof.name}: {src}")
+    if c is not None:
+        for line in external_describe(c):
+            print(line)
+        bl = c.bus_load()
+        print(bl.summary())
+        for r in bl.rows:
+            print(f"    {r['frame']:<18} {r['bits']:>7g} bits x {r['per_s']:>6g}/s = "
+                  f"{r['bits_per_s'] / 1e3:8.2f} kbit/s{'  (FD)' if r.get('fd') else ''}")
+    for w in warnings:
+        print(w)
+    for p in problems:
+        print(f"problem: {p}")
+    if problems:
+        raise HilError(f"{prof.path}: contract: {len(problems)} problem"
+                       f"{'s' if len(problems) > 1 else ''} (listed above)")
+    print("no problem")
+    return 0
+
+
+def cmd_dbc(args) -> int:
+    prof = load_profile(args.profile)
+    if prof.contract is not None:
+        raise HilError(f"{prof.path}: contract.file: the contract is the ECU's own "
+                       f"({prof.contract.file}); hil dbc exports the bench's own contract "
+                       f"(bridge.frames)")
+    c = contract_for(prof, warn=lambda m: print(m, file=sys.stderr))
+    text = c.dbc_text()
+    # cantools must read back what it wrote
+    cantools.database.load_string(text, "dbc")
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(text)
+        print(f"wrote {args.output}: {len(c.frames)} frames, {c.bus_load().summary()}", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return 0

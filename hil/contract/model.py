@@ -1,0 +1,128 @@
+"""The contract's frame set as the bridge and the reference controller see it: frames,
+their signals (what each carries for the rig) and the cantools messages that encode them.
+Built from our own frame spec (hil.contract.dbc) or from the ECU team's DBC and a mapping
+(hil.contract.external)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from cantools.database.can import Database, Message, Signal
+
+from hil.contract import e2e
+from hil.contract.busload import BusLoad, bus_load
+from hil.contract.codec import FrameCodec
+
+
+@dataclass
+class SignalDef:
+    name: str
+    kind: str            # input | output | channel | tick | state | crc | counter
+    ref: str | None      # plant input / output / channel name
+    start: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    minimum: float
+    maximum: float
+    unit: str
+    signal: Signal | None = None
+    carries: str | None = None   # channel signals: counts | volts | value (default: by unit)
+
+    @property
+    def channel_form(self) -> str:
+        """What a channel signal carries: the channel's ``counts``, its ``volts`` or its
+        measured ``value`` in engineering units (SI on the bench's side)."""
+        if self.carries is not None:
+            return self.carries
+        return "counts" if self.unit == "counts" else "volts"
+
+    def raw_limits(self) -> tuple[int, int]:
+        if self.signed:
+            return -(1 << (self.length - 1)), (1 << (self.length - 1)) - 1
+        return 0, (1 << self.length) - 1
+
+
+@dataclass
+class FrameDef:
+    name: str
+    frame_id: int
+    direction: str       # command | sensor
+    cycle_ms: float
+    dlc: int
+    signals: list[SignalDef]
+    extended: bool = False
+    message: Message | None = None
+    _codec: "FrameCodec | None" = field(default=None, repr=False, compare=False)
+    is_fd: bool = False  # part of the frame's identity (our own contract: classic CAN)
+    scheme: "e2e.Scheme | None" = None   # None: ours on command frames, none on sensor frames
+    source_message: Message | None = None  # an external contract's message as the DBC has it
+
+    @property
+    def identity(self) -> tuple[int, bool, bool]:
+        """What makes a frame this frame on the wire: id, id type (29-bit?), CAN FD."""
+        return self.frame_id, self.extended, self.is_fd
+
+    @property
+    def codec(self) -> "FrameCodec":
+        """The precompiled encoder/decoder of this frame, derived from its cantools message."""
+        if self._codec is None:
+            self._codec = FrameCodec(self.message)
+        return self._codec
+
+    @property
+    def e2e_scheme(self) -> "e2e.Scheme":
+        """The frame's E2E scheme (hil.contract.e2e)."""
+        if self.scheme is None:
+            self.scheme = e2e.Ours(self.frame_id) if self.direction == "command" else e2e.Scheme()
+        return self.scheme
+
+    @property
+    def e2e(self) -> bool:
+        return self.e2e_scheme.name != "none"
+
+    @property
+    def multiplexed(self) -> bool:
+        return any(s.kind == "mux" for s in self.signals)
+
+    def by_kind(self, kind: str) -> list[SignalDef]:
+        return [s for s in self.signals if s.kind == kind]
+
+
+@dataclass
+class Contract:
+    name: str
+    frames: list[FrameDef]
+    bitrate: int
+    db: Database
+    by_id: dict[int, FrameDef] = field(default_factory=dict)
+    source: str | None = None          # an external contract: its DBC/ARXML/KCD file
+    data_bitrate: int | None = None    # CAN FD data phase (bit-rate switch)
+    j1939: object | None = None        # the bench's J1939 node (hil.contract.j1939)
+
+    def __post_init__(self):
+        self.by_id = {f.frame_id: f for f in self.frames}
+
+    @property
+    def commands(self) -> list[FrameDef]:
+        return [f for f in self.frames if f.direction == "command"]
+
+    @property
+    def sensors(self) -> list[FrameDef]:
+        return [f for f in self.frames if f.direction == "sensor"]
+
+    def frame(self, name: str) -> FrameDef:
+        for f in self.frames:
+            if f.name == name:
+                return f
+        raise KeyError(name)
+
+    def bus_load(self) -> BusLoad:
+        return bus_load([(f.name, f.dlc, f.extended, f.cycle_ms * 1e-3, f.is_fd)
+                         for f in self.frames], self.bitrate, data_bitrate=self.data_bitrate)
+
+    def dbc_text(self) -> str:
+        return self.db.as_dbc_string()
+
+

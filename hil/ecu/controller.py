@@ -1,0 +1,565 @@
+"""The reference controller (``hil controller``): the ECU stand-in, the role of the seed's
+dSPACE upper-level program, in its own process, on the same DBC, with its own alive counter
+and CRC.
+
+It is event-driven like an ECU task triggered by a CAN receive interrupt: every sensor frame
+that carries the bench tick (``role: tick``) ends a bench cycle; the controller decodes the
+cycle's signals (the transducer counts or volts scaled back to SI with the channel's own
+calibration, as the ECU would), computes its command and sends one command frame. Its time
+base is the bench tick (``k * period``), so the same controller runs in real time, scaled
+time and lockstep.
+
+Cycles
+- forklift ``lift_hold_lower``: idle; open the poppet valve and ramp the speed reference up
+  (acceleration), run at ``speed_max`` (constant speed), and decelerate on the decoded fork
+  position: ``w <= w_max * sqrt(d / d_full)``, d the distance to go, ``d_full`` the braking
+  distance from full speed at the ramp rate, estimated online from the measured fork speed
+  per unit pump speed; creep at ``speed_min`` in the last millimetres; stop within
+  ``tolerance``, wait ``settle`` with speed 0, close the valve; hold; then the same down to
+  ``bottom_height``; close the valve; done.
+- wheel loader ``S1``..``S4`` (Rudzki 2025 Table 3: valve openings, i.e. flow rates
+  A..D): lift with the directional valve at the opening to the top, hold, lower at the same
+  opening to the bottom. ``ers`` (Figure 11): A, lower with the energy recovery section open
+  (charging the accumulator), B, storage (all closed), C, lift on the accumulator first
+  (ERS open, main valve closed) then on the main pump.
+
+Input fault detection (both rigs): every decoded transducer channel that reads a fault (the
+channel's own detection gives NaN: an open wire below the live zero or bias, a short or an
+over-range at the top of the span) for ``fault_debounce`` (bridge.controller, default 5 ms)
+stops the machine: from then on every command is 0 (pump speed 0, valves closed, the rig's
+safe inputs), the cycle ends in the phase ``fault``, and the controller reports the channel,
+the fault code and the time on stderr and in its summary (``fault``). The stop latches, as an
+ECU's would until a service reset. ``--no-fault-detection`` turns this off: a deliberately
+broken ECU for the bench's own tests (it must fail the open-wire test).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import can
+
+from hil.config.profile import load_profile
+from hil.config.schema import ControllerSection
+from hil.contract.dbc import Contract, contract_for, profile_channels
+from hil.contract.endpoint import Endpoint
+from hil.errors import HilError
+from hil.runtime.bridge import BridgeConfig
+from hil.runtime.bus import ManagedBus, bus_config
+from hil.runtime.loop import realtime_setup
+
+
+def _si(section: ControllerSection, key: str, default=None, source="profile"):
+    """``key`` of the checked ``bridge.controller:`` section in SI, else ``default``."""
+    v = getattr(section, key)
+    if v is None:
+        if default is None:
+            raise HilError(f"{source}: bridge.controller.{key}: missing")
+        return float(default)
+    return float(v)
+
+
+class ForkliftCycle:
+    """Lift, hold and lower to a target height on the decoded fork position."""
+
+    name = "lift_hold_lower"
+
+    def __init__(self, c: ControllerSection, source="profile", target=None, hold=None,
+                 period=1e-3):
+        self.target = float(target) if target is not None else _si(c, "target_height", None, source)
+        self.bottom = _si(c, "bottom_height", 0.02, source)
+        self.w_max = _si(c, "speed_max", None, source)
+        self.ramp = _si(c, "ramp_time", 1.0, source)
+        self.w_min = _si(c, "speed_min", 0.05 * self.w_max, source)
+        self.tol = _si(c, "tolerance", 0.005, source)
+        self.settle = _si(c, "settle", 0.3, source)
+        self.hold_s = float(hold) if hold is not None else _si(c, "hold", 2.0, source)
+        self.idle = _si(c, "idle", 0.5, source)
+        self.position = c.position or "x_fork"
+        self.speed_signal = c.speed or "speed"
+        self.period = period
+        self.phase = "idle"
+        self.t_phase = 0.0
+        self.w = 0.0
+        self.gain = None            # fork m/s per rad/s, estimated online
+        self.xs = deque(maxlen=max(2, int(round(0.02 / period)) + 1))
+        self.v = 0.0
+        self.phases: list[dict] = []
+        self.reached: dict[str, float] = {}
+        self.done = False
+
+    def _enter(self, phase, t, x):
+        self.phase, self.t_phase = phase, t
+        self.phases.append({"phase": phase, "t": round(t, 6), "x": x})
+
+    def _move(self, t, x, w_meas, d, sign):
+        """Speed reference for a move with ``d`` metres to go (sign +1 up, -1 down)."""
+        dw = self.w_max * self.period / self.ramp
+        w_ramp = abs(self.w) + dw
+        w = min(self.w_max, w_ramp)
+        if self.gain is not None:
+            d_full = self.gain * self.w_max * self.ramp / 2.0
+            w = min(w, self.w_max * math.sqrt(max(d, 0.0) / d_full))
+        return sign * max(self.w_min, w)
+
+    def step(self, t: float, meas: dict) -> dict:
+        x = meas[self.position]
+        w_meas = meas.get(self.speed_signal, self.w)
+        self.xs.append(x)
+        if len(self.xs) >= 2:
+            self.v = (self.xs[-1] - self.xs[0]) / ((len(self.xs) - 1) * self.period)
+        if self.phase in ("lift", "lower") and abs(w_meas) > 0.3 * self.w_max and abs(self.v) > 1e-4:
+            g = abs(self.v / w_meas)
+            self.gain = g if self.gain is None else 0.98 * self.gain + 0.02 * g
+        valve = 0.0
+        ph = self.phase
+        if ph == "idle":
+            self.w = 0.0
+            if t - self.t_phase >= self.idle:
+                self._enter("lift", t, x)
+        if self.phase == "lift":
+            valve = 1.0
+            d = self.target - x
+            if d <= self.tol:
+                self.w = 0.0
+                self._enter("stop_top", t, x)
+            else:
+                self.w = self._move(t, x, w_meas, d, +1)
+        if self.phase == "stop_top":
+            self.w = 0.0
+            valve = 1.0
+            if t - self.t_phase >= self.settle:
+                valve = 0.0
+                self.reached["top"] = x
+                self._enter("hold", t, x)
+        if self.phase == "hold":
+            self.w, valve = 0.0, 0.0
+            if t - self.t_phase >= self.hold_s:
+                self.reached["hold_end"] = x
+                self._enter("lower", t, x)
+        if self.phase == "lower":
+            valve = 1.0
+            d = x - self.bottom
+            if d <= self.tol:
+                self.w = 0.0
+                self._enter("stop_bottom", t, x)
+            else:
+                self.w = self._move(t, x, w_meas, d, -1)
+        if self.phase == "stop_bottom":
+            self.w = 0.0
+            valve = 1.0
+            if t - self.t_phase >= self.settle:
+                valve = 0.0
+                self.reached["bottom"] = x
+                self._enter("done", t, x)
+                self.done = True
+        if self.phase == "done":
+            self.w, valve = 0.0, 0.0
+        return {"speed_ref": self.w, "valve_open": valve}
+
+    def report(self) -> dict:
+        return {"cycle": self.name, "target": self.target, "bottom": self.bottom,
+                "phases": self.phases, "reached": self.reached, "gain_est": self.gain}
+
+
+class WheelLoaderCycle:
+    """Rudzki 2025: Table 3 openings S1..S4 (lift, hold, lower) and the Figure 11 ERS cycle.
+
+    ``S1``..``S4``: lift with the directional valve at the opening's spool position and the
+    pump at its setting to ``top``, hold (valve neutral, pump idle), lower at the same
+    opening to ``bottom``.
+    ``ers`` (Figure 11, with opening S4): lift to the top on the pump; A, charging: lower
+    with the ERS section open and the valve neutral, the cap-end oil goes into the
+    accumulator until the boom stops (accumulator full), then the boom drops freely
+    (valve to lower) to the bottom; B, storage: all closed for ``hold``; C, discharging: the
+    ERS section opens, the boom rises on the stored energy alone until it stops, then the
+    main pump lifts it to the top.
+    """
+
+    def __init__(self, c: ControllerSection, name: str, source="profile", target=None,
+                 hold=None, period=1e-3, inputs=()):
+        self.name = name
+        openings = c.openings or {}
+        if name != "ers" and name not in openings:
+            raise HilError(f"--cycle: {name}: no such cycle (have {', '.join(openings)}, ers)")
+        op = openings.get("S4" if name == "ers" else name) or {"valve": 1.0, "pump": 0.5}
+        self.u_valve = float(op.get("valve", 1.0))
+        self.u_pump = float(op.get("pump", 0.5))
+        self.top = float(target) if target is not None else _si(c, "top", None, source)
+        self.bottom = _si(c, "bottom", 0.05, source)
+        self.target = self.top
+        self.hold_s = float(hold) if hold is not None else _si(c, "hold", 2.0, source)
+        self.idle = _si(c, "idle", 0.5, source)
+        self.tol = _si(c, "tolerance", 0.005, source)
+        self.max_move = _si(c, "max_move_time", 60.0, source)
+        self.still = _si(c, "still_speed", 0.002, source)
+        self.position = c.position or "dl"
+        self.inputs = tuple(inputs)
+        self.period = period
+        self.xs = deque(maxlen=max(2, int(round(0.1 / period)) + 1))
+        self.v = 0.0
+        self.phase, self.t_phase = "idle", 0.0
+        self.phases: list[dict] = []
+        self.reached: dict[str, float] = {}
+        self.done = False
+        ers = name == "ers"
+        self.plan = (["lift", "hold", "A_charge", "A_drop", "B_storage", "C_discharge",
+                      "lift_main", "done"] if ers else ["lift", "hold", "lower", "done"])
+
+    def _next(self, t, x):
+        i = self.plan.index(self.phase) + 1 if self.phase in self.plan else 0
+        self.phase, self.t_phase = self.plan[i], t
+        self.phases.append({"phase": self.phase, "t": round(t, 6), "x": x})
+        self.done = self.phase == "done"
+
+    def step(self, t: float, meas: dict) -> dict:
+        x = meas[self.position]
+        self.xs.append(x)
+        if len(self.xs) >= 2:
+            self.v = (self.xs[-1] - self.xs[0]) / ((len(self.xs) - 1) * self.period)
+        el = t - self.t_phase
+        ph = self.phase
+        valve = ers = pump = 0.0
+        if ph == "idle":
+            if el >= self.idle:
+                self._next(t, x)
+        elif ph in ("lift", "lift_main"):
+            valve, pump = self.u_valve, self.u_pump
+            if x >= self.top - self.tol or el >= self.max_move:
+                self.reached["top" if ph == "lift" else "top2"] = x
+                self._next(t, x)
+        elif ph in ("hold", "B_storage"):
+            if el >= self.hold_s:
+                if ph == "hold":
+                    self.reached["hold_end"] = x
+                self._next(t, x)
+        elif ph == "lower" or ph == "A_drop":
+            valve, pump = -self.u_valve, self.u_pump
+            if x <= self.bottom + self.tol or el >= self.max_move:
+                self.reached["bottom"] = x
+                self._next(t, x)
+        elif ph == "A_charge":
+            ers = 1.0
+            if x <= self.bottom + self.tol or (el > 0.5 and abs(self.v) < self.still) \
+                    or el >= self.max_move:
+                self.reached["charged_at"] = x
+                self._next(t, x)
+        elif ph == "C_discharge":
+            ers = 1.0
+            if x >= self.top - self.tol or (el > 0.5 and abs(self.v) < self.still) \
+                    or el >= self.max_move:
+                self.reached["ers_lift"] = x
+                self._next(t, x)
+        cmd = {"valve_cmd": valve, "ers_cmd": ers}
+        if "pump_cmd" in self.inputs:
+            cmd["pump_cmd"] = pump
+        return cmd
+
+    def report(self) -> dict:
+        return {"cycle": self.name, "target": self.top, "bottom": self.bottom,
+                "phases": self.phases, "reached": self.reached}
+
+
+def make_cycle(profile, name=None, target=None, hold=None, period=1e-3):
+    """The cycle for a Profile (forklift or wheel loader)."""
+    c = profile.bridge.controller
+    name = name or c.cycle
+    rig = profile.model.name
+    inputs = profile.model.inputs
+    src = str(profile.path)
+    if rig == "forklift":
+        if name not in (None, "lift_hold_lower"):
+            raise HilError(f"--cycle: {name}: the forklift has the cycle lift_hold_lower")
+        return ForkliftCycle(c, src, target=target, hold=hold, period=period)
+    if rig == "wheel_loader":
+        return WheelLoaderCycle(c, name or "S4", src, target=target, hold=hold, period=period,
+                                inputs=inputs)
+    raise HilError(f"{src}: rig: no reference controller for rig {rig!r}")
+
+
+class Controller:
+    """The ECU side of the contract: decode sensor frames, run the cycle, send commands."""
+
+    def __init__(self, contract: Contract, channels: dict | None, cycle, bus: ManagedBus,
+                 period_s: float, tick_bits: int | None = None):
+        self.contract = contract
+        self.channels = channels or {}
+        self.cycle = cycle
+        self.bus = bus
+        self.period_s = period_s
+        self.sensors = {f.frame_id: f for f in contract.sensors}
+        # the receiving end of each sensor frame and the sending end of each command frame
+        # (hil.contract.endpoint: identity, DLC, decode, clamp; encode, clamp, E2E)
+        self.rx = {f.frame_id: Endpoint(f) for f in contract.sensors}
+        self.tx = [Endpoint(f) for f in contract.commands]
+        trig = [f for f in contract.sensors if f.by_kind("tick")]
+        if not trig:
+            raise HilError(f"{contract.name}: bridge.frames: no sensor frame has a tick signal")
+        self.trigger = trig[0]
+        self.tick_mod = 1 << self.trigger.by_kind("tick")[0].length
+        self._tick_name = self.trigger.by_kind("tick")[0].name
+        self.cmd_frames = contract.commands
+        # command signal name -> the plant input it carries, per command frame
+        self._inputs = [[(s.name, s.ref) for s in f.by_kind("input")] for f in self.cmd_frames]
+        self.meas: dict[str, float] = {}
+        self.raw: dict[str, float] = {}
+        self.bench_state = None
+        self.tick_last = None
+        self.k = None                 # unwrapped bench cycle
+        self.k0 = None
+        self.gaps = 0
+        self.sensor_frames = 0
+        # for "frames sent = frames received": sensor frames after the first tick frame,
+        # and how many the bench sent for those ticks (by their cycle times)
+        self.counted = 0
+        self.expected = 0
+        self._every = [max(1, int(round(f.cycle_ms / (period_s * 1e3)))) for f in contract.sensors]
+        self._tick_every = max(1, int(round(self.trigger.cycle_ms / (period_s * 1e3))))
+        self.commands_sent = 0
+        self._cmd_every = [max(1, int(round(f.cycle_ms / (period_s * 1e3)))) for f in contract.commands]
+        self.send_failed = 0
+        self.other_frames = 0
+        self.rejected: dict[str, int] = {}   # sensor frames refused by their endpoint, by why
+        self.record: list[tuple] = []
+        self.safe_cycles = 0
+        # --join-after-watchdog: stay silent until the bench goes from running to its safe
+        # state (another ECU stopped), then take over; found from the raw state bits
+        self.join_after_watchdog = False
+        self.joined_at_k = None
+        st = [(f.frame_id, s) for f in contract.sensors for s in f.signals if s.kind == "state"]
+        self._state_sig = st[0] if st else None
+        self._seen_running = False
+        self.stop_requested = False
+        # input fault detection: a channel reading NaN (its own detection) this many cycles
+        # in a row stops the machine (all commands 0) and latches
+        self.fault_detection = True
+        self.fault_debounce_cycles = 5
+        self.fault = None
+        self._bad: dict[str, int] = {}
+        self._codes: dict[str, str | None] = {}
+        self._dec = {}
+        for f in contract.sensors:
+            conv = []
+            for s in f.signals:
+                if s.kind == "channel":
+                    ch = self.channels[s.ref]
+                    form = s.channel_form          # counts, volts, or the value in SI
+                    cnt = form == "counts"
+                    conv.append((s.name, s.ref, ch.from_counts if cnt else
+                                 ch.from_volts if form == "volts" else None, cnt))
+                elif s.kind == "output":
+                    conv.append((s.name, s.ref, None, False))
+                elif s.kind == "state":
+                    conv.append((s.name, "_state", None, False))
+            self._dec[f.frame_id] = conv
+
+    def _on_sensor(self, f, dec: dict) -> bool:
+        """Take one accepted sensor frame's values (``dec``: signal name -> value); True
+        when it ended a bench cycle (a new tick)."""
+        for sname, ref, fn, counts in self._dec[f.frame_id]:
+            v = dec.get(sname)
+            if v is None:               # not on this page of a multiplexed frame
+                continue
+            if ref == "_state":
+                self.bench_state = int(v)
+                continue
+            self.raw[ref] = v
+            if fn is None:
+                self.meas[ref] = float(v)
+            else:
+                x = float(fn(int(round(v)))) if counts else float(fn(float(v)))
+                self.meas[ref] = x
+                if x != x:                      # the channel's detection flagged it
+                    self._bad[ref] = self._bad.get(ref, 0) + 1
+                    self._codes[ref] = getattr(self.channels[ref], "last_code", None)
+                elif ref in self._bad:
+                    del self._bad[ref]
+        if f is not self.trigger:
+            return False
+        tick = int(dec[self._tick_name])
+        if self.tick_last is None:
+            self.k = self.k0 = tick
+            self.joined_at_k = tick
+        else:
+            d = (tick - self.tick_last) % self.tick_mod
+            if d == 0:
+                return False            # a duplicate
+            self.gaps += max(0, d // self._tick_every - 1)   # tick frames missed
+            for kk in range(self.k + 1, self.k + d + 1):
+                self.expected += sum(1 for e in self._every if kk % e == 0)
+            self.k += d
+        self.tick_last = tick
+        return True
+
+    def _send(self, cmd: dict) -> None:
+        """Send the command frames due at this tick (each at its own cycle time)."""
+        tick = self.tick_last or 0
+        for ep, inputs, every in zip(self.tx, self._inputs, self._cmd_every):
+            if tick % every:
+                continue
+            payload = ep.send({name: cmd.get(ref, 0.0) for name, ref in inputs})
+            msg = can.Message(arbitration_id=ep.frame_id, data=payload, is_extended_id=ep.extended,
+                              is_fd=ep.is_fd, bitrate_switch=ep.is_fd)
+            if self.bus.send(msg):
+                self.commands_sent += 1
+            else:
+                self.send_failed += 1
+
+    def _filter(self, frame_id) -> None:
+        """Receive only ``frame_id`` (None: everything); in the kernel on socketcan."""
+        if self.bus.bus is None:
+            return
+        try:
+            self.bus.bus.set_filters(None if frame_id is None else
+                                     [{"can_id": frame_id, "can_mask": 0x1FFFFFFF,
+                                       "extended": self.sensors[frame_id].extended}])
+        except Exception:
+            pass
+
+    def run(self, duration_s=None, linger_s=0.5, wait_first_s=60.0, record_every=1) -> dict:
+        pos = getattr(self.cycle, "position", None)
+        if self.join_after_watchdog and self._state_sig is not None:
+            self._filter(self._state_sig[0])    # while waiting, only the frame with the state
+        t_done = None
+        wall0 = time.monotonic()
+        last_rx = time.monotonic()
+        while not self.stop_requested:
+            self.bus.poll()
+            msg = self.bus.recv(0.2)
+            now = time.monotonic()
+            if msg is None:
+                if self.k is None and now - wall0 > wait_first_s:
+                    raise HilError(f"bus {self.bus.cfg.describe()}: no sensor frame from the bench "
+                                   f"within {wait_first_s:g} s")
+                if self.k is not None and now - last_rx > wait_first_s:
+                    break
+                continue
+            f = self.sensors.get(msg.arbitration_id)
+            if f is None or msg.is_error_frame:
+                self.other_frames += 1
+                continue
+            ep = self.rx[f.frame_id]
+            why = ep.receive(msg.data, msg.is_extended_id, msg.is_fd)
+            if why is not None:          # wrong id type, FD-ness or DLC: counted, not used
+                self.rejected[why] = self.rejected.get(why, 0) + 1
+                continue
+            if self.join_after_watchdog:
+                if self._state_sig is None or msg.arbitration_id != self._state_sig[0]:
+                    continue
+                state = int(ep.values[self._state_sig[1].name])
+                if state == 0:
+                    self._seen_running = True
+                elif self._seen_running:
+                    self.join_after_watchdog = False      # the bench is safe: take over
+                    self._filter(None)
+                last_rx = now
+                wall0 = now
+                continue
+            last_rx = now
+            self.sensor_frames += 1
+            if self.k is not None:
+                self.counted += 1
+            if not self._on_sensor(f, ep.values):
+                continue
+            t = (self.k - self.k0) * self.period_s
+            if self.bench_state == 1:
+                self.safe_cycles += 1
+            if self.fault is None and self.fault_detection and self._bad:
+                ch, n = max(self._bad.items(), key=lambda kv: kv[1])
+                if n >= self.fault_debounce_cycles:
+                    self.fault = {"channel": ch, "code": self._codes.get(ch), "t": round(t, 6),
+                                  "k": self.k, "phase": getattr(self.cycle, "phase", None)}
+                    print(f"controller: input fault on {ch} ({self.fault['code']}) at t={t:.3f} s "
+                          f"in phase {self.fault['phase']}: machine stopped", file=sys.stderr,
+                          flush=True)
+            if self.fault is not None:
+                # stopped: every command 0 (speed 0, valves closed); the cycle stays stopped
+                cmd = {ref: 0.0 for ref in self._cmd_names()}
+                self.cycle.phase = "fault"
+            else:
+                cmd = self.cycle.step(t, self.meas)
+            self._send(cmd)
+            if record_every and (self.k % record_every == 0):
+                self.record.append((self.k, self.bench_state, self.meas.get(pos),
+                                    *[cmd.get(n, 0.0) for n in sorted(cmd)]))
+            if self.cycle.done and t_done is None:
+                t_done = t
+            if t_done is not None and t - t_done >= linger_s:
+                break
+            if duration_s is not None and t >= duration_s:
+                break
+        return self.summary()
+
+    def summary(self) -> dict:
+        return {"profile": self.contract.name, "sensor_frames": self.sensor_frames,
+                "sensor_frames_counted": self.counted, "sensor_frames_expected": self.expected,
+                "commands_sent": self.commands_sent, "send_failed": self.send_failed,
+                "tick_gaps": self.gaps, "first_k": self.k0, "last_k": self.k,
+                "other_frames": self.other_frames, "rejected": dict(self.rejected),
+                "clamped": {n: c for ep in self.rx.values() for n, c in ep.clamped.items()},
+                "safe_cycles_seen": self.safe_cycles,
+                "kernel_drops": self.bus.drops(), "bus": self.bus.report,
+                "done": bool(self.cycle.done), "fault": self.fault,
+                "fault_detection": self.fault_detection, **self.cycle.report(),
+                "position_channel": (self.channels[self.cycle.position].describe()
+                                     if getattr(self.cycle, "position", None) in self.channels
+                                     and hasattr(self.channels[self.cycle.position], "describe")
+                                     else None),
+                "record": {"columns": ["k", "bench_state", "position"]
+                           + sorted(self._cmd_names()), "rows": self.record}}
+
+    def _cmd_names(self):
+        return [s.ref for f in self.cmd_frames for s in f.by_kind("input")]
+
+
+def cmd_controller(args) -> int:
+    # the profile with its rig's numba-free spec: the ECU side compiles no plant step
+    prof = load_profile(args.profile)
+    bridge_sec = prof.bridge
+    channels = profile_channels(prof)
+    contract = contract_for(prof, channels=channels, warn=None)
+    cfg = BridgeConfig.from_section(bridge_sec)
+    # the cycle steps once per tick frame, at that frame's cycle time
+    ticks = [f.cycle_ms * 1e-3 for f in contract.sensors if f.by_kind("tick")]
+    step_s = max(ticks[0] if ticks else 0.0, cfg.period_ns * 1e-9)
+    cycle = make_cycle(prof, args.cycle, target=getattr(args, "target_height", None),
+                       hold=getattr(args, "hold", None), period=step_s)
+    bcfg = bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None), str(prof.path))
+    bus = ManagedBus(bcfg)
+    # from here on every exit, a HilError included, closes the bus (an open python-can bus
+    # left to the garbage collector says it "was not properly shut down")
+    try:
+        bus.open()
+        ctl = Controller(contract, channels, cycle, bus, cfg.period_ns * 1e-9)
+        ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
+        ctl.fault_detection = not getattr(args, "no_fault_detection", False)
+        ctl.fault_debounce_cycles = max(1, int(round(
+            _si(prof.controller, "fault_debounce", 5e-3, str(prof.path)) / (cfg.period_ns * 1e-9))))
+
+        def stop(*_):
+            ctl.stop_requested = True
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, stop)
+        rt = ({"sched_fifo": {"applied": False, "why": "--no-rt"}} if getattr(args, "no_rt", False)
+              else {"sched_fifo": realtime_setup(priority=40, cpu=None, mlock=False)["sched_fifo"]})
+        print(f"hil controller: {prof.name} cycle {cycle.name} on {bcfg.describe()}; SCHED_FIFO "
+              f"{'applied' if rt['sched_fifo']['applied'] else 'not applied'}", file=sys.stderr, flush=True)
+        s = ctl.run(duration_s=args.duration, linger_s=getattr(args, "linger", 0.5),
+                    wait_first_s=getattr(args, "wait", 60.0))
+    finally:
+        bus.close()
+    print(f"controller: {s['sensor_frames']} sensor frames, {s['commands_sent']} commands, "
+          f"{s['tick_gaps']} missed ticks, kernel drops {s['kernel_drops']}, "
+          f"rejected {s['rejected']}, done {s['done']}; "
+          f"reached {s['reached']}", file=sys.stderr)
+    s["realtime"] = rt
+    if getattr(args, "record", None):
+        Path(args.record).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.record).write_text(json.dumps(s))
+    return 0 if s["done"] or s["fault"] or args.duration is not None else 1

@@ -1,0 +1,107 @@
+"""What goes into the MCAP log, record by record: the JSON schemas of the fixed topics, the
+schema inferred for any other topic from its first record, and the JSON encoding of a
+record (raw CAN frames by a template, everything else by ``json``; numpy values become
+lists or numbers, non-finite floats ``null``). The writer process (hil.io.mcap_writer)
+builds every message with these; the loop side (hil.io.mcap_log) only queues tuples."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import struct
+
+import numpy as np
+
+from hil.config.schema import LoggingSection
+
+DEFAULT_CHUNK_SECONDS = LoggingSection.chunk_s      # the logging: section's default
+LEN = struct.Struct("<I")       # the pipe from logger to writer: each pickled batch's length
+
+FRAME_SCHEMA = {
+    "type": "object", "title": "hil.CanFrame",
+    "description": "one raw CAN frame as seen on the bus",
+    "properties": {
+        "t": {"type": "number", "description": "loop clock, s"},
+        "id": {"type": "integer", "description": "arbitration id"},
+        "extended": {"type": "boolean"},
+        "dlc": {"type": "integer"},
+        "data": {"type": "string", "contentEncoding": "base64"},
+        "dir": {"type": "string", "enum": ["rx", "tx"]},
+    },
+}
+EVENT_SCHEMA = {
+    "type": "object", "title": "hil.Event",
+    "description": "watchdog, rejected frame, inserted fault, mode change, ...",
+    "properties": {"t": {"type": "number", "description": "s"}, "kind": {"type": "string"}},
+    "additionalProperties": True,
+}
+
+# one raw frame as JSON (``frame_json``), the format of FRAME_SCHEMA
+_FRAME = '{"t":%r,"id":%d,"extended":%s,"dlc":%d,"data":"%s","dir":"%s"}'
+
+
+def frame_json(t_ns: int, arbitration_id: int, extended: bool, dlc: int, data: bytes,
+               tx: bool, _b64=base64.b64encode) -> bytes:
+    """The ``/can/rx`` or ``/can/tx`` message of one raw frame."""
+    return (_FRAME % (t_ns * 1e-9, arbitration_id, "true" if extended else "false", dlc,
+                      _b64(data).decode(), "tx" if tx else "rx")).encode()
+
+
+def record_encoder():
+    """``encode(record) -> bytes``: compact JSON; NaN and infinities become null."""
+    enc = json.JSONEncoder(separators=(",", ":"), default=json_default).encode
+
+    def encode(rec) -> bytes:
+        s = enc(rec)
+        if "NaN" in s or "Infinity" in s:
+            s = enc(clean_nan(rec))
+        return s.encode()
+    return encode
+
+
+def infer_schema(rec, title: str = "") -> dict:
+    """A JSON schema for a record (dicts nest; numbers, booleans, strings, arrays)."""
+    if isinstance(rec, bool):
+        return {"type": "boolean"}
+    if isinstance(rec, int):
+        return {"type": "integer"}
+    if isinstance(rec, float):
+        return {"type": "number"}
+    if isinstance(rec, str):
+        return {"type": "string"}
+    if isinstance(rec, dict):
+        s = {"type": "object", "properties": {str(k): infer_schema(v) for k, v in rec.items()}}
+        if title:
+            s["title"] = title
+        return s
+    if isinstance(rec, (list, tuple)):
+        return {"type": "array", "items": infer_schema(rec[0]) if len(rec) else {}}
+    if isinstance(rec, np.ndarray):         # numpy scalars / arrays
+        return {"type": "array", "items": {"type": "number"}}
+    if isinstance(rec, np.bool_):
+        return {"type": "boolean"}
+    if isinstance(rec, np.integer):
+        return {"type": "integer"}
+    if isinstance(rec, np.floating):
+        return {"type": "number"}
+    return {}
+
+
+def json_default(o):
+    tolist = getattr(o, "tolist", None)
+    if tolist is not None:
+        return tolist()
+    if isinstance(o, (bytes, bytearray)):
+        return base64.b64encode(o).decode()
+    return str(o)
+
+
+def clean_nan(o):
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: clean_nan(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [clean_nan(v) for v in o]
+    return o

@@ -1,0 +1,248 @@
+"""The loop side of the live view (``hil run --live``): what the bridge hands its logger is
+also handed, without blocking, to the live server process (hil.live.server).
+
+:class:`LiveFeed` is an :class:`hil.io.mcap_log.McapLogger` whose child process is the live
+server instead of the MCAP writer: the same non-blocking pipe of pickled batches, the same
+bound (``max_pending_bytes``, 4 MiB here) beyond which new batches are dropped and counted
+(``dropped``), never waited for. Encoding to JSON, the WebSocket server and the HTTP page
+all run in that process, so they never hold the loop's GIL.
+
+:class:`Tee` is what the bridge sees as its logger when both a log file and the live view
+are on: every call goes to both; the log file's failure is the run's (the bridge reports
+it), the live server's is only counted. It also adds the topic ``/bench/state`` (running,
+safe state, watchdog, counters, active faults, tunable parameters; ``STATE_PERIOD_S``) for
+the live view only.
+
+Requests from the live clients (parameters, fault buttons) come back on the server's stdout
+as JSON lines; :class:`LiveFeed` reads them in a thread of its own (``on_request``), never
+in the loop.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+
+from hil.errors import HilError
+from hil.io.mcap_log import McapLogger
+from hil.live.params import tunable_values
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8765              # Foxglove's default WebSocket port: the app connects to it as is
+LIVE_PENDING_BYTES = 4 << 20     # bound of the loop side's buffer towards the live server
+STATE_PERIOD_S = 0.05            # /bench/state every 50 ms of simulated time (20 Hz)
+
+
+def parse_live(text: str | None) -> tuple[str, int]:
+    """``HOST:PORT``, ``PORT``, ``HOST`` or None (the defaults) -> (host, port)."""
+    if text is None or text == "":
+        return DEFAULT_HOST, DEFAULT_PORT
+    host, sep, port = str(text).rpartition(":")
+    if not sep:
+        host, port = (text, str(DEFAULT_PORT)) if not text.isdigit() else (DEFAULT_HOST, text)
+    host = host.strip("[]") or DEFAULT_HOST
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f"{text!r}: expected HOST:PORT with PORT 0..65535 (0: a free one)")
+    return host, int(port)
+
+
+class LiveFeed(McapLogger):
+    """The live server process and the non-blocking pipe to it.
+
+    ``LiveFeed(host, port, http_port=None, profile=None, dbc_text=None, params=None)``;
+    ``start()`` returns once the server listens (``ws_port`` and ``http_port`` are then the
+    bound ports, also with port 0). ``params`` is the description of the parameters and
+    faults the server offers (hil.live.params). ``on_request(fn)`` gets each client request
+    (a dict) in the feed's reader thread.
+    """
+
+    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+                 http_port: int | None = None, profile=None, dbc_text: str | None = None,
+                 params: dict | None = None, name: str = "hil", **kw):
+        kw.setdefault("max_pending_bytes", LIVE_PENDING_BYTES)
+        kw.setdefault("fsync", False)
+        super().__init__(f"live-{host}-{port}", profile=profile, dbc_text=dbc_text,
+                         metadata={"live_params": json.dumps(params or {})}, **kw)
+        self.params = params or {}
+        self.host = host
+        self.port = int(port)
+        self.http_port_wanted = http_port
+        self.server_name = name
+        self.ws_port: int | None = None
+        self.http_port: int | None = None
+        self._on_request = None
+        self._reader: threading.Thread | None = None
+        self.requests = 0
+
+    def _child_command(self) -> list[str]:
+        cmd = [sys.executable, "-m", "hil.live.server", "--host", self.host,
+               "--port", str(self.port), "--name", self.server_name]
+        if self.http_port_wanted is not None:
+            cmd += ["--http-port", str(self.http_port_wanted)]
+        return cmd
+
+    def start(self) -> "LiveFeed":
+        # the live server needs no folder: McapLogger.start makes the log's parent (".")
+        try:
+            super().start()
+        except HilError as e:           # "PATH: -: why": the path is no file here
+            raise OSError(str(e).split(": -: ", 1)[-1]) from None
+        # the server's second line: where it listens (the first was "ready")
+        line = self._proc.stdout.readline().decode(errors="replace").strip()
+        try:
+            where = json.loads(line)
+            self.ws_port, self.http_port = int(where["ws_port"]), int(where["http_port"])
+        except (ValueError, KeyError, TypeError):
+            self.close()
+            raise OSError(f"live server: unexpected answer {line!r}") from None
+        self._reader = threading.Thread(target=self._read_requests, name="live-requests",
+                                        daemon=True)
+        self._reader.start()
+        return self
+
+    def on_request(self, fn) -> None:
+        self._on_request = fn
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.ws_port}"
+
+    @property
+    def page_url(self) -> str:
+        return f"http://{self.host}:{self.http_port}/"
+
+    def _read_requests(self) -> None:
+        """Client requests, one JSON line each, until the server's stats line (its last)."""
+        out = self._proc.stdout
+        while True:
+            line = out.readline()
+            if not line:
+                return
+            try:
+                obj = json.loads(line)
+            except ValueError:
+                continue
+            if not isinstance(obj, dict) or obj.get("op") != "request":
+                # the stats line: leave it for close() (McapLogger._read_child reads it)
+                self._child = obj if isinstance(obj, dict) else {}
+                return
+            self.requests += 1
+            fn = self._on_request
+            if fn is not None:
+                try:
+                    fn(obj["request"])
+                except Exception as e:              # a bad request must not end the reader
+                    print(f"hil: live: request {obj.get('request')!r}: {e}", file=sys.stderr)
+
+    def _read_child(self, timeout: float) -> dict:
+        if self._reader is not None:
+            self._reader.join(timeout)
+        proc = self._proc
+        try:
+            proc.wait(timeout=timeout)
+        except Exception:
+            proc.kill()
+            proc.wait()
+            return {"error": f"the live server did not end within {timeout:g} s"}
+        return self._child or {}
+
+    def _error_line(self, timeout: float = 0.05) -> dict:
+        return {"error": "the live server process ended"}
+
+
+def bench_state(br, t_ns: int) -> dict:
+    """The bench at ``t_ns``: running or safe, the watchdog, the counters, active faults."""
+    st = br.stats
+    return {"t": t_ns * 1e-9, "k": br.pacer.k - 1,
+            "state": "safe" if br.state else "active", "ever_active": bool(br.ever_active),
+            "cycles_without_command": int(br.since_valid),
+            "watchdog_cycles": int(br.cfg.watchdog_cycles),
+            "frames_in": int(st.frames_in), "frames_out": int(st.frames_out),
+            "rejected": int(sum(st.rejected.values())), "overruns": int(st.overruns),
+            "tx_failed": int(br.tx_failed),
+            "faults": {n: {k: (None if v is None else float(v)) for k, v in ch.faults.items()}
+                       for n, ch in br.channels.items() if ch.faults},
+            "parameters": tunable_values(br)}
+
+
+class Tee:
+    """The bridge's logger when the live view is on: the log file (or None) and the feed.
+
+    The log file keeps its meaning for the bridge (``path``, ``failed``, ``on_failure``);
+    the live feed's own failure is only counted in its stats. ``bridge`` is set by
+    ``hil run`` once the Bridge exists, for ``/bench/state``."""
+
+    def __init__(self, log: McapLogger | None, live: LiveFeed):
+        self.log_file = log
+        self.live = live
+        self.bridge = None
+        self._next_state_ns = 0
+        self._state_ns = int(round(STATE_PERIOD_S * 1e9))
+
+    # what the bridge reads of its logger
+    @property
+    def path(self):
+        return self.log_file.path if self.log_file is not None else self.live.path
+
+    @property
+    def failed(self):
+        return self.log_file.failed if self.log_file is not None else None
+
+    @property
+    def on_failure(self):
+        return self.log_file.on_failure if self.log_file is not None else None
+
+    @on_failure.setter
+    def on_failure(self, fn):
+        if self.log_file is not None:
+            self.log_file.on_failure = fn
+
+    # the hot path: both, never blocking
+    def log(self, topic, t_ns, record):
+        if self.log_file is not None:
+            self.log_file.log(topic, t_ns, record)
+        self.live.log(topic, t_ns, record)
+
+    def log_frame(self, t_ns, arbitration_id, is_extended, dlc, data, direction="rx",
+                  name=None, signals=None):
+        if self.log_file is not None:
+            self.log_file.log_frame(t_ns, arbitration_id, is_extended, dlc, data, direction,
+                                    name, signals)
+        self.live.log_frame(t_ns, arbitration_id, is_extended, dlc, data, direction, name, signals)
+
+    def plant_due(self, t_ns):
+        return ((self.log_file is not None and self.log_file.plant_due(t_ns))
+                or self.live.plant_due(t_ns) or t_ns >= self._next_state_ns)
+
+    def log_plant(self, t_ns, inputs, channels, states=None, energy=None, force=False):
+        done = False
+        if self.log_file is not None:
+            done = self.log_file.log_plant(t_ns, inputs, channels, states, energy, force)
+        done = self.live.log_plant(t_ns, inputs, channels, states, energy, force) or done
+        if self.bridge is not None and t_ns >= self._next_state_ns:
+            self._next_state_ns = t_ns + self._state_ns
+            self.live.log("/bench/state", t_ns, bench_state(self.bridge, t_ns))
+        return done
+
+    def event(self, t_ns, kind, **fields):
+        if self.log_file is not None:
+            self.log_file.event(t_ns, kind, **fields)
+        self.live.event(t_ns, kind, **fields)
+
+    def schema(self, topic, json_schema):
+        if self.log_file is not None:
+            self.log_file.schema(topic, json_schema)
+        self.live.schema(topic, json_schema)
+
+    def flush(self):
+        if self.log_file is not None:
+            self.log_file.flush()
+        self.live.flush()
+
+    def close(self) -> dict:
+        """Close the live feed and then the log; the log's stats (those of the run)."""
+        live = self.live.close()
+        out = self.log_file.close() if self.log_file is not None else {}
+        return {**out, "live": live} if self.log_file is not None else {"live": live}
+

@@ -1,0 +1,111 @@
+"""The live view's parameters: what a Foxglove client (or the page) can read and set.
+
+Names and values (Foxglove parameters are name -> value):
+
+=============================  ==========================================================
+``fault.<CH>.<KIND>``          a transducer fault on channel CH (drivers.FAULT_KINDS).
+                               open_wire, short, stuck (hold): boolean, on/off. offset,
+                               gain, noise, delay: a string, ``off`` or a number with an
+                               optional unit as for ``hil run --fault`` (``5bar``, ``20ms``);
+                               the bench shows the active value in SI with its unit.
+``param.<NAME>``               a plant parameter the profile declares tunable
+                               (``bridge.tunable``, e.g. ``param.load.payload``): a number
+                               in its SI unit.
+=============================  ==========================================================
+
+:func:`describe` lists them for a bench (in the order of its channels), with their
+current values; :func:`values_from_state` reads the values from a ``/bench/state`` record
+(hil.live.feed.bench_state), so what a client sees is what the bench applies;
+:func:`to_request` turns a client's change into the request for the bench's control path.
+"""
+
+from __future__ import annotations
+
+from drivers.faults import FAULT_KINDS, KINDS_WITH_VALUE
+
+BOOL_KINDS = tuple(k for k in FAULT_KINDS if k not in KINDS_WITH_VALUE)   # open_wire, short, stuck
+
+
+def _unit(ch, kind: str) -> str:
+    return {"gain": "-", "delay": "s"}.get(kind, ch.unit)
+
+
+def fault_value(ch, kind: str):
+    """The parameter value of fault ``kind`` on channel ``ch`` now."""
+    if kind in BOOL_KINDS:
+        return kind in ch.faults
+    if kind not in ch.faults:
+        return "off"
+    return f"{ch.faults[kind]:g} {_unit(ch, kind)}"
+
+
+def tunable_values(bridge) -> dict[str, float]:
+    """The current values (SI) of the bench's tunable plant parameters."""
+    names = getattr(bridge, "tunable", ()) or ()
+    p = bridge.plant.p
+    idx = bridge.model.params.index
+    return {n: float(p[idx(n)]) for n in names}
+
+
+def describe(channels: dict, bridge=None) -> dict:
+    """``{"parameters": {name: {"value", "type", "channel", "kind", "unit"}}, "faults":
+    {CH: [kinds]}, "from_state": True}`` for the bench's transducer channels, and with
+    ``bridge`` its tunable plant parameters (``{"value", "type": "number", "param",
+    "unit", "description"}``)."""
+    params = {}
+    if bridge is not None:
+        for n, v in tunable_values(bridge).items():
+            decl = bridge.model.params.get(n)
+            params[f"param.{n}"] = {"value": v, "type": "number", "param": n,
+                                    "unit": decl.unit, "description": getattr(decl, "description", "")}
+    for name, ch in channels.items():
+        for kind in FAULT_KINDS:
+            params[f"fault.{name}.{kind}"] = {
+                "value": fault_value(ch, kind), "type": "bool" if kind in BOOL_KINDS else "string",
+                "channel": name, "kind": kind, "unit": _unit(ch, kind)}
+    return {"parameters": params, "faults": {n: list(FAULT_KINDS) for n in channels},
+            "from_state": True}
+
+
+def values_from_state(desc: dict, state: dict) -> dict:
+    """The parameter values a ``/bench/state`` record shows."""
+    faults = state.get("faults") or {}
+    tuned = state.get("parameters") or {}
+    out = {}
+    for name, p in desc.get("parameters", {}).items():
+        if "param" in p and p["param"] in tuned:
+            out[name] = tuned[p["param"]]
+        if "kind" not in p:
+            continue
+        active = faults.get(p["channel"], {})
+        kind = p["kind"]
+        if p["type"] == "bool":
+            out[name] = kind in active
+        else:
+            v = active.get(kind, "off") if kind in active else "off"
+            out[name] = "off" if v == "off" else f"{v:g} {p['unit']}"
+    return out
+
+
+def to_request(desc: dict, name: str, value) -> dict:
+    """A client's ``name = value`` as a request of the bench's control path
+    (hil.runtime.control): ``fault`` (channel, kind, value: a text with a unit or None),
+    ``clear`` (channel, kind) or ``set`` (name, value SI); ValueError for an unknown name
+    or a bad value."""
+    p = desc.get("parameters", {}).get(name)
+    if p is None:
+        raise ValueError(f"unknown parameter {name!r}")
+    if "param" in p:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name}: expected a number in {p['unit']}, got {value!r}")
+        return {"op": "set", "name": p["param"], "value": float(value)}
+    ch, kind = p["channel"], p["kind"]
+    if p["type"] == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"{name}: expected true or false, got {value!r}")
+        return ({"op": "fault", "channel": ch, "kind": kind, "value": None} if value
+                else {"op": "clear", "channel": ch, "kind": kind})
+    text = str(value).strip().replace(" ", "")
+    if text.lower() in ("off", "", "none"):
+        return {"op": "clear", "channel": ch, "kind": kind}
+    return {"op": "fault", "channel": ch, "kind": kind, "value": text}

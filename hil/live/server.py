@@ -1,0 +1,302 @@
+"""The live server process (``python -m hil.live.server``), started by
+:class:`hil.live.feed.LiveFeed`: it reads the bridge's records from its stdin (the pipe
+protocol of hil.io.mcap_writer: length-prefixed pickled batches) and serves them
+
+- over the Foxglove WebSocket protocol (``foxglove.websocket.v1``, with ``foxglove-sdk``'s
+  server) on ``--host``/``--port``: the topics of the MCAP log (``/can/rx``, ``/can/tx``,
+  ``/can/signals/<FRAME>``, ``/plant/state``, ``/plant/energy``, ``/events``), JSON-encoded
+  with the same JSON schemas, plus ``/log`` (each event as Foxglove's well-known
+  ``foxglove.Log``) and ``/bench/state`` (hil.live.feed.bench_state); and the parameters
+  (faults, tunable plant parameters, controller targets; hil.live.params) with Foxglove's
+  parameter capability;
+- over HTTP on ``--http-port`` (default: the WebSocket port + 1): the page
+  (hil/live/static/index.html, with uPlot) and ``/live.json`` (where the WebSocket is, the
+  profile, the channels and parameters).
+
+``/plant/state/plot`` is ``/plant/state`` thinned to ``PAGE_RATE_HZ`` for the page (and
+any client that only plots).
+
+A message is encoded only when a client subscribes to its topic. Each client has a bounded
+backlog (``BACKLOG`` messages, the SDK's ``message_backlog_size``): a client that stops
+reading loses its oldest messages, it never holds up this process. If this process itself
+falls behind, the bridge's side drops whole batches and counts them (hil.live.feed).
+
+A client's parameter change is not applied here: it goes to the bridge as a JSON line on
+stdout (``{"op": "request", "request": {...}}``) and is applied there at a cycle boundary
+(the control path, hil.runtime.control); the values clients see are the bench's, published
+when ``/bench/state`` shows them changed. Its first two stdout lines are ``ready`` and
+``{"ws_port": .., "http_port": ..}``, its last its stats (JSON). It ignores SIGINT, SIGTERM
+and SIGHUP and ends when its stdin closes, as the MCAP writer does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import http.server
+import json
+import os
+import pickle
+import signal
+import sys
+import threading
+import time
+from functools import partial
+from pathlib import Path
+
+import foxglove
+from foxglove.channels import LogChannel
+from foxglove.messages import Log, LogLevel, Timestamp
+from foxglove.websocket import Capability, Parameter
+
+from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, LEN, frame_json, infer_schema,
+                                 record_encoder)
+from hil.io.mcap_writer import _writer_priority
+from hil.live.params import values_from_state
+
+STATIC = Path(__file__).resolve().parent / "static"
+BACKLOG = 1024           # messages queued per client before its oldest are dropped
+# /plant/state again at PAGE_RATE_HZ (every n-th sample): what a plot needs, and what a
+# browser on a busy machine can decode in time (1 kHz of JSON puts a page seconds behind)
+PAGE_TOPIC = "/plant/state/plot"
+PAGE_RATE_HZ = 50.0
+WARN_EVENTS = {"watchdog", "second_bench", "log_failed", "fault_inserted", "bus_down",
+               "pause_link", "rejected_frame"}
+
+
+class Out:
+    """Lines on stdout for the bridge, from any thread (the SDK calls back in its own)."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+
+    def say(self, obj) -> None:
+        with self.lock:
+            try:
+                sys.stdout.write((obj if isinstance(obj, str) else json.dumps(obj)) + "\n")
+                sys.stdout.flush()
+            except (BrokenPipeError, OSError):
+                pass
+
+
+class Listener(foxglove.websocket.ServerListener):
+    """Parameters: read from the bench's last state; a change goes to the bridge."""
+
+    def __init__(self, live: "Live"):
+        self.live = live
+
+    def on_get_parameters(self, client, param_names, request_id=None):
+        vals = self.live.param_values()
+        names = param_names or list(vals)
+        return [Parameter(n, value=vals[n]) for n in names if n in vals]
+
+    def on_set_parameters(self, client, parameters, request_id=None):
+        for p in parameters:
+            self.live.out.say({"op": "request", "request": {
+                "op": "set_parameter", "name": p.name, "value": p.get_value(),
+                "client": getattr(client, "id", None)}})
+        # the bench's values until the change is applied (then published to everyone)
+        vals = self.live.param_values()
+        return [Parameter(p.name, value=vals[p.name]) for p in parameters if p.name in vals]
+
+
+class Live:
+    def __init__(self, out: Out):
+        self.out = out
+        self.channels: dict[str, foxglove.Channel] = {}
+        self.schemas: dict[str, dict] = {"/can/rx": FRAME_SCHEMA, "/can/tx": FRAME_SCHEMA,
+                                         "/events": EVENT_SCHEMA}
+        self.log_channel = LogChannel("/log")
+        self.encode = record_encoder()
+        self.base_ns = time.time_ns()        # the loop clock's 0 in wall time
+        self.meta: dict = {}
+        self.params: dict = {}               # hil.live.params.describe(): name -> spec
+        self._values: dict = {}
+        self._lock = threading.Lock()
+        self.server = None
+        self.received = 0
+        self.published = 0
+        self.last_t_ns = 0
+        self.state: dict = {}
+        self.page_every = 1
+        self._n_state = 0
+
+    # -- parameters
+    def param_values(self) -> dict:
+        with self._lock:
+            return dict(self._values)
+
+    def _update_params(self, values: dict) -> None:
+        with self._lock:
+            changed = {n: v for n, v in values.items() if self._values.get(n, object()) != v}
+            self._values.update(changed)
+        if changed and self.server is not None:
+            self.server.publish_parameter_values(
+                [Parameter(n, value=v) for n, v in changed.items()])
+
+    # -- records
+    def init(self, item: dict) -> None:
+        self.meta = item.get("metadata", {}).get("hil", {})
+        self.base_ns = time.time_ns()
+        try:
+            rate = float(self.meta.get("state_rate_hz", PAGE_RATE_HZ))
+        except ValueError:
+            rate = PAGE_RATE_HZ
+        self.page_every = max(1, int(round(rate / PAGE_RATE_HZ)))
+        try:
+            self.params = json.loads(self.meta.get("live_params", "{}"))
+        except ValueError:
+            self.params = {}
+        self._update_params({n: p.get("value") for n, p in self.params.get("parameters", {}).items()})
+
+    def channel(self, topic: str, rec) -> foxglove.Channel:
+        ch = self.channels.get(topic)
+        if ch is None:
+            sch = self.schemas.get(topic) or infer_schema(rec, "hil" + topic.replace("/", "."))
+            ch = self.channels[topic] = foxglove.Channel(topic, schema=sch, message_encoding="json")
+        return ch
+
+    def frame(self, r: tuple) -> None:
+        t_ns, aid, ext, dlc, data, tx = r
+        topic = "/can/tx" if tx else "/can/rx"
+        ch = self.channels.get(topic) or self.channel(topic, None)
+        if ch.has_sinks():
+            ch.log(frame_json(t_ns, aid, ext, dlc, data, tx), log_time=self.base_ns + t_ns)
+            self.published += 1
+
+    def record(self, topic: str, t_ns: int, rec: dict) -> None:
+        self.last_t_ns = t_ns
+        if topic == "/bench/state":
+            self.state = rec
+            if self.params.get("from_state"):
+                self._update_params(values_from_state(self.params, rec))
+        ch = self.channels.get(topic) or self.channel(topic, rec)
+        if ch.has_sinks():
+            ch.log(self.encode(rec), log_time=self.base_ns + t_ns)
+            self.published += 1
+        if topic == "/plant/state":
+            # every n-th sample again on PAGE_TOPIC, for clients that plot, not analyse
+            self._n_state += 1
+            if self._n_state >= self.page_every:
+                self._n_state = 0
+                pch = self.channels.get(PAGE_TOPIC) or self.channel(PAGE_TOPIC, rec)
+                if pch.has_sinks():
+                    pch.log(self.encode(rec), log_time=self.base_ns + t_ns)
+                    self.published += 1
+        if topic == "/events":
+            self.event_log(t_ns, rec)
+
+    def event_log(self, t_ns: int, rec: dict) -> None:
+        """An event as ``foxglove.Log`` on ``/log`` (Foxglove's Log panel shows it)."""
+        kind = str(rec.get("kind", ""))
+        rest = " ".join(f"{k}={v}" for k, v in rec.items() if k not in ("t", "kind"))
+        ts = self.base_ns + t_ns
+        level = LogLevel.Warning if kind in WARN_EVENTS else LogLevel.Info
+        self.log_channel.log(Log(timestamp=Timestamp(sec=ts // 1_000_000_000, nsec=ts % 1_000_000_000),
+                                 level=level, message=f"{kind} {rest}".strip(),
+                                 name="hil.bridge"), log_time=ts)
+        self.published += 1
+
+    def batch(self, batch: list) -> None:
+        for r in batch:
+            if type(r) is tuple and len(r) == 6:
+                self.received += 1
+                self.frame(r)
+            elif type(r) is dict:
+                if r.get("op") == "init":
+                    self.init(r)
+                elif r.get("op") == "schema":
+                    self.schemas[r["topic"]] = r["schema"]
+            else:
+                self.received += 1
+                self.record(*r)
+
+    def page_info(self) -> dict:
+        return {"ws_port": self.server.port if self.server else None,
+                "profile": self.meta.get("profile"), "rig": self.meta.get("rig"),
+                "channels": [c for c in self.meta.get("channels", "").split(",") if c],
+                "inputs": [c for c in self.meta.get("inputs", "").split(",") if c],
+                "channel_units": json.loads(self.meta.get("channel_units", "{}") or "{}"),
+                "parameters": self.params.get("parameters", {}),
+                "faults": self.params.get("faults", {})}
+
+
+def http_server(live: Live, host: str, port: int) -> http.server.ThreadingHTTPServer:
+    """The page and /live.json, in a daemon thread."""
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        def do_GET(self):
+            if self.path.split("?")[0] == "/live.json":
+                body = json.dumps(live.page_info()).encode()
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Cache-Control", "no-store")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+                return
+            super().do_GET()
+
+        def log_message(self, *a):      # no access log on stderr (the bridge's terminal)
+            pass
+
+    srv = http.server.ThreadingHTTPServer((host, port), partial(Handler, directory=str(STATIC)))
+    srv.daemon_threads = True
+    threading.Thread(target=srv.serve_forever, name="live-http", daemon=True).start()
+    return srv
+
+
+def pump(live: Live, fd: int) -> int:
+    """Read batches until end-of-file; the bytes left unparsed."""
+    rbuf = bytearray()
+    while True:
+        chunk = os.read(fd, 1 << 20)
+        if not chunk:
+            return len(rbuf)
+        rbuf += chunk
+        pos = 0
+        while len(rbuf) - pos >= 4:
+            (n,) = LEN.unpack_from(rbuf, pos)
+            if len(rbuf) - pos - 4 < n:
+                break
+            live.batch(pickle.loads(memoryview(rbuf)[pos + 4:pos + 4 + n]))
+            pos += 4 + n
+        if pos:
+            del rbuf[:pos]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="live server process (started by hil.live.feed.LiveFeed)")
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--port", type=int, default=8765)
+    ap.add_argument("--http-port", type=int, default=None)
+    ap.add_argument("--name", default="hil")
+    ap.add_argument("--avoid-cpu", type=int, default=None)
+    a = ap.parse_args(argv)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    _writer_priority(a.avoid_cpu)
+    out = Out()
+    live = Live(out)
+    foxglove.set_log_level("ERROR")
+    try:
+        live.server = foxglove.start_server(
+            name=a.name, host=a.host, port=a.port, capabilities=[Capability.Parameters],
+            server_listener=Listener(live), message_backlog_size=BACKLOG)
+        http_port = a.http_port if a.http_port is not None else (a.port + 1 if a.port else 0)
+        httpd = http_server(live, a.host, http_port)
+    except Exception as e:             # the port is taken, the host is not ours
+        out.say({"error": str(e) or type(e).__name__})
+        return 1
+    out.say("ready")
+    out.say({"ws_port": live.server.port, "http_port": httpd.server_address[1]})
+    rest = pump(live, sys.stdin.buffer.fileno())
+    httpd.shutdown()
+    live.server.stop()
+    out.say({"written": live.published, "received": live.received, "topics": len(live.channels) + 1,
+             "end_s": live.last_t_ns * 1e-9, "cpu_s": time.process_time(),
+             **({"trailing_bytes_lost": rest} if rest else {})})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

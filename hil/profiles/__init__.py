@@ -1,0 +1,14 @@
+"""The rig profiles shipped with the package: ``forklift.yaml``, ``wheel_loader.yaml``, the
+sensor and ADC types ``sensors.yaml``, and the DBC built from each profile (``NAME.dbc``, the
+ECU team's contract, regenerated with ``hil dbc --profile NAME -o NAME.dbc``).
+
+Data only. They are package data, installed with ``pip install .`` and found through
+``importlib.resources`` (:data:`PROFILE_DIR`), so a bare profile name
+(``--profile forklift``) works from any directory.
+"""
+
+import importlib.resources
+from pathlib import Path
+
+# a wheel installs the profiles as files, so the resource folder is a real directory
+PROFILE_DIR = Path(str(importlib.resources.files(__name__)))

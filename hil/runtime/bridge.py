@@ -1,0 +1,865 @@
+"""The bridge: the plant paced in real time, talking CAN to the ECU (``hil run``, from
+hil.runtime.run; the summary's console lines are hil.runtime.report's).
+
+Every cycle does the same work (hil.runtime.loop paces it):
+
+1. take every frame that arrived: command frames go through their receiving
+   :class:`hil.contract.endpoint.Endpoint` (identity: id, id type and FD-ness; DLC; CRC-8
+   and alive counter; decode; clamp to the DBC range), and the newest valid one of each
+   frame is kept; own sensor frames echoed by the bus are skipped; a sensor frame this
+   bridge did not send is another bench's (counted; ``FOREIGN_LIMIT`` of them stop the
+   run); unknown ids and error frames are counted;
+2. the watchdog: no valid command for ``watchdog_cycles`` of a command frame's own cycle
+   time (its cycles, not the bridge's; the same at a 1 ms frame) puts the plant inputs in
+   the model's safe state (``model.safe_inputs``: speed reference 0, valves closed) and
+   logs an event; ``resume_frames`` consecutive valid commands leave it again;
+3. step the plant ``n_sub = period / dt`` substeps with those inputs;
+4. map the outputs through the transducer channels (counts, volts or the measured value)
+   and send the sensor frames that are due (each at its cycle time, the tick frame last; a
+   J1939 request for one sends it at once, hil.contract.j1939);
+5. hand a record to the logger (non-blocking) and book the cycle's timing.
+
+Where the frames go in and out (``bridge.bus_io``): with ``thread`` (the default in real
+and scaled time) a receive thread queues the frames as they arrive and a transmit thread
+sends the frames a cycle hands it (hil.runtime.busio, the CAN controller's part on a dSPACE
+board); the cycle itself neither waits on a socket nor pays for one, and TET is its own
+work. The threads' CPU time and the output latency (cycle start until its last frame is
+with the kernel) are reported beside TET. With ``cycle``, and always in ``--fast``
+lockstep, the cycle receives and sends itself.
+
+``--fast`` is lockstep: after sending a cycle's sensor frames the bridge waits (up to
+``lockstep_timeout``) for the ECU's next valid command, then steps at once. Simulated time
+is always ``k * period``; ``--duration`` counts simulated seconds.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from hil.config.schema import BridgeSection
+from hil.contract.dbc import Contract
+from hil.contract.endpoint import RESYNC, Endpoint
+from hil.errors import HilError
+from hil.runtime.bus import ManagedBus
+from hil.runtime.busio import BusIO, OwnFrames
+from hil.runtime.report import print_summary
+from hil.runtime.loop import GcGuard, LoopStats, Pacer, find_interruptions, realtime_setup, realtime_undo
+
+STATE_ACTIVE, STATE_SAFE = 0, 1
+FOREIGN_LIMIT = 10          # sensor-id frames this bridge did not send: another bench
+LISTEN_MIN_S = 0.05         # before the start, listen at least this long for another bench
+SWITCH_INTERVAL_S = 20e-6   # GIL hand-over while the bus I/O threads run (CPython's default 5 ms)
+
+
+@dataclass
+class BridgeConfig:
+    period_ns: int = 1_000_000
+    watchdog_cycles: int = 50
+    resume_frames: int = 2
+    counter_max_delta: int = 1
+    lockstep_timeout_s: float = 0.2
+    lockstep_idle_s: float = 0.02      # after a missed cycle (a tenth of lockstep_timeout)
+    spin_ns: int = 500_000
+    bus_io: str = "thread"             # "thread": hil.runtime.busio between cycles; "cycle": in the cycle
+
+    @classmethod
+    def from_section(cls, bridge: BridgeSection | dict | None,
+                     source: str = "profile") -> "BridgeConfig":
+        """From the checked ``bridge:`` section (``Profile.bridge``); a raw mapping is
+        checked first (hil.config.schema), ``source`` naming it in errors."""
+        b = bridge if isinstance(bridge, BridgeSection) else BridgeSection.parse(bridge, source)
+        return cls(period_ns=int(round(b.period_s * 1e9)), watchdog_cycles=b.watchdog_cycles,
+                   resume_frames=b.resume_frames, counter_max_delta=b.counter_max_delta,
+                   lockstep_timeout_s=b.lockstep_timeout_s,
+                   lockstep_idle_s=b.lockstep_timeout_s / 10.0,
+                   spin_ns=int(round(b.spin_s * 1e9)), bus_io=b.bus_io)
+
+
+def _channel_conversion(ch, forms):
+    """What a channel's signals carry, as ``fn(value_si, dt)``: the channel's ADC counts,
+    its output volts, or (``value``) the value the DAQ measured, in SI. One form: that
+    value; several: a list, from one sample of the channel (one call of its to_counts, whose
+    output volts before the ADC it keeps in ``_last_v``)."""
+    if len(forms) == 1:
+        form = forms[0]
+        if form == "counts":
+            return ch.to_counts
+        if form == "volts":
+            return ch.to_volts
+
+        def measured(x, dt, _c=ch.to_counts, _f=ch.from_counts):
+            return _f(_c(x, dt))
+        return measured
+
+    def several(x, dt, _forms=tuple(forms)):
+        c = ch.to_counts(x, dt)
+        v = ch._last_v
+        return [c if fm == "counts" else v if fm == "volts" else ch.from_counts(c)
+                for fm in _forms]
+    return several
+
+
+class Bridge:
+    """One bridge: contract + plant + channels + bus + pacing. ``run()`` is the loop."""
+
+    def __init__(self, contract: Contract, plant, cfg: BridgeConfig, bus: ManagedBus,
+                 channels: dict | None = None, mode: str = "realtime", scale: float = 1.0,
+                 logger=None, trace_every: int = 0, rt: bool = True, control=None,
+                 tunable: tuple[str, ...] = ()):
+        self.contract = contract
+        self.plant = plant
+        self.model = plant.model
+        self.cfg = cfg
+        self.bus = bus
+        self.channels = channels or {}
+        self.mode = mode
+        self.logger = logger
+        self.trace_every = int(trace_every)
+        self.rt = rt and mode != "fast"
+        self.period_s = cfg.period_ns * 1e-9
+        try:                                  # the rig's checks of parameters and step
+            plant.validate()
+        except ValueError as e:
+            raise HilError(f"rig {self.model.name}: {e}") from None
+        n_sub = self.period_s / plant.dt
+        self.n_sub = int(round(n_sub))
+        if self.n_sub < 1 or abs(n_sub - self.n_sub) > 1e-6 * n_sub:
+            raise HilError(f"bridge.period: {self.period_s:g} s is not a whole number of "
+                           f"plant steps of {plant.dt:g} s")
+        self.pacer = Pacer(cfg.period_ns, mode=mode, scale=scale, spin_ns=cfg.spin_ns)
+        self.stats = LoopStats(capacity=2_000_000, period_ns=cfg.period_ns)
+        # the receiving end of each command frame (hil.contract.endpoint): identity, DLC,
+        # E2E, decode and clamp of its input signals; and where each value goes in u
+        self.cmd_rx = {f.frame_id: Endpoint(f, [s.name for s in f.by_kind("input")],
+                                            cfg.counter_max_delta)
+                       for f in contract.commands}
+        self._cmd_idx = {f.frame_id: tuple((s.name, self.model.inputs.index(s.ref))
+                                           for s in f.by_kind("input"))
+                         for f in contract.commands}
+        self.sensor_ids = {f.frame_id for f in contract.sensors}
+        # each command frame's watchdog: watchdog_cycles of its own cycle time (a 10 ms frame
+        # at a 1 ms period times out after 10 x watchdog_cycles bench cycles)
+        period_ms = self.period_s * 1e3
+        self._cmd_every = {f.frame_id: max(1, int(round(f.cycle_ms / period_ms)))
+                           for f in contract.commands}
+        self._cmd_timeout = {fid: cfg.watchdog_cycles * n for fid, n in self._cmd_every.items()}
+        self._cmd_seen = {fid: 0 for fid in self._cmd_every}
+        self._cmd_since = {fid: 0 for fid in self._cmd_every}
+        # lockstep: the ECU answers the tick frame of cycle k in cycle k + 1 when its
+        # command is due, i.e. when the tick value is a multiple of the command's cycle
+        self._lock_every = min(self._cmd_every.values(), default=1)
+        ticks = [int(s.maximum) for f in contract.sensors for s in f.by_kind("tick")]
+        self._tick_mask = ticks[0] if ticks else (1 << 62) - 1
+        # the sensor frames this bridge sent lately: the bus's echo of them is not another
+        # bench's (hil.runtime.busio.OwnFrames)
+        self.own = OwnFrames(self.sensor_ids)
+        self.foreign_frames = 0             # sensor-id frames this bridge did not send
+        self.foreign_ids: dict[int, int] = {}
+        self.second_bench = None            # the event, once another bench was detected
+        self._early: list = []              # non-sensor frames received before the start
+        self.safe_u = np.asarray(self.model.safe_inputs, dtype=np.float64)
+        self.u = self.safe_u.copy()
+        self.cmd_u = self.safe_u.copy()     # the latest valid command values
+        self.state = STATE_SAFE
+        self.ever_active = False
+        self.since_valid = 0
+        self.unknown_ids = 0
+        self.error_frames = 0
+        self.echo_frames = 0
+        self.tx_failed = 0
+        self.events: list[dict] = []
+        self.trace: list[list] = []
+        self.trace_cols: list[str] = []
+        self.rt_report: dict = {}
+        self.frames_in_by_id: dict[int, int] = {}
+        self.frames_out_by_id: dict[int, int] = {}
+        self.stop_requested = False
+        self.after_last_cycle = 0       # frames booked after the last cycle (not applied)
+        self.events_path = None          # append each event as a JSON line (--events-file)
+        self.io: BusIO | None = None     # the I/O threads, while run() runs in real time
+        self._loop_thread = threading.get_ident()
+        self._deferred_events = collections.deque()  # events raised in the I/O threads
+        # control of the running bridge (hil.runtime.control): its requests are applied at
+        # the start of a cycle; None (no --control) costs the cycle nothing
+        self.tunable = tuple(tunable)           # parameters `set` may change (bridge.tunable)
+        self.forced: dict[int, float] = {}      # input index -> value held by `force`
+        self.tx_paused_until = 0                # no sensor frames before this cycle (pause_link)
+        self.j1939 = contract.j1939      # the bench's J1939 node, on a J1939 contract
+        self.j1939_frames = 0            # requests and address claims answered
+        self._asked: set[int] = set()    # own frames requested (J1939): sent next cycle
+        self._build_tx()
+        self.control = control
+        if control is not None:
+            control.attach(self)
+
+    @property
+    def clamped(self) -> dict[str, int]:
+        """Command values clamped to their DBC range, per signal (all command frames)."""
+        out: dict[str, int] = {}
+        for rx in self.cmd_rx.values():
+            for name, n in rx.clamped.items():
+                out[name] = out.get(name, 0) + n
+        return out
+
+    # ---- set-up of the transmit side -------------------------------------------------
+    def _build_tx(self) -> None:
+        outs = self.model.outputs
+        period_ms = self.period_s * 1e3
+        self.tx = []
+        chan_used = {}
+        # the frame with the tick goes last: it ends the cycle for the ECU, whose task then
+        # has every value of the cycle (the others keep the contract's order)
+        sensors = sorted(self.contract.sensors, key=lambda f: bool(f.by_kind("tick")))
+        # each channel is sampled once a cycle, whatever forms (counts, volts, measured
+        # value) the frames carry it in: its slots in the cycle's list are contiguous
+        forms: dict[str, list[str]] = {}
+        for f in sensors:
+            for s in f.by_kind("channel"):
+                fl = forms.setdefault(s.ref, [])
+                if s.channel_form not in fl:
+                    fl.append(s.channel_form)
+        slot, n = {}, 0
+        for name, fl in forms.items():
+            for form in fl:
+                slot[(name, form)] = n
+                n += 1
+        for f in sensors:
+            every = f.cycle_ms / period_ms
+            n_every = max(1, int(round(every)))
+            if abs(every - n_every) > 1e-9 * max(1.0, every):
+                raise HilError(f"bridge.frames.{f.name}.cycle_ms: {f.cycle_ms:g} ms is not a "
+                               f"multiple of the period {period_ms:g} ms")
+            sigs = []
+            for s in f.signals:
+                if s.kind == "channel":
+                    ch = self.channels[s.ref]
+                    if s.ref not in chan_used:
+                        chan_used[s.ref] = (ch, outs.index(s.ref), slot[(s.ref, forms[s.ref][0])])
+                    sigs.append((s.name, "channel", slot[(s.ref, s.channel_form)],
+                                 s.minimum, s.maximum))
+                elif s.kind == "mux":                 # a multiplexed frame: its pages in turn
+                    sigs.append((s.name, "mux", tuple(s.ref), s.minimum, s.maximum))
+                elif s.kind == "const":               # an unmapped signal: its initial value
+                    sigs.append((s.name, "const", float(s.ref), s.minimum, s.maximum))
+                elif s.kind == "output":
+                    sigs.append((s.name, "output", outs.index(s.ref), s.minimum, s.maximum))
+                elif s.kind == "tick":
+                    sigs.append((s.name, "tick", int(s.maximum), s.minimum, s.maximum))
+                elif s.kind in ("crc", "counter"):
+                    continue                          # written by the frame's E2E scheme
+                else:
+                    sigs.append((s.name, s.kind, None, s.minimum, s.maximum))
+            msg = can.Message(arbitration_id=f.frame_id, data=bytes(f.dlc),
+                              is_extended_id=f.extended, is_fd=f.is_fd, bitrate_switch=f.is_fd)
+            # the sending end of the frame (hil.contract.endpoint): its precompiled encoder;
+            # the values are put in range above, each clamp counted (sensor_clamped)
+            ep = Endpoint(f)
+            self.tx.append((f, n_every, tuple(sigs), {}, msg,
+                            ep.encode_protected if f.e2e else ep.encode))
+        # the channels the frames carry, by name: (channel, output index, first slot)
+        chan_used = {name: chan_used[name] for name in forms}
+        self.chan_used = chan_used
+        # per cycle: one conversion per channel, in slot order, into a reused list
+        self._chan_plan = tuple((_channel_conversion(ch, forms[name]), idx, len(forms[name]))
+                                for name, (ch, idx, _i) in chan_used.items())
+        self._chan_vals = [0.0] * n
+        self.sensor_clamped = 0
+        # the trace: plant channels, inputs, ledger, bench state
+        self.trace_cols = (["k", "state"] + [f"u.{n}" for n in self.model.inputs]
+                           + list(self.model.channels)
+                           + [n for n in outs if n.startswith("E_")])
+        self._log_ch = [(n, outs.index(n)) for n in self.model.channels]
+        self._log_e = [(n, outs.index(n)) for n in outs if n.startswith("E_")]
+        self._trace_idx = [outs.index(n) for n in self.model.channels] + \
+                          [outs.index(n) for n in outs if n.startswith("E_")]
+
+    def attach_logger(self, logger) -> None:
+        """Log the run to ``logger`` (hil.io.mcap_log.McapLogger). A log that fails while
+        the bridge runs (disk full, the writer died) is an event and a line on stderr at
+        once; the run goes on (the ECU under test is not cut off by a full disk) and
+        ``hil run`` fails at its end."""
+        self.logger = logger
+        logger.on_failure = self._log_failed
+
+    def _log_failed(self, why: str) -> None:
+        t = max(self.pacer.k - 1, 0) * self.period_s
+        print(f"hil: error: log {self.logger.path}: {why} at t={t:.3f} s; the run goes on "
+              f"without a log", file=sys.stderr, flush=True)
+        self.event("log_failed", error=why, path=str(self.logger.path))
+
+    # ---- events ----------------------------------------------------------------------
+    def event(self, kind: str, at_k: int | None = None, **fields) -> None:
+        """Book an event of the cycle that just ran (``at_k``: of that cycle instead, e.g. a
+        control request applied before cycle ``at_k``)."""
+        if threading.get_ident() != self._loop_thread:
+            # raised by a bus call in an I/O thread: the loop thread books it next cycle
+            self._deferred_events.append((kind, fields))
+            return
+        k = self.pacer.k - 1 if at_k is None else at_k
+        ev = {"kind": kind, "k": k, "t": round(max(k, 0) * self.period_s, 6), **fields}
+        self.events.append(ev)
+        if self.events_path:
+            try:
+                with open(self.events_path, "a") as fh:
+                    fh.write(json.dumps(ev) + "\n")
+            except OSError:
+                pass
+        if self.logger is not None:
+            try:
+                self.logger.event(max(k, 0) * self.cfg.period_ns, kind, **fields)
+            except Exception:
+                pass
+
+    # ---- receive ---------------------------------------------------------------------
+    def _handle(self, msg, k: int, t_ns: int) -> bool:
+        """Process one received frame; True when it was a valid command."""
+        st = self.stats
+        st.frames_in += 1
+        if msg.is_error_frame:
+            self.error_frames += 1
+            return False
+        fid = msg.arbitration_id
+        self.frames_in_by_id[fid] = self.frames_in_by_id.get(fid, 0) + 1
+        rx = self.cmd_rx.get(fid)
+        if rx is None:
+            if self.j1939 is not None and msg.is_extended_id and self._j1939(msg):
+                return False
+            if fid in self.sensor_ids:
+                if self.own.is_own(fid, msg.data):
+                    self.echo_frames += 1      # our own frame, looped back by the bus
+                    return False
+                self._foreign(msg)             # a sensor frame this bridge did not send
+            else:
+                self.unknown_ids += 1
+            if self.logger is not None:
+                self.logger.log_frame(t_ns, fid, msg.is_extended_id, msg.dlc, msg.data, "rx")
+            return False
+        if msg.is_remote_frame:
+            st.reject("remote")
+            return False
+        why = rx.receive(msg.data, msg.is_extended_id, msg.is_fd)
+        ok = why is None
+        if why is not None and why is not RESYNC:
+            st.reject(why)
+        if self.logger is not None:
+            self.logger.log_frame(t_ns, fid, msg.is_extended_id, msg.dlc, msg.data, "rx",
+                                  name=rx.frame.name if ok else None,
+                                  signals=dict(rx.values) if ok else None)
+        if ok:
+            vals = rx.values
+            cmd_u = self.cmd_u
+            for name, idx in self._cmd_idx[fid]:
+                cmd_u[idx] = vals[name]
+            return True
+        return False
+
+    def _j1939(self, msg) -> bool:
+        """A J1939 network-management frame for the bench (hil.contract.j1939): answer it.
+        True when it was one (a request or an address claim)."""
+        sends, asked, ev, handled = self.j1939.handle(msg.arbitration_id, msg.data)
+        for fid, data in sends:
+            self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=True))
+        if asked:
+            self._asked.update(asked)
+        if ev is not None:
+            self.event(ev, source_address=msg.arbitration_id & 0xFF)
+        if handled:
+            self.j1939_frames += 1
+        return handled
+
+    def _foreign(self, msg) -> None:
+        """A frame with one of this bridge's sensor ids that it did not send: another bench
+        on the bus. From ``FOREIGN_LIMIT`` of them on (a few milliseconds of another bench's
+        traffic; one stray frame is not a bench) the bridge books the event, says so on
+        stderr and stops: the ECU cannot tell the two benches' frames apart, so from then
+        on its commands answer a mix of two plants and the run means nothing."""
+        fid = msg.arbitration_id
+        self.foreign_frames += 1
+        self.foreign_ids[fid] = self.foreign_ids.get(fid, 0) + 1
+        if self.foreign_frames == FOREIGN_LIMIT and self.second_bench is None:
+            ids = ", ".join(f"0x{i:X}" for i in sorted(self.foreign_ids))
+            self.event("second_bench", frames=self.foreign_frames,
+                       ids=[f"0x{i:X}" for i in sorted(self.foreign_ids)])
+            self.second_bench = self.events[-1]
+            print(f"hil: error: bus {self.bus.cfg.describe()}: another bench is sending this "
+                  f"bridge's sensor frames ({ids}: {self.foreign_frames} frames it did not send) "
+                  f"at t={self.second_bench['t']:.3f} s; stopping", file=sys.stderr, flush=True)
+            self.stop_requested = True
+
+    def _drain(self, k: int, t_ns: int) -> int:
+        valid = 0
+        if self._early:                 # frames that arrived while it listened at start
+            for msg in self._early:
+                if self._handle(msg, k, t_ns):
+                    valid += 1
+            self._early.clear()
+        if self.io is not None:
+            rx = self.io.rx
+            while rx:
+                if self._handle(rx.popleft(), k, t_ns):
+                    valid += 1
+            return valid
+        bus = self.bus
+        while True:
+            msg = bus.recv(0.0)
+            if msg is None:
+                return valid
+            if self._handle(msg, k, t_ns):
+                valid += 1
+
+    def _lockstep_wait(self, k: int, t_ns: int, timeout: float) -> int:
+        """Fast mode: wait for the ECU's next valid command (or the timeout)."""
+        valid = self._drain(k, t_ns)
+        t_wait = time.monotonic_ns()
+        end = time.monotonic() + timeout
+        while valid == 0:
+            rest = end - time.monotonic()
+            if rest <= 0:
+                break
+            msg = self.bus.recv(rest)
+            if msg is None:
+                if not self.bus.up:
+                    break
+                continue
+            if self._handle(msg, k, t_ns):
+                valid += 1
+                self.wait_ns += time.monotonic_ns() - t_wait
+                t_wait = None
+                valid += self._drain(k, t_ns)
+        if t_wait is not None:
+            self.wait_ns += time.monotonic_ns() - t_wait
+        return valid
+
+    # ---- the watchdog ----------------------------------------------------------------
+    def _watchdog(self, valid: int) -> None:
+        if valid:
+            self.since_valid = 0
+            self.last_valid_k = self.pacer.k - 1
+        else:
+            self.since_valid += 1
+        expired = False
+        seen, since, timeout = self._cmd_seen, self._cmd_since, self._cmd_timeout
+        for fid, rx in self.cmd_rx.items():
+            if rx.valid != seen[fid]:
+                seen[fid] = rx.valid
+                since[fid] = 0
+            else:
+                since[fid] += 1
+                if since[fid] >= timeout[fid]:
+                    expired = True
+        if self.state == STATE_ACTIVE:
+            if expired:
+                self.state = STATE_SAFE
+                for rx in self.cmd_rx.values():
+                    rx.reset()
+                self.event("watchdog", cycles_without_command=self.since_valid,
+                           last_valid_k=self.last_valid_k,
+                           safe_inputs=list(map(float, self.safe_u)))
+        else:
+            if valid and all(rx.streak >= self.cfg.resume_frames for rx in self.cmd_rx.values()):
+                self.state = STATE_ACTIVE
+                self.event("resume" if self.ever_active else "ecu_connected")
+                self.ever_active = True
+        if self.state == STATE_ACTIVE:
+            self.u[:] = self.cmd_u
+        else:
+            self.u[:] = self.safe_u
+        if self.forced:                 # hil.runtime.control `force`: over command and safe state
+            for i, v in self.forced.items():
+                self.u[i] = v
+
+    # ---- transmit --------------------------------------------------------------------
+    def _send_sensors(self, k: int, y, t_ns: int, dt: float) -> None:
+        yl = y.tolist()                 # python floats, one call (not float(y[i]) per signal)
+        cv = self._chan_vals
+        i = 0
+        for conv, idx, nf in self._chan_plan:
+            if nf == 1:
+                cv[i] = conv(yl[idx], dt)
+                i += 1
+            else:                       # one sample, several forms (counts, volts, value)
+                cv[i:i + nf] = conv(yl[idx], dt)
+                i += nf
+        state = self.state
+        send = self.bus.send
+        lg = self.logger
+        io = self.io
+        batch = [] if io is not None else None
+        book = self.own.book
+        asked = self._asked
+        for f, n_every, sigs, data, msg, encode in self.tx:
+            if k % n_every and not (asked and f.frame_id in asked):
+                continue
+            for sname, kind, ref, lo, hi in sigs:
+                if kind == "channel":
+                    v = cv[ref]
+                elif kind == "output":
+                    v = yl[ref]
+                elif kind == "tick":
+                    v = k & ref
+                elif kind == "const":
+                    v = ref
+                elif kind == "mux":
+                    v = ref[(k // n_every) % len(ref)]
+                else:
+                    v = state
+                if not (lo <= v <= hi):
+                    if v != v:          # NaN (a failed channel): send the range end
+                        v = hi
+                    v = lo if v < lo else hi
+                    self.sensor_clamped += 1
+                data[sname] = v
+            payload = encode(data)      # hil.contract.codec.FrameCodec: cantools' encoding, precompiled
+            signals = dict(data) if lg is not None else None
+            if batch is not None:       # the transmit thread sends it (hil.runtime.busio)
+                batch.append((f.frame_id, (f.extended, True) if f.is_fd else f.extended,
+                              payload, (f, signals, t_ns)))
+                continue
+            msg.data = payload          # one Message per frame, reused (send copies it out)
+            book((f.frame_id, payload))  # before the send: the echo may come back at once
+            if send(msg):
+                self._book_tx(f, payload, signals, t_ns)
+            else:
+                self.tx_failed += 1          # bus down or transmit queue full: frame lost
+        if asked:
+            asked.clear()
+        if batch:
+            io.submit(k, self._t_start, batch)
+        elif batch is None:
+            self.stats.record_out(time.monotonic_ns() - self._t_start)
+
+    def _book_tx(self, f, payload, signals, t_ns: int) -> None:
+        """A sensor frame was handed to the bus: count it and log it."""
+        self.stats.frames_out += 1
+        fid = f.frame_id
+        self.frames_out_by_id[fid] = self.frames_out_by_id.get(fid, 0) + 1
+        if self.logger is not None:
+            self.logger.log_frame(t_ns, fid, f.extended, f.dlc, payload, "tx",
+                                  name=f.name, signals=signals)
+
+    def _collect_io(self) -> None:
+        """Book what the I/O threads did since the last cycle: sent frames, bus events."""
+        ev = self._deferred_events
+        while ev:
+            kind, fields = ev.popleft()
+            self.event(kind, **fields)
+        if self.io is None:
+            return
+        done = self.io.done
+        st = self.stats
+        while done:
+            _k, t_start, t_sent, frames, oks = done.popleft()
+            if t_sent is not None:          # None: lost to a full backlog, never sent
+                st.record_out(t_sent - t_start)
+            for (_fid, _ext, payload, (f, signals, t_ns)), ok in zip(frames, oks):
+                if ok:
+                    self._book_tx(f, payload, signals, t_ns)
+                else:
+                    self.tx_failed += 1
+
+    # ---- the loop --------------------------------------------------------------------
+    def request_stop(self, *_):
+        self.stop_requested = True
+
+    report_requested = False
+
+    def request_report(self, *_):
+        """SIGUSR1: print the stats so far (after the current cycle)."""
+        self.report_requested = True
+
+    def _cycle(self, k: int, lockstep: bool) -> None:
+        """One cycle's work (everything but the pacing)."""
+        period_ns = self.cfg.period_ns
+        t_ns = k * period_ns
+        ctl = self.control
+        if ctl is not None and (ctl.queue or ctl._waiting):
+            ctl.service(k)              # requests apply at the cycle boundary, before cycle k
+        self.bus.poll()
+        self._collect_io()
+        self.own.turn()
+        # lockstep: wait for the ECU only after a cycle that sent it sensor frames (not while
+        # the link is paused) and when one of its command frames is due
+        if lockstep and k > 0 and self._tx_last and ((k - 1) & self._tick_mask) % self._lock_every == 0:
+            valid = self._lockstep_wait(
+                k, t_ns, self.cfg.lockstep_timeout_s if (self._got_last and self.state == STATE_ACTIVE)
+                else self.cfg.lockstep_idle_s)
+            self._got_last = valid > 0
+        else:
+            valid = self._drain(k, t_ns)
+        self._watchdog(valid)
+        lg = self.logger
+        if lg is not None and k > 0 and lg.plant_due(t_ns):
+            # session convention: inputs applied from t on, channels measured at t
+            y0 = self.plant.y
+            lg.log_plant(t_ns, {n: float(self.u[i]) for i, n in enumerate(self.model.inputs)},
+                         {n: float(y0[i]) for n, i in self._log_ch},
+                         energy={n: float(y0[i]) for n, i in self._log_e})
+        y = self.plant.advance(self.u, self.n_sub)
+        # pause_link: no sensor frames (and in lockstep no wait for an answer next cycle)
+        self._tx_last = k >= self.tx_paused_until
+        if self._tx_last:
+            self._send_sensors(k, y, t_ns + period_ns, self.period_s)
+        if ctl is not None:
+            ctl.record(k, y, self.u, self.cmd_u, self._chan_vals, self.state)
+        if self.trace_every and k % self.trace_every == 0:
+            self.trace.append([k, self.state] + [float(v) for v in self.u]
+                              + [float(y[i]) for i in self._trace_idx])
+
+    _got_last = True
+    _tx_last = True
+    last_valid_k = None
+    wait_ns = 0
+    _t_start = 0
+    io_report = None
+    interruptions = None     # set by run() (hil.runtime.loop.find_interruptions)
+
+    def _listen_before_start(self) -> None:
+        """Before sending anything: listen ``max(LISTEN_MIN_S, 2 x the longest sensor
+        cycle)`` on the bus (it has been open since before the plant was built, so what
+        arrived meanwhile counts too). Every frame with one of this bridge's sensor ids is
+        then another bench's, and the bridge refuses to start (HilError) rather than send
+        its frames among them. Other frames are kept for the first cycle."""
+        window = max(LISTEN_MIN_S, 2e-3 * max((f.cycle_ms for f in self.contract.sensors),
+                                              default=0.0))
+        end = time.monotonic() + window
+        foreign: dict[int, int] = {}
+        while True:
+            rest = end - time.monotonic()
+            msg = self.bus.recv(max(rest, 0.0))
+            if msg is None:
+                if rest <= 0 or not self.bus.up:
+                    break
+                continue
+            if msg.arbitration_id in self.sensor_ids and not msg.is_error_frame:
+                foreign[msg.arbitration_id] = foreign.get(msg.arbitration_id, 0) + 1
+            else:
+                self._early.append(msg)
+        if foreign:
+            ids = ", ".join(f"0x{i:X}" for i in sorted(foreign))
+            self.foreign_frames += sum(foreign.values())
+            self.foreign_ids.update(foreign)
+            self.event("second_bench", frames=self.foreign_frames,
+                       ids=[f"0x{i:X}" for i in sorted(foreign)], before_start=True)
+            raise HilError(f"bus {self.bus.cfg.describe()}: another bench is already sending "
+                           f"this bridge's sensor frames ({ids}: {self.foreign_frames} frames "
+                           f"before the start); not starting")
+
+    def step_cycle(self) -> None:
+        """Run one cycle now, unpaced and without waiting (tests, single stepping)."""
+        k = self.pacer.k
+        self.pacer.k = k + 1
+        self._cycle(k, lockstep=False)
+
+    def run(self, duration_s: float | None = None, progress=None) -> dict:
+        """The paced loop until ``duration_s`` simulated seconds or a stop request."""
+        n_cycles = None if duration_s is None else int(round(duration_s / self.period_s))
+        if n_cycles is not None and n_cycles + 1 > self.stats.capacity and self.stats.n == 0:
+            # the ring holds the whole run (3 int64 a cycle: 86 MB an hour at 1 kHz),
+            # allocated before the loop, so the summary can give the lateness by window
+            self.stats = LoopStats(capacity=n_cycles + 1, period_ns=self.cfg.period_ns)
+        self._listen_before_start()
+        if self.j1939 is not None:           # J1939-81: claim the address before sending
+            fid, data = self.j1939.claim()
+            self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=True))
+        if self.rt:
+            self.rt_report = realtime_setup()
+            # after realtime_setup: on the loop's CPU, under its scheduling class
+            self.interruptions = find_interruptions() if self.mode == "realtime" else \
+                {"why": f"{self.mode} time"}
+        else:
+            why = "fast mode" if self.mode == "fast" else "disabled (--no-rt)"
+            self.rt_report = {k: {"applied": False, "why": why}
+                              for k in ("sched_fifo", "affinity", "mlockall")}
+            self.interruptions = {"why": why}
+        # warm up every path once outside the loop (numba dispatch), then start clean
+        x0 = self.plant.x.copy()
+        self.plant.advance(self.safe_u, 1)
+        self.plant.x[:] = x0
+        self.plant.t = 0.0
+        fast = self.mode == "fast"
+        pacer = self.pacer
+        self._loop_thread = threading.get_ident()
+        switch_interval = sys.getswitchinterval()
+        if not fast and self.cfg.bus_io == "thread":
+            # after realtime_setup: the threads inherit its class and CPU (hil.runtime.busio). On one
+            # CPU under SCHED_FIFO they run only while this thread sleeps, so it must sleep
+            # every cycle: the spin window is at most half the period. The receive thread,
+            # one priority up, preempts the spin when a frame arrives and waits for the GIL:
+            # it gets it after the switch interval, here 20 us instead of 5 ms.
+            pacer.spin_ns = min(pacer.spin_ns, int(pacer.wall_period_ns // 2))
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
+            self.io = BusIO(self.bus, own=self.own)
+            self.io.start()
+        wall0 = time.monotonic()
+        try:
+            self._loop(n_cycles, fast, wall0, progress)
+        finally:
+            rx_left = self._stop_io(switch_interval)
+            self._book_after_stop(rx_left)
+            realtime_undo(self.rt_report)
+        self.wall_s = time.monotonic() - wall0
+        return self.summary()
+
+    def _book_after_stop(self, rx_left: list) -> None:
+        """Frames that reached the bridge before it stopped but after its last cycle had
+        taken its frames (the receive thread's queue, or the socket in the cycle mode): a
+        stop request (SIGINT, SIGTERM) between an ECU's send and the next cycle would
+        otherwise drop them without a word. Each is handled as in a cycle (checked, counted,
+        logged); none is applied, as no cycle follows (``frames.after_last_cycle``)."""
+        k = max(0, self.pacer.k - 1)
+        t_ns = self.pacer.k * self.cfg.period_ns
+        n = 0
+        for msg in rx_left:
+            self._handle(msg, k, t_ns)
+            n += 1
+        if self.bus.up:
+            while True:
+                msg = self.bus.recv(0.0)
+                if msg is None:
+                    break
+                self._handle(msg, k, t_ns)
+                n += 1
+        self.after_last_cycle = n
+
+    def _where_interruptions_fall(self) -> dict | None:
+        """The interruptions found at start, each with where it falls in the period: its
+        offsets after a deadline (one offset when its period is a multiple of the loop's;
+        otherwise several, gcd apart). One that falls just before a deadline costs that
+        cycle's lateness, one inside the first TET of the period that cycle's TET."""
+        f = self.interruptions
+        if not f or not f.get("sources") or self.mode != "realtime":
+            return f
+        P = self.pacer.period_ns
+        out = []
+        for x in f["sources"]:
+            g = math.gcd(int(x["period_ns"]), P)
+            first = (x["phase_ns"] - self.pacer.t0) % g
+            # more than ten offsets (300 Hz against 1 kHz: g = 1 ns): it falls anywhere
+            pos = [round((first + j * g) / 1e3, 1) for j in range(P // g)] if P // g <= 10 else None
+            out.append({**x, "after_deadline_us": pos})
+        return {**f, "sources": out}
+
+    def _loop(self, n_cycles, fast: bool, wall0: float, progress) -> None:
+        clock = time.monotonic_ns
+        st = self.stats
+        pacer = self.pacer
+        ctl = self.control
+        if ctl is not None and ctl.hold_k == 0 and not fast:
+            # real time --hold: the paced loop starts at the first advance
+            if not ctl.wait_held(0):
+                return
+        with GcGuard() as gcg:
+            pacer.start()
+            try:
+                while not self.stop_requested and (n_cycles is None or pacer.k < n_cycles):
+                    if ctl is not None and ctl.hold_k is not None and pacer.k >= ctl.hold_k:
+                        # lockstep --hold: wait here, between cycles, for an advance
+                        if not ctl.wait_held(pacer.k):
+                            break
+                    late = pacer.wait()
+                    t_start = self._t_start = clock()
+                    k = pacer.k - 1
+                    self.wait_ns = 0
+                    self._cycle(k, fast)
+                    t_end = clock()
+                    if fast:
+                        # TET without the lockstep wait for the ECU
+                        st.record(t_end - t_start - self.wait_ns, 0, False)
+                        gcg.maybe_collect(k, None)
+                    else:
+                        nxt = pacer.deadline(pacer.k)
+                        st.record(t_end - t_start, late, t_end > nxt)
+                        gcg.maybe_collect(k, nxt - t_end)
+                    if progress is not None and k % 1000 == 0:
+                        progress(self, k)
+                    if self.report_requested:
+                        self.report_requested = False
+                        self.wall_s = time.monotonic() - wall0
+                        print_summary(self.summary())
+            except KeyboardInterrupt:
+                self.stop_requested = True
+            finally:
+                if ctl is not None:
+                    ctl.close()
+            st.gc_collections = gcg.collections
+
+    def _stop_io(self, switch_interval: float) -> list:
+        """End the I/O threads (after sending what is queued) and book what they did; the
+        frames the receive thread took after the last cycle had taken its frames."""
+        if self.io is None:
+            return []
+        st, pacer = self.stats, self.pacer
+        try:
+            self.io.stop()
+            self._collect_io()
+            rx_left = list(self.io.rx)
+            # the echoes the receive thread counted are frames in, as in the cycle mode
+            st.frames_in += self.io.echo_frames
+            self.echo_frames += self.io.echo_frames
+            self.io_report = {"spin_us": pacer.spin_ns / 1e3, "rx_priority": self.io.rx_priority,
+                              "rx_frames": self.io.rx_frames,
+                              # received after the last cycle had taken its frames: not applied
+                              "rx_after_last_cycle": len(self.io.rx), "tx_frames": self.io.tx_frames,
+                              "tx_backlog_lost": self.io.tx_backlog_lost,
+                              "rx_thread_cpu_us_per_cycle": round(self.io.rx_cpu_ns / 1e3 / max(1, st.n), 2),
+                              "tx_thread_cpu_us_per_cycle": round(self.io.tx_cpu_ns / 1e3 / max(1, st.n), 2)}
+        finally:
+            self.io = None
+            sys.setswitchinterval(switch_interval)
+        return rx_left
+
+    def summary(self) -> dict:
+        st = self.stats.summary()
+        rx_cmds = sum(self.frames_in_by_id.get(f, 0) for f in self.cmd_rx)
+        y = self.plant.y
+        out = {
+            "profile": self.contract.name, "mode": self.mode, "scale": self.pacer.scale,
+            "period_s": self.period_s, "n_sub": self.n_sub, "sim_time_s": round(self.pacer.k * self.period_s, 6),
+            "wall_s": round(getattr(self, "wall_s", 0.0), 3),
+            "timing": st,
+            "frames": {"in": st["frames_in"], "out": st["frames_out"],
+                       "commands_in": rx_cmds,
+                       "after_last_cycle": self.after_last_cycle,
+                       "commands_valid": sum(rx.valid for rx in self.cmd_rx.values()),
+                       "in_by_id": {f"0x{k:X}": v for k, v in sorted(self.frames_in_by_id.items())},
+                       "out_by_id": {f"0x{k:X}": v for k, v in sorted(self.frames_out_by_id.items())},
+                       "rejected": st["rejected"], "rejected_total": sum(st["rejected"].values()),
+                       "clamped": dict(self.clamped),
+                       "resync": sum(rx.resyncs for rx in self.cmd_rx.values()),
+                       "unknown_ids": self.unknown_ids, "error_frames": self.error_frames,
+                       "echo": self.echo_frames, "foreign": self.foreign_frames,
+                       "foreign_by_id": {f"0x{k:X}": v for k, v in sorted(self.foreign_ids.items())},
+                       "sensor_clamped": self.sensor_clamped,
+                       "j1939": None if self.j1939 is None else {
+                           "source_address": self.j1939.source_address,
+                           "claims_sent": self.j1939.claims_sent,
+                           "requests_answered": self.j1939.requests_answered,
+                           "nacks_sent": self.j1939.nacks_sent,
+                           "address_lost": self.j1939.address_lost},
+                       "tx_failed": self.tx_failed},
+            "bus": {"config": self.bus.cfg.describe(), **self.bus.report,
+                    "kernel_drops": self.bus.drops(), "failures": self.bus.failures,
+                    "reopens": self.bus.reopens, "send_errors": self.bus.send_errors,
+                    "recv_errors": self.bus.recv_errors},
+            "realtime": self.rt_report,
+            # periodic interruptions of the loop's CPU, found at start (hil.runtime.loop)
+            "interruptions": self._where_interruptions_fall(),
+            "bus_io": {"mode": "thread" if (self.io is not None or self.io_report is not None) else "cycle",
+                       **(self.io_report or {})},
+            "reanchors": self.pacer.reanchors,
+            "state": "safe" if self.state == STATE_SAFE else "active",
+            "events": self.events,
+            "final": {n: float(y[i]) for i, n in enumerate(self.model.outputs)},
+        }
+        if self.trace_every:
+            out["trace"] = {"columns": self.trace_cols, "rows": self.trace}
+        return out

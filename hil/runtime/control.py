@@ -1,0 +1,593 @@
+"""Control of a running bridge: one request queue, served by the loop at a cycle boundary.
+
+This is the one way to change a running bench: ``hil ctl`` on the command line, the pytest
+plugin (hil.testing) and a live view all send the same requests, by the Unix socket of
+``hil run --control PATH`` or, in the same process, by :meth:`Control.submit`.
+
+**The cycle-boundary rule.** The bridge calls :meth:`Control.service` at the start of each
+cycle k, before it takes the cycle's frames. A request applied there acts on cycle k: a
+fault changes the sensor frames of cycle k, a force the inputs that cycle k applies to the
+plant, a parameter the steps of cycle k. At most :data:`MAX_PER_CYCLE` requests are applied
+per cycle (the rest wait for the next one), so a flood of requests cannot stretch a cycle;
+an empty queue costs the cycle one check. A request never blocks the loop: the caller waits
+for its acknowledgement, the loop does not wait for anyone. Each change is booked as an
+event ``control`` (in the MCAP ``/events`` topic and ``--events-file``) whose ``k`` is the
+cycle it applies to.
+
+**Requests** are JSON objects; ``op`` names the operation, ``id`` (optional) is echoed in the
+acknowledgement:
+
+==========  ===========================  ====================================================
+op          arguments                    what it does
+==========  ===========================  ====================================================
+fault       channel, kind, [value]       insert a transducer fault (drivers.FAULT_KINDS);
+                                         value an SI number or a text with a unit ("5bar")
+clear       channel, [kind]              remove that fault (no kind: every fault) of a channel
+set         name, value                  a plant parameter listed in the profile's
+                                         ``bridge.tunable``; value SI or text with a unit.
+                                         Before the first cycle it also re-initialises the
+                                         plant state (a pre-charge, an initial position)
+force       input, value                 hold a plant input at value (SI), over the ECU's
+                                         command and over the safe state
+release     [input]                      end that force (no input: every force)
+pause_link  seconds                      send no sensor frames for that many simulated
+                                         seconds (the ECU's own timeout); 0 ends a pause
+read        [names]                      the current values (see below)
+history     [names], [since]             every cycle's values from cycle ``since`` on, as
+                                         lists (``--control-history`` seconds are kept)
+advance     cycles | seconds | until_k   acknowledged once the bridge has run that far; in
+                                         lockstep with ``--hold`` the bridge then waits there
+                                         (in real time ``--hold`` waits for the first one)
+stop                                     end the run after this cycle
+==========  ===========================  ====================================================
+
+Names (read, history): a plant output (``p_cyl``, ``x_fork``, ``E_el``: the true value),
+``sensor.CH`` (what the channel sends: counts or volts, faults included), ``u.IN`` (the input
+applied to the plant), ``cmd.IN`` (the ECU's latest valid command), ``state`` (0 running, 1
+safe), ``k`` and ``t``.
+
+**Acknowledgement** (one JSON object per request)::
+
+    {"id": ID, "ok": true,  "op": OP, "k": K, "t": T, ...result}
+    {"id": ID, "ok": false, "op": OP, "k": K, "error": "one line"}
+
+``k`` is the cycle the request was applied at (its first cycle), ``t = k * period`` in
+simulated seconds. A request the bridge could not take (the run ended) gets ``ok: false``
+and ``k: null``.
+
+The socket server (:class:`ControlServer`) speaks JSON lines: one request per line, one
+acknowledgement line per request, in order; several clients may be connected at once.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import os
+import re
+import socket
+import socketserver
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from hil.config import units
+from hil.config.channels import parse_fault
+from hil.errors import HilError
+
+MAX_PER_CYCLE = 16          # requests applied per cycle at most; the rest wait a cycle
+OPS = ("fault", "clear", "set", "force", "release", "pause_link", "read", "history",
+       "advance", "stop")
+DEFAULT_HISTORY_S = 120.0   # simulated seconds of per-cycle values kept for ``history``
+
+
+class Request:
+    """One request on its way: the loop fills :attr:`ack` and sets the event."""
+
+    __slots__ = ("msg", "ack", "_done")
+
+    def __init__(self, msg: dict):
+        self.msg = msg
+        self.ack: dict | None = None
+        self._done = threading.Event()
+
+    def finish(self, ack: dict) -> None:
+        if "id" in self.msg:
+            ack = {"id": self.msg["id"], **ack}
+        self.ack = ack
+        self._done.set()
+
+    def wait(self, timeout: float | None = None) -> dict:
+        """The acknowledgement; ``{"ok": false, "error": "timeout"}`` after ``timeout``."""
+        if not self._done.wait(timeout):
+            return {**({"id": self.msg["id"]} if "id" in self.msg else {}), "ok": False,
+                    "op": self.msg.get("op"), "k": None,
+                    "error": f"no acknowledgement within {timeout:g} s"}
+        return self.ack
+
+
+class Control:
+    """The request queue of one bridge and the per-cycle record for ``history``.
+
+    ``history_s``: simulated seconds of values kept (0: no history). ``hold`` (lockstep):
+    the bridge starts held before cycle 0 and runs only as far as ``advance`` requests say.
+    ``hold_start`` (real time): the loop starts at the first ``advance``, so that a test's
+    time 0 is when it begins, then runs on its own clock."""
+
+    def __init__(self, history_s: float = DEFAULT_HISTORY_S, hold: bool = False,
+                 hold_start: bool = False):
+        self.queue: collections.deque[Request] = collections.deque()
+        self.history_s = float(history_s)
+        self.hold = bool(hold)
+        self.hold_k: int | None = 0 if (hold or hold_start) else None  # wait before this cycle
+        self.closed = False
+        self._wake = threading.Condition()
+        self._waiting: list[tuple[int, Request]] = []   # advance requests not reached yet
+        self.bridge = None
+        self.hist = None
+
+    # ---- the caller's side (any thread) ----------------------------------------------
+    def submit(self, msg: dict) -> Request:
+        """Queue ``msg`` for the next cycle boundary; wait on the returned Request."""
+        req = Request(dict(msg))
+        if self.closed:
+            req.finish({"ok": False, "op": msg.get("op"), "k": None,
+                        "error": "the run has ended"})
+            return req
+        with self._wake:
+            self.queue.append(req)
+            self._wake.notify_all()
+        return req
+
+    def request(self, msg: dict, timeout: float | None = 30.0) -> dict:
+        return self.submit(msg).wait(timeout)
+
+    # ---- the bridge's side (the loop thread) -----------------------------------------
+    def attach(self, bridge) -> None:
+        """Bind to ``bridge`` (its names, its period) and allocate the history."""
+        self.bridge = bridge
+        m = bridge.model
+        self.outputs = {n: i for i, n in enumerate(m.outputs)}
+        self.inputs = {n: i for i, n in enumerate(m.inputs)}
+        self.sensor_names = list(bridge.chan_used)
+        n_out, n_in, n_ch = len(m.outputs), len(m.inputs), len(self.sensor_names)
+        # columns: outputs | u | cmd | sensor | state
+        self._c_u = n_out
+        self._c_cmd = n_out + n_in
+        self._c_sens = n_out + 2 * n_in
+        self._c_state = n_out + 2 * n_in + n_ch
+        cap = int(round(self.history_s / bridge.period_s)) if self.history_s > 0 else 0
+        self.hist = np.zeros((cap, self._c_state + 1)) if cap > 0 else None
+        self.hist_n = 0                  # cycles recorded (cycle k is row k % cap)
+
+    def record(self, k: int, y, u, cmd_u, sensor_vals, state: int) -> None:
+        """Book cycle k's values (after its step); called by the bridge every cycle."""
+        h = self.hist
+        if h is None:
+            return
+        row = h[k % len(h)]
+        row[:self._c_u] = y
+        row[self._c_u:self._c_cmd] = u
+        row[self._c_cmd:self._c_sens] = cmd_u
+        row[self._c_sens:self._c_state] = sensor_vals
+        row[self._c_state] = state
+        self.hist_n = k + 1
+
+    def service(self, k: int) -> None:
+        """Apply up to MAX_PER_CYCLE queued requests at the boundary before cycle k, and
+        acknowledge the ``advance`` requests that cycle k reaches."""
+        q = self.queue
+        n = 0
+        while q and n < MAX_PER_CYCLE:
+            req = q.popleft()
+            n += 1
+            self._apply(req, k)
+        if self._waiting:
+            done = [(kk, r) for kk, r in self._waiting if kk <= k]
+            if done:
+                self._waiting = [(kk, r) for kk, r in self._waiting if kk > k]
+                for kk, r in done:
+                    r.finish(self._ok("advance", k, reached_k=k))
+
+    def wait_held(self, k: int) -> bool:
+        """Lockstep ``--hold``: before cycle k, serve requests until an ``advance`` moves
+        the hold past k or a stop comes; True to run cycle k, False to stop."""
+        br = self.bridge
+        while self.hold_k is not None and k >= self.hold_k and not br.stop_requested:
+            with self._wake:
+                if not self.queue:
+                    self._wake.wait(0.5)
+            self.service(k)
+        return not br.stop_requested
+
+    def close(self) -> None:
+        """The run ended: refuse what is queued and what comes."""
+        self.closed = True
+        k = self.bridge.pacer.k if self.bridge is not None else None
+        while self.queue:
+            self.queue.popleft().finish({"ok": False, "op": None, "k": k,
+                                         "error": "the run has ended"})
+        for _kk, r in self._waiting:
+            r.finish({"ok": False, "op": "advance", "k": k,
+                      "error": f"the run ended at cycle {k} before it got there"})
+        self._waiting = []
+
+    # ---- the operations ---------------------------------------------------------------
+    def _ok(self, op: str, k: int, **res) -> dict:
+        return {"ok": True, "op": op, "k": k, "t": round(k * self.bridge.period_s, 9), **res}
+
+    def _apply(self, req: Request, k: int) -> None:
+        msg = req.msg
+        op = msg.get("op")
+        self._req = req
+        try:
+            if op not in OPS:
+                raise HilError(f"op {op!r}: unknown (ops: {', '.join(OPS)})")
+            res = getattr(self, f"_op_{op}")(msg, k)
+        except HilError as e:
+            req.finish({"ok": False, "op": op, "k": k, "error": str(e)})
+            return
+        except (TypeError, ValueError, KeyError) as e:
+            # a malformed argument ("cycles": "ten"): refused, the bench runs on
+            req.finish({"ok": False, "op": op, "k": k,
+                        "error": f"{op}: bad arguments ({type(e).__name__}: {e})"})
+            return
+        if res is None:               # advance: acknowledged when reached
+            return
+        req.finish(self._ok(op, k, **res))
+
+    def _event(self, op: str, k: int, **fields) -> None:
+        self.bridge.event("control", at_k=k, op=op, **fields)
+
+    def _arg(self, msg: dict, key: str):
+        if key not in msg or msg[key] is None:
+            raise HilError(f"{msg.get('op')}: missing '{key}'")
+        return msg[key]
+
+    def _op_fault(self, msg, k):
+        ch, kind = str(self._arg(msg, "channel")), str(self._arg(msg, "kind"))
+        val = msg.get("value")
+        text = f"{ch}:{kind}" + ("" if val is None else f"={val}")
+        name, kind, value, remove = parse_fault(text, self.bridge.channels, where="fault")
+        chan = self.bridge.channels[name]
+        try:
+            ev = chan.clear_fault(kind) if remove else chan.insert_fault(kind, value)
+        except ValueError as e:
+            raise HilError(f"fault: {text}: {e}") from None
+        self._event("fault", k, channel=name, fault=kind, value=value, removed=remove)
+        return {"channel": name, "kind": kind, "value": value, "event": ev.get("event")}
+
+    def _op_clear(self, msg, k):
+        ch = str(self._arg(msg, "channel"))
+        chans = self.bridge.channels
+        if ch not in chans:
+            raise HilError(f"clear: unknown channel '{ch}' (channels: {', '.join(chans)})")
+        kind = msg.get("kind")
+        try:
+            if kind is None:
+                chans[ch].clear_faults()
+            else:
+                chans[ch].clear_fault(str(kind))
+        except ValueError as e:
+            raise HilError(f"clear: {ch}:{kind}: {e}") from None
+        self._event("clear", k, channel=ch, fault=kind)
+        return {"channel": ch, "kind": kind}
+
+    def _op_set(self, msg, k):
+        br = self.bridge
+        name = str(self._arg(msg, "name"))
+        tun = br.tunable
+        if name not in tun:
+            raise HilError(f"set: {name}: not tunable (the profile's bridge.tunable: "
+                           f"{', '.join(tun) or 'none'})")
+        decl = br.model.params.get(name)
+        value = _si_value(self._arg(msg, "value"), decl.unit, f"set: {name}")
+        problem = decl.check(value)
+        if problem:
+            raise HilError(f"set: {name}: {problem}")
+        i = br.model.params.index(name)
+        old = float(br.plant.p[i])
+        br.plant.p[i] = value
+        reinit = k == 0
+        if reinit:                      # nothing has run yet: the initial state follows
+            br.plant.reset()
+        self._event("set", k, name=name, value=value, old=old, reinit=reinit)
+        return {"name": name, "value": value, "old": old, "unit": decl.unit}
+
+    def _input(self, msg, op):
+        name = str(self._arg(msg, "input"))
+        if name not in self.inputs:
+            raise HilError(f"{op}: unknown input '{name}' (inputs: {', '.join(self.inputs)})")
+        return name
+
+    def _op_force(self, msg, k):
+        name = self._input(msg, "force")
+        value = _si_value(self._arg(msg, "value"), None, f"force: {name}")
+        self.bridge.forced[self.inputs[name]] = value
+        self._event("force", k, input=name, value=value)
+        return {"input": name, "value": value}
+
+    def _op_release(self, msg, k):
+        forced = self.bridge.forced
+        if msg.get("input") is None:
+            names = [n for n, i in self.inputs.items() if i in forced]
+            forced.clear()
+        else:
+            name = self._input(msg, "release")
+            forced.pop(self.inputs[name], None)
+            names = [name]
+        self._event("release", k, inputs=names)
+        return {"inputs": names}
+
+    def _op_pause_link(self, msg, k):
+        br = self.bridge
+        s = _si_value(self._arg(msg, "seconds"), "s", "pause_link")
+        if not (math.isfinite(s) and s >= 0):
+            raise HilError(f"pause_link: {s!r}: must be a finite number of seconds >= 0")
+        n = int(round(s / br.period_s))
+        br.tx_paused_until = k + n
+        self._event("pause_link", k, seconds=s, until_k=k + n)
+        return {"seconds": s, "until_k": k + n}
+
+    def _op_read(self, msg, k):
+        br = self.bridge
+        names = msg.get("names")
+        vals = self._current()
+        if names:
+            missing = [n for n in names if n not in vals]
+            if missing:
+                raise HilError(f"read: unknown name '{missing[0]}' (names: {', '.join(vals)})")
+            vals = {n: vals[n] for n in names}
+        faults = {n: sorted(ch.faults) for n, ch in br.channels.items()
+                  if getattr(ch, "faults", None)}
+        forced = {n: br.forced[i] for n, i in self.inputs.items() if i in br.forced}
+        return {"values": vals, "faults": faults, "forced": forced,
+                "period_s": br.period_s, "held": self.hold_k is not None and k >= self.hold_k,
+                "link_paused": br.tx_paused_until > k,
+                "tunable": {n: float(br.plant.p[br.model.params.index(n)]) for n in br.tunable}}
+
+    def _current(self) -> dict:
+        """Every name with its value after the last cycle (cycle k-1)."""
+        br = self.bridge
+        y = br.plant.y
+        out = {"k": br.pacer.k, "t": br.pacer.k * br.period_s, "state": int(br.state)}
+        out.update({n: float(y[i]) for n, i in self.outputs.items()})
+        out.update({f"u.{n}": float(br.u[i]) for n, i in self.inputs.items()})
+        out.update({f"cmd.{n}": float(br.cmd_u[i]) for n, i in self.inputs.items()})
+        out.update({f"sensor.{n}": float(v) for n, v in zip(self.sensor_names, br._chan_vals)})
+        return out
+
+    def columns(self) -> dict[str, int]:
+        cols = dict(self.outputs)
+        cols.update({f"u.{n}": self._c_u + i for n, i in self.inputs.items()})
+        cols.update({f"cmd.{n}": self._c_cmd + i for n, i in self.inputs.items()})
+        cols.update({f"sensor.{n}": self._c_sens + i for i, n in enumerate(self.sensor_names)})
+        cols["state"] = self._c_state
+        return cols
+
+    def _op_history(self, msg, k):
+        h = self.hist
+        if h is None:
+            raise HilError("history: this run keeps none (--control-history 0)")
+        cols = self.columns()
+        names = msg.get("names") or list(cols)
+        for n in names:
+            if n not in cols and n not in ("k", "t"):
+                raise HilError(f"history: unknown name '{n}' (names: k, t, {', '.join(cols)})")
+        cap = len(h)
+        first = max(0, self.hist_n - cap)
+        since = max(first, int(msg.get("since") or 0))
+        ks = np.arange(since, self.hist_n)
+        rows = h[ks % cap] if len(ks) else np.zeros((0, h.shape[1]))
+        out = {}
+        for n in names:
+            if n == "k":
+                out[n] = ks.tolist()
+            elif n == "t":
+                out[n] = (ks * self.bridge.period_s).tolist()
+            else:
+                out[n] = rows[:, cols[n]].tolist()
+        return {"since": since, "first_kept": first, "columns": out}
+
+    def _op_advance(self, msg, k):
+        if msg.get("until_k") is not None:
+            target = int(msg["until_k"])
+        elif msg.get("seconds") is not None:
+            s = _si_value(msg["seconds"], "s", "advance")
+            target = k + int(round(s / self.bridge.period_s))
+        else:
+            target = k + int(self._arg(msg, "cycles"))
+        if self.hold:
+            self.hold_k = max(self.hold_k or 0, target)
+        elif self.hold_k is not None:
+            self.hold_k = None          # real time: the first advance starts the loop
+        if target <= k:
+            return {"reached_k": k}
+        self._waiting.append((target, self._req))
+        return None
+
+    def _op_stop(self, msg, k):
+        self.bridge.stop_requested = True
+        self.hold_k = None
+        self._event("stop", k)
+        return {}
+
+
+_NUM = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S*)\s*$")
+
+
+def _si_value(v, dim: str | None, where: str) -> float:
+    """A number (SI) or a text, a number with an optional unit (``"250 bar"``, ``"3"``),
+    in SI; ``dim`` the SI unit it must have (None: a bare number only, taken as SI)."""
+    if isinstance(v, bool):
+        raise HilError(f"{where}: {v!r} is not a number")
+    if isinstance(v, (int, float)):
+        x = float(v)
+    else:
+        m = _NUM.match(str(v))
+        if not m:
+            raise HilError(f"{where}: {v!r} is not a number with an optional unit")
+        x, unit = float(m.group(1)), m.group(2)
+        if unit:
+            if dim is None or dim == "SI":
+                raise HilError(f"{where}: {v!r}: give the value in SI, without a unit")
+            try:
+                x = float(units.convert(x, unit, dim))
+            except units.UnitError as e:
+                raise HilError(f"{where}: {v!r}: {e}") from None
+    if not math.isfinite(x):
+        raise HilError(f"{where}: {v!r} is not a finite number")
+    return x
+
+
+# ---------------------------------------------------------------------- the Unix socket
+class _Handler(socketserver.StreamRequestHandler):
+    def handle(self):
+        ctl: Control = self.server.control
+        for line in self.rfile:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                msg = json.loads(line)
+                if not isinstance(msg, dict):
+                    raise ValueError("a request is a JSON object")
+            except ValueError as e:
+                ack = {"ok": False, "op": None, "k": None, "error": f"bad request: {e}"}
+            else:
+                # advance may take long (a lockstep run of minutes): the client's own
+                # timeout decides, the server waits as long as the run goes on
+                timeout = msg.get("timeout")
+                ack = ctl.submit(msg).wait(float(timeout) if timeout else None)
+            try:
+                self.wfile.write((json.dumps(ack) + "\n").encode())
+                self.wfile.flush()
+            except OSError:
+                return
+
+
+class _Server(socketserver.ThreadingMixIn, socketserver.UnixStreamServer):
+    daemon_threads = True
+    allow_reuse_address = True
+
+
+class ControlServer:
+    """``hil run --control PATH``: :class:`Control` on a Unix stream socket, JSON lines.
+
+    Its threads are started before the loop's real-time set-up, so they keep the normal
+    scheduling class and run in the loop's slack; the loop never waits for them."""
+
+    def __init__(self, control: Control, path: str | os.PathLike):
+        self.control = control
+        self.path = Path(path)
+        if self.path.exists() or self.path.is_symlink():
+            if not self.path.is_socket():
+                raise HilError(f"--control: {path}: exists and is not a socket")
+            self.path.unlink()          # a socket left by a run that died
+        try:
+            self.server = _Server(str(self.path), _Handler)
+        except OSError as e:
+            raise HilError(f"--control: {path}: {e.strerror or e}") from None
+        self.server.control = control
+        self.thread = threading.Thread(target=self.server.serve_forever, name="hil-control",
+                                       kwargs={"poll_interval": 0.1}, daemon=True)
+
+    def start(self) -> "ControlServer":
+        self.thread.start()
+        return self
+
+    def close(self) -> None:
+        self.control.close()
+        self.server.shutdown()
+        self.server.server_close()
+        try:
+            self.path.unlink()
+        except OSError:
+            pass
+
+
+class ControlClient:
+    """A client of ``hil run --control PATH``: :meth:`request` sends one request and returns
+    its acknowledgement (``ok`` false is returned, not raised; :meth:`call` raises it as a
+    HilError)."""
+
+    def __init__(self, path: str | os.PathLike, timeout: float | None = 30.0):
+        self.path = str(path)
+        self.timeout = timeout
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            self.sock.connect(self.path)
+        except OSError as e:
+            self.sock.close()
+            raise HilError(f"--socket: {path}: {e.strerror or e} (is `hil run --control "
+                           f"{path}` running?)") from None
+        self.rfile = self.sock.makefile("rb")
+        self._id = 0
+
+    def request(self, msg: dict, timeout: float | None = None) -> dict:
+        self._id += 1
+        t = self.timeout if timeout is None else timeout
+        msg = {"id": self._id, **msg}
+        if t is not None:
+            msg.setdefault("timeout", t)
+        self.sock.settimeout(None if t is None else t + 5.0)
+        try:
+            self.sock.sendall((json.dumps(msg) + "\n").encode())
+            line = self.rfile.readline()
+        except OSError as e:
+            raise HilError(f"--socket: {self.path}: {e.strerror or e}") from None
+        if not line:
+            raise HilError(f"--socket: {self.path}: the bridge closed the connection")
+        return json.loads(line)
+
+    def call(self, op: str, timeout: float | None = None, **args) -> dict:
+        ack = self.request({"op": op, **args}, timeout)
+        if not ack.get("ok"):
+            raise HilError(f"{op}: {ack.get('error')}")
+        return ack
+
+    def close(self) -> None:
+        try:
+            self.rfile.close()
+            self.sock.close()
+        except OSError:
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def cmd_ctl(args) -> int:
+    """``hil ctl --socket PATH OP ...``: one request, its acknowledgement as JSON on stdout;
+    a refused request is one line ``hil: ctl OP: PROBLEM``, exit 2."""
+    op = args.op.replace("-", "_")
+    msg: dict = {"op": op}
+    if op == "fault":
+        msg.update(channel=args.channel, kind=args.kind)
+        if args.value is not None:
+            msg["value"] = args.value
+    elif op == "clear":
+        msg.update(channel=args.channel, kind=args.kind)
+    elif op == "set":
+        msg.update(name=args.name, value=args.value)
+    elif op == "force":
+        msg.update(input=args.input, value=args.value)
+    elif op == "release":
+        msg["input"] = args.input
+    elif op == "pause_link":
+        msg["seconds"] = args.seconds
+    elif op == "read":
+        msg["names"] = args.names or None
+    elif op == "advance":
+        msg["seconds"] = args.seconds
+    with ControlClient(args.socket, timeout=args.timeout) as c:
+        ack = c.request(msg)
+    if not ack.get("ok"):
+        raise HilError(f"ctl: {ack.get('error')}")
+    print(json.dumps(ack))
+    return 0

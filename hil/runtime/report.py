@@ -1,0 +1,62 @@
+"""The bridge's summary on the console: timing, bus I/O, frames, bus, real-time set-up and
+the periodic interruptions of the loop's CPU, from the summary dict of
+:meth:`hil.runtime.bridge.Bridge.summary` (``hil run``, ``hil demo``)."""
+
+from __future__ import annotations
+
+import sys
+
+
+def io_line(s: dict) -> str:
+    """Where the bus I/O ran, the output latency and the I/O threads' CPU (not in TET)."""
+    t, io = s["timing"], s.get("bus_io", {})
+    out = (f"output latency p50/p99 {t['output_latency_p50_us']}/{t['output_latency_p99_us']} us"
+           if "output_latency_p50_us" in t else "no output latency")
+    if io.get("mode") == "thread" and "rx_thread_cpu_us_per_cycle" in io:
+        return (f"bus I/O in its threads: {out}; their CPU {io['rx_thread_cpu_us_per_cycle']} "
+                f"(rx) + {io['tx_thread_cpu_us_per_cycle']} (tx) us per cycle, not in TET")
+    return f"bus I/O in the cycle: {out}"
+
+
+def interruptions_line(s: dict) -> str:
+    """The periodic interruptions of the loop's CPU found at start, with their cost."""
+    f = s.get("interruptions") or {}
+    if "sources" not in f:
+        return f"periodic interruptions of the loop's CPU: not looked for ({f.get('why')})"
+    if not f["sources"]:
+        return f"periodic interruptions of the loop's CPU: none over 10 us in {f['scan_ms']:g} ms"
+
+    def at(x):
+        pos = x.get("after_deadline_us", ())
+        if pos is None:
+            return ", anywhere in the period"
+        if not pos:
+            return ""
+        return f", at {'/'.join(f'{p:g}' for p in pos[:4])}{'/...' if len(pos) > 4 else ''} us after a deadline"
+    return ("periodic interruptions of the loop's CPU: "
+            + "; ".join(f"{x['hz']} Hz ({x['cost_us']} us each{at(x)})" for x in f["sources"]))
+
+
+def print_summary(s: dict, file=sys.stderr) -> None:
+    t = s["timing"]
+    fr = s["frames"]
+    print(f"bridge {s['profile']} {s['mode']}: {s['sim_time_s']:.3f} s simulated in {s['wall_s']:.3f} s, "
+          f"{t['cycles']} cycles, {t['overruns']} overruns", file=file)
+    if "lateness_p99_us" in t:
+        print(f"  lateness p50/p99/p99.9/max {t['lateness_p50_us']}/{t['lateness_p99_us']}/"
+              f"{t['lateness_p999_us']}/{t['lateness_max_us']} us; TET p99 {t['tet_p99_us']} us "
+              f"({100 * t['tet_p99_frac']:.1f} % of the period)", file=file)
+    print(f"  {io_line(s)}", file=file)
+    print(f"  frames in {fr['in']} (commands {fr['commands_in']}, valid {fr['commands_valid']}), "
+          f"out {fr['out']}; rejected {fr['rejected']}; clamped {fr['clamped']}; "
+          f"unknown ids {fr['unknown_ids']}; error frames {fr['error_frames']}", file=file)
+    b = s["bus"]
+    print(f"  bus {b['config']}: rcvbuf {b.get('rcvbuf_bytes')} B "
+          f"({'applied' if b.get('rcvbuf_applied') else 'not applied'}: {b.get('rcvbuf_how')}), "
+          f"kernel drops {b['kernel_drops']}, reopens {b['reopens']}", file=file)
+    rt = s["realtime"]
+    print("  " + ", ".join(f"{k} {'applied' if v.get('applied') else 'not applied (' + str(v.get('why')) + ')'}"
+                           for k, v in rt.items()), file=file)
+    print(f"  {interruptions_line(s)}", file=file)
+    for ev in s["events"]:
+        print(f"  event t={ev['t']:.3f} s: {ev['kind']}", file=file)

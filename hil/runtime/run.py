@@ -1,0 +1,217 @@
+"""``hil run``: the bridge from a profile, on a bus, with its MCAP log, until the duration
+or a signal; the summary on stderr (and as JSON with ``--summary``).
+
+SIGTERM, SIGINT and SIGHUP (the terminal went away) all end the loop after the current
+cycle; the log is then finished and the summary printed, as at the end of the duration.
+SIGUSR1 prints the summary so far.
+
+``--control PATH`` opens the control socket (hil.runtime.control; ``hil ctl``) beside the
+loop: faults, tunable parameters, forced inputs, a paused link and reads, each applied at a
+cycle boundary and logged as an event. ``--hold`` (with ``--fast``) starts the lockstep loop
+held before cycle 0: it runs only as far as ``advance`` requests say, so a test decides
+simulated time exactly.
+
+``--live [HOST:PORT]`` serves the run live (hil.live: the log's topics over Foxglove's
+WebSocket protocol, a page beside it; docs/live.md); the clients' parameter changes and
+fault buttons are requests of the same control path (without ``--control``: no socket).
+
+The run fails (``hil: ...``, exit 2, after the summary) when it could not do what it was
+asked: another bench was sending this bridge's sensor frames (the bridge stopped), or the
+log could not be written to its end (the file holds what was written before).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+from pathlib import Path
+
+from hil.config.channels import apply_faults
+from hil.config.profile import load_profile
+from hil.contract.dbc import contract_for, profile_channels
+from hil.errors import HilError
+from hil.io.mcap_log import McapLogger
+from hil.live.feed import LiveFeed, Tee, parse_live
+from hil.live.params import describe as describe_params, to_request
+from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bus import ManagedBus, bus_config
+from hil.runtime.control import DEFAULT_HISTORY_S, Control, ControlServer
+from hil.runtime.report import print_summary
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+
+
+def open_logger(path: str | None, profile, contract) -> McapLogger | None:
+    """The run's McapLogger (started) when a path is given, else None."""
+    if not path:
+        return None
+    lg = McapLogger(path, profile=profile, dbc_text=contract.dbc_text())
+    lg.start()
+    return lg
+
+
+def open_live(text: str | None, profile, contract, channels, br) -> LiveFeed | None:
+    """The live server (``--live [HOST:PORT]``), started, or None without ``--live``."""
+    if text is None:
+        return None
+    try:
+        host, port = parse_live(text)
+    except ValueError as e:
+        raise HilError(f"--live: {e}") from None
+    live = LiveFeed(host, port, profile=profile, dbc_text=contract.dbc_text(),
+                    params=describe_params(channels or {}, br), name=f"hil {profile.name}")
+    try:
+        live.start()
+    except (HilError, OSError) as e:
+        raise HilError(f"--live: {text or f'{host}:{port}'}: {e}") from None
+    return live
+
+
+def live_requests(br: Bridge, control: Control, params: dict):
+    """What the live view's clients ask (a parameter set, a fault button): a request of
+    the control path (hil.runtime.control), applied at the next cycle boundary and booked
+    there as an event. Called in the live feed's reader thread, which waits for the
+    acknowledgement; a refused change is an event ``live_refused`` (the clients see it in
+    /events and /log; the value they see stays the bench's)."""
+    def handle(req: dict) -> None:
+        name, value = req.get("name"), req.get("value")
+        try:
+            msg = to_request(params, name, value)
+        except ValueError as e:
+            br.event("live_refused", name=name, value=str(value), error=str(e))
+            return
+        ack = control.request(msg, timeout=5.0)
+        if not ack.get("ok"):
+            br.event("live_refused", name=name, value=str(value), error=ack.get("error"))
+    return handle
+
+
+def mode_of(args) -> tuple[str, float]:
+    if getattr(args, "fast", False):
+        return "fast", 1.0
+    if getattr(args, "scale", None):
+        return "scaled", float(args.scale)
+    return "realtime", 1.0
+
+
+def cmd_run(args) -> int:
+    prof = load_profile(args.profile)
+    bridge_sec = prof.bridge
+    channels = profile_channels(prof)
+    contract = contract_for(prof, channels=channels, warn=lambda m: print(m, file=sys.stderr))
+    cfg = BridgeConfig.from_section(bridge_sec)
+    if getattr(args, "period", None):
+        cfg.period_ns = int(round(float(args.period) * 1e6))
+    if getattr(args, "bus_io", None):
+        cfg.bus_io = args.bus_io
+    if getattr(args, "watchdog_cycles", None):
+        if args.watchdog_cycles < 1:
+            raise HilError(f"--watchdog-cycles: {args.watchdog_cycles}: must be >= 1")
+        cfg.watchdog_cycles = int(args.watchdog_cycles)
+    bcfg = bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None), str(prof.path))
+    fault_events = apply_faults(channels or {}, args.fault)
+    plant = prof.make_plant()
+    mode, scale = mode_of(args)
+    control_path = getattr(args, "control", None)
+    hold = bool(getattr(args, "hold", False))
+    if hold and not control_path:
+        raise HilError("--hold: needs --control (the loop waits for advance requests)")
+    hist_s = getattr(args, "control_history", None)
+    live_wanted = getattr(args, "live", None) is not None
+    # the live view's parameters go through the same control path (without --control: no
+    # socket and no history, only the request queue)
+    control = (Control(history_s=(DEFAULT_HISTORY_S if hist_s is None else hist_s) if control_path
+                       else 0.0, hold=hold and mode == "fast", hold_start=hold and mode != "fast")
+               if control_path or live_wanted else None)
+    server = None
+    bridge_ref = {}
+    bus = ManagedBus(bcfg, on_event=lambda kind, **kw: bridge_ref["b"].event(kind, **kw))
+    logger = None
+    live = None
+    # from here on every exit, a HilError included, closes the bus and the log (an open
+    # python-can bus left to the garbage collector says it "was not properly shut down")
+    try:
+        bus.open()
+        br = Bridge(contract, plant, cfg, bus, channels=channels, mode=mode, scale=scale,
+                    trace_every=getattr(args, "trace_every", 0) or 0,
+                    rt=not getattr(args, "no_rt", False), control=control,
+                    tunable=bridge_sec.tunable)
+        bridge_ref["b"] = br
+        logger = open_logger(args.log, prof, contract)
+        live = open_live(getattr(args, "live", None), prof, contract, channels, br)
+        sink = logger
+        if live is not None:
+            sink = Tee(logger, live)
+            sink.bridge = br
+            live.on_request(live_requests(br, control, live.params))
+            print(f"hil run: live view: Foxglove at {live.url}, the page at {live.page_url}",
+                  file=sys.stderr, flush=True)
+        if sink is not None:
+            br.attach_logger(sink)
+        br.events_path = getattr(args, "events_file", None)
+        for ev in fault_events:
+            br.event("fault", **{k: v for k, v in ev.items() if k != "kind"}, fault=ev.get("kind"))
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, br.request_stop)
+        signal.signal(signal.SIGUSR1, br.request_report)
+        print(f"hil run: {prof.name} on {bcfg.describe()}, {mode}"
+              f"{f' x{scale:g}' if mode == 'scaled' else ''}, period {cfg.period_ns / 1e6:g} ms, "
+              f"{br.n_sub} plant steps per cycle; {contract.bus_load().summary()}", file=sys.stderr, flush=True)
+        ready = getattr(args, "ready_file", None)
+        if control_path:
+            # its threads start here, before the loop's real-time set-up: normal priority
+            server = ControlServer(control, control_path).start()
+
+        def progress(_br, k):
+            # --ready-file: written when the loop runs its first cycle (not before its
+            # set-up: a peer started on it finds the bridge sending)
+            if k == 0 and ready:
+                Path(ready).write_text(json.dumps({"pid": os.getpid()}))
+        summary = br.run(args.duration, progress=progress)
+    finally:
+        if server is not None:
+            server.close()
+        bus.close()
+        sink = Tee(logger, live) if live is not None else logger
+        summary_log = _close_log(sink, bridge_ref.get("b"), cfg.period_ns)
+    live_stats = summary_log.pop("live", None)
+    summary["log"] = {"path": args.log, **summary_log} if logger is not None else None
+    if live is not None:
+        summary["live"] = {"url": live.url, "page": live.page_url, **(live_stats or {})}
+    _print(summary)
+    if getattr(args, "summary", None):
+        Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.summary).write_text(json.dumps(summary))
+    if br.second_bench is not None:
+        ev = br.second_bench
+        raise HilError(f"bus {bcfg.describe()}: another bench sends the sensor frames "
+                       f"{', '.join(ev['ids'])}: the bridge stopped at t={ev['t']:.3f} s")
+    if summary_log.get("error"):
+        raise HilError(f"{args.log}: -: the log failed ({summary_log['error']}); "
+                       f"it holds {summary_log.get('written', 0)} messages up to "
+                       f"t={summary_log.get('end_s', 0.0):.3f} s")
+    return 0
+
+
+def _close_log(logger, br, period_ns: int) -> dict:
+    """Book the end of the run in the log and finish the file; the logger's stats."""
+    if logger is None:
+        return {}
+    if br is not None and not logger.failed:
+        t_end = br.pacer.k * period_ns
+        logger.log("/loop/timing", t_end, br.stats.summary())
+        fr = {k: v for k, v in br.summary()["frames"].items()
+              if k not in ("in_by_id", "out_by_id")}
+        logger.event(t_end, "stop", **fr)
+    return logger.close()
+
+
+def _print(summary: dict) -> None:
+    """The summary on stderr; a stderr that went away with its terminal (SIGHUP) is not
+    an error of the run (the --summary file still gets it)."""
+    try:
+        print_summary(summary)
+    except OSError:
+        pass

@@ -1,0 +1,80 @@
+"""The pytest plugin (entry point ``pytest11``: ``hil``): options, the ``hil_bench`` fixture,
+the ``hil`` marker, YAML scenarios (``*.hil.yaml``) and the failure report.
+
+Options: ``--hil-profile`` (default forklift), ``--hil-bus``, ``--hil-channel``,
+``--hil-bus-opt K=V`` (repeatable), ``--hil-ecu reference|none`` (default reference: the
+reference controller is started as the ECU; none: the ECU under test is on the bus),
+``--hil-ecu-arg ARG`` (repeatable, passed to the reference controller, e.g.
+``--no-fault-detection``), ``--hil-mode fast|realtime`` (default fast, lockstep).
+
+The marker ``@pytest.mark.hil(profile=..., mode=..., ecu=..., ecu_args=[...],
+run_args=[...])`` overrides them for one test (a test that needs real time says
+``mode="realtime"``).
+
+On a failing test the report names the MCAP log and attaches a PNG of the signals the test
+asserted on: as ``user_properties`` ``hil_log`` and ``hil_plot`` (``--junitxml`` writes them
+as ``<property>``), as a section ``hil`` of the report, and as the JUnit attachment line
+``[[ATTACHMENT|PATH]]`` on the test's stdout (in the XML with ``-o junit_logging=system-out``,
+which CI servers such as Jenkins read as an attached file).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from hil.testing.bench import ECUS, MODES, HilBench
+from hil.testing.report import BENCH_ATTR, attach_report, spec_for
+from hil.testing.scenario import ScenarioFile
+
+
+def pytest_addoption(parser):
+    g = parser.getgroup("hil", "hardware-in-the-loop bench (hil.testing)")
+    g.addoption("--hil-profile", default="forklift", help="profile of the bench (name or file)")
+    g.addoption("--hil-bus", default=None, help="python-can interface (default: the profile's)")
+    g.addoption("--hil-channel", default=None, help="python-can channel (default: the profile's)")
+    g.addoption("--hil-bus-opt", action="append", default=[], metavar="K=V",
+                help="extra python-can bus option (repeatable)")
+    g.addoption("--hil-ecu", choices=ECUS, default="reference",
+                help="reference: start the reference controller as the ECU; none: the ECU "
+                     "under test is on the bus")
+    g.addoption("--hil-ecu-arg", action="append", default=[], metavar="ARG",
+                help="argument for the reference controller (repeatable)")
+    g.addoption("--hil-mode", choices=MODES, default="fast",
+                help="fast: lockstep, simulated time exact; realtime: the 1 ms loop")
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "hil(profile=None, mode=None, ecu=None, ecu_args=None, run_args=None): "
+                   "the bench this ECU test needs (hil.testing)")
+
+
+@pytest.fixture
+def hil_bench(request, tmp_path):
+    """A started :class:`hil.testing.bench.HilBench` in the test's tmp folder; stopped after
+    the test, its log kept there."""
+    spec = spec_for(request.config, request.node.get_closest_marker("hil"))
+    bench = HilBench(spec, tmp_path / "hil")
+    setattr(request.node, BENCH_ATTR, bench)
+    try:
+        bench.start()
+        yield bench
+    finally:
+        bench.close()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    bench = getattr(item, BENCH_ATTR, None)
+    if bench is None or rep.when != "call" or not rep.failed:
+        return
+    attach_report(item, rep, bench)
+
+
+def pytest_collect_file(parent, file_path):
+    """A YAML scenario ``*.hil.yaml`` is a test (hil.testing.scenario)."""
+    if file_path.name.endswith(".hil.yaml"):
+        return ScenarioFile.from_parent(parent, path=file_path)
+    return None

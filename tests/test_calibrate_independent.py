@@ -1,0 +1,65 @@
+"""hil calibrate on sessions from a model that is not ours (tests/calib_gen_ivp.py: scipy's
+solve_ivp, its own converter and power model, other friction, leakage and compliance laws).
+
+The generator's nominal machine is the profile's, written and solved otherwise; on the
+lift-lower cycle its channels differ from the plant's by about 0.1 bar, 17 um and 19 W rms,
+all inside the channels' tolerances. These cases check that such a plain imperfection is not
+called an effect, and that an effect written in another law is still named with its
+parameter within 25 %.
+"""
+
+import numpy as np
+import pytest
+
+from tests import calib_cases_ivp as ci
+from tests.calib_cases import forklift_commands
+from tests.calib_gen_ivp import CHANNELS, ForkliftIVP
+
+
+def test_independent_model_is_the_same_machine_otherwise_written():
+    """The generator is not a copy of the plant (its traces differ) but the same machine
+    (they differ by less than the channels' tolerances): run both on a short lift."""
+    from hil.config.profile import load_profile
+    prof = load_profile("forklift")
+    cmd = forklift_commands()
+    n = 1800                                    # the first lift, 3.6 s
+    U = np.column_stack([cmd["speed_ref"][:n], cmd["valve_open"][:n]])
+    fs = 500.0
+    Yi = ForkliftIVP(prof.values).run(U, fs)
+    model = prof.model
+    p = prof.param_vector(None)
+    n_sub = int(round(1.0 / fs / prof.dt))
+    Y = np.zeros((n, len(model.outputs)))
+    model.simulate(model.init(p), np.ascontiguousarray(U), p, 1.0 / fs / n_sub, n_sub, Y)
+    Yp = np.vstack([Y[:1], Y[:-1]])[:, [model.output_index(c) for c in CHANNELS]]
+    rms = dict(zip(CHANNELS, np.sqrt(np.mean((Yi - Yp) ** 2, axis=0))))
+    # tolerance (half the stated accuracy): speed 2.5 rpm, torque 0.25 N*m, pressures 1.5 bar,
+    # x_fork 0.1 mm; p_el about its tolerance of 25 W: both report it as the mean over the
+    # output period, as the converter does, but the power models differ (27 W rms over
+    # this ramp-heavy lift, 19 W over the whole cycle)
+    limits = {"speed": 0.26, "torque": 0.25, "p_pump": 1.5e5, "p_cyl": 1.5e5, "x_fork": 1e-4,
+              "p_el": 30.0}
+    for c in CHANNELS:
+        assert rms[c] < limits[c], (c, rms[c])
+    # and not the same numbers: the pressures and the power differ beyond rounding
+    assert rms["p_pump"] > 1e3 and rms["p_el"] > 1.0, rms
+
+
+def test_independent_control_invents_nothing(tmp_path):
+    cid, eff, secret, truth = ci.IVP_CASES[0]
+    rep, _ = ci.run_ivp_case(tmp_path, cid, eff, secret)
+    assert rep["verdict"] == "no_missing_effect", (rep["selected"], rep["unexplained"])
+    assert rep["selected"] == [] and rep["params"] == {}
+
+
+@pytest.mark.parametrize("cid", ["i_cf", "i_so"])
+def test_independent_effect_found(tmp_path, cid):
+    _, effect, secret, truth = next(c for c in ci.IVP_CASES if c[0] == cid)
+    rep, _ = ci.run_ivp_case(tmp_path, cid, effect, secret)
+    assert rep["verdict"] == "effect_found", (rep["verdict"], rep["selected"], rep["unexplained"])
+    assert rep["selected"] == [effect], rep["selected"]
+    for k, v in truth.items():
+        got = rep["params"][f"{effect}.{k}"]["value"]
+        assert abs(got / v - 1.0) <= 0.25, (k, got, v)
+    sel = [c for c in rep["candidates"] if c["selected"]]
+    assert len(sel) == 1 and sel[0]["validation_gain"] > 0.2

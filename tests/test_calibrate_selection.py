@@ -1,0 +1,104 @@
+"""The calibration's own safeguards, each with a session built so that a plausible bug in it
+changes the outcome (forklift sessions from hil.analysis.synthetic, calibrated through
+hil.analysis.calibrate.calibrate as the command does):
+
+- the error "after" is the held-out part's: a disturbance that exists only in the held-out
+  part must show in the report's after error (computed on the training part it would not);
+- the selection's gain threshold: an outside-catalogue residual (stick-slip) makes a
+  candidate win a little on the held-out part; below the threshold it must not be selected;
+- no spurious extra effect: a session with one effect gets exactly that effect, not that
+  effect and another one.
+"""
+
+import numpy as np
+import pytest
+
+from hil.analysis import fit as ft
+from tests import calib_cases as cc
+
+
+def _held_out_step(channel, amp, frac):
+    """Outside the catalogue: a transducer knocked out of calibration late in the session,
+    a step of ``amp`` on ``channel`` from ``frac`` of the session on (inside the held-out
+    part, which starts at ft.TRAIN_FRAC)."""
+    def disturb(t, channels, Y):
+        Y = Y.copy()
+        Y[t >= frac * t[-1], channels.index(channel)] += amp
+        return Y
+    return disturb
+
+
+def test_after_error_is_measured_on_the_held_out_part(tmp_path):
+    # 12 bar on p_pump over the last 20 % of the session = the second half of the held-out
+    # part: the held-out mean absolute error is about 6 bar, the training part's ~0.
+    frac = 1.0 - 0.5 * (1.0 - ft.TRAIN_FRAC)
+    amp = 12e5
+    rep, _ = cc.run_case("forklift", tmp_path, "late_step", None, {},
+                         disturb=_held_out_step("p_pump", amp, frac), seed=3)
+    share = (1.0 - frac) / (1.0 - ft.TRAIN_FRAC)          # part of the held-out rows hit
+    for part in ("before", "after"):
+        mae = rep[part]["p_pump"]["mae"]
+        assert 0.8 * share * amp < mae < 1.2 * share * amp + 1e5, (part, mae)
+    # the other pressure did not see it: within its transmitter's stated accuracy (3 bar;
+    # before/after carry no within-accuracy re-fit, so its bias stays in)
+    assert rep["after"]["p_cyl"]["mae"] < 3e5
+    # a late step no candidate fitted on the training part can explain
+    assert rep["verdict"] == "unexplained_residual" and rep["selected"] == []
+    assert "p_pump" in rep["unexplained"]
+
+
+def test_a_small_held_out_gain_selects_nothing(tmp_path):
+    # stick-slip on a scored rod: a p_pump sensor offset wins about 7 % on the held-out part
+    # and would lower its systematic residual by almost one tolerance; it is no effect
+    rep, _ = cc.run_case("forklift", tmp_path, "stickslip", None, {},
+                         disturb=cc.stick_slip_forklift())
+    gains = [c["validation_gain"] for c in rep["candidates"]]
+    # the session is built so that something wins a little (otherwise this tests nothing)
+    assert max(gains) > 0.0, gains
+    assert rep["selected"] == [] and rep["params"] == {}, rep["selected"]
+    assert all(not c["selected"] for c in rep["candidates"])
+    assert rep["verdict"] == "unexplained_residual"
+
+
+@pytest.mark.parametrize("case", ["pl_hi", "so_lo"])
+def test_one_effect_gives_exactly_that_effect(tmp_path, case):
+    cid, effect, overrides, truth = next(c for c in cc.FORKLIFT_CASES if c[0] == case)
+    rep, _ = cc.run_case("forklift", tmp_path, cid, effect, overrides)
+    cc.check_found(rep, effect, truth)
+    assert rep["selected"] == [effect], rep["selected"]
+    assert sum(c["selected"] for c in rep["candidates"]) == 1
+    # the parameters reported are those of that effect only
+    assert all(k.startswith(f"{effect}.") for k in rep["params"]), list(rep["params"])
+
+
+def test_no_spurious_second_effect(tmp_path):
+    """Cylinder leakage plus stick-slip (outside the catalogue): the leakage is found; what
+    remains is structured but no catalogue effect explains it. In the second round a p_pump
+    sensor offset wins about 6 % on the held-out part: it must not be added to the leakage
+    (the case passed before whenever the right effect was among the selected ones)."""
+    cid, effect, overrides, truth = next(c for c in cc.FORKLIFT_CASES if c[0] == "cl_hi")
+    rep, _ = cc.run_case("forklift", tmp_path, "cl_stickslip", effect, overrides,
+                         disturb=cc.stick_slip_forklift())
+    assert rep["selected"] == [effect], rep["selected"]
+    assert abs(rep["params"]["cylinder_leakage.K"]["value"] / truth["K"] - 1.0) < 0.15
+    round2 = [c for c in rep["candidates"] if c["round"] == 2]
+    assert round2 and max(c["validation_gain"] for c in round2) > 0.0
+    assert not any(c["selected"] for c in round2)
+    assert rep["verdict"] == "unexplained_residual"
+    assert {"p_pump", "p_cyl"} <= set(rep["unexplained"])
+
+
+def test_a_parameter_the_data_cannot_identify_is_said_so():
+    """A viscous friction left at its bound with a ci95 of 1e-261 .. 1e260 is 'not
+    identifiable', not a number with that interval; a well-determined one keeps its ci95."""
+    from hil.analysis.calibrate import not_identifiable
+    b = ft.FitParam("effects.cylinder_friction.b", 1.0, 1e7, True, 2000.0, "N*s/m")
+    assert "lower bound" in not_identifiable(b, 1.0, 1e-261, 1e260)
+    assert "upper bound" in not_identifiable(b, 9.9e6, 1e6, 1e7)
+    assert "two decades" in not_identifiable(b, 3000.0, 10.0, 5e5)
+    assert "no finite" in not_identifiable(b, 3000.0, float("nan"), float("nan"))
+    assert not_identifiable(b, 3000.0, 2500.0, 3600.0) is None
+    d = ft.FitParam("effects.valve_deadband.d", 0.0, 0.8, False, 0.1, "-")
+    assert not_identifiable(d, 0.1, 0.095, 0.105) is None
+    assert "twice the value" in not_identifiable(d, 0.1, -0.05, 0.3)
+    assert "lower bound" in not_identifiable(d, 0.002, -0.1, 0.1)

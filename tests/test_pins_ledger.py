@@ -1,0 +1,96 @@
+"""Energy-ledger closures bounded at what the numerics give, so that one unbooked term of
+0.1 % (the end-stop loss of either rig is 0.07-0.09 % of the cycle's input) turns a test red.
+
+How the bounds were set: each closure was measured at the profile's step and at half of it.
+
+- forklift (linearly implicit / semi-implicit Euler, energies booked per step): relative
+  residual -1.39e-7 (dt) and -6.95e-8 (dt/2) over the Table I lift, -1.33e-7 and -6.6e-8 over
+  a lift into the top stop: first order in dt, an integration error. Bound 1e-6, about 7 times
+  the error at dt; the top-stop loss it must see is 7.4e-4 of the input.
+- wheel loader, Figure 11 ERS cycle at 1400 kg: the rig's closure is 8.57e-3 at dt, 8.58e-3
+  at dt/2 and at dt/4, i.e. not an integration error. It is the oil compression energy: the rig
+  reports E_fluid = sum V p^2/(2 Be) as a state function, but with a linear bulk modulus the
+  work of compression is int p (V/Be) dp, and the two differ by int p^2/(2 Be) dV when a
+  chamber's volume V changes under pressure (the cylinders' strokes; -2444 J of the 2476 J
+  residual). The test adds that term, computed here from the channels (p3, p4, dl) and the
+  profile's geometry; what is left is 1.08e-4 at dt and 1.12e-4 at dt/2 (again not an
+  integration error; its source is not identified here). Bound 3e-4, about 3 times that; the
+  end-stop loss it must see is 8.8e-4. When the rig books the compression work as a path
+  integral, the added term must go (this test then fails by about 0.85 %, which says so).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from hil.analysis.cycles import forklift_lift_cycle
+from hil.analysis.cycles_wheel_loader import figure_11_cycle
+from hil.config.profile import load_profile
+from plant.ledger import closure
+from plant.rigs import forklift as F
+from plant.rigs import wheel_loader as wl
+
+from forklift_helpers import O as OF
+from forklift_helpers import run as run_forklift
+
+FORKLIFT_BOUND = 1e-6
+WHEEL_LOADER_BOUND = 3e-4
+
+
+def test_forklift_ledger_closes_at_the_integration_error_over_the_table_i_lift():
+    t, U = forklift_lift_cycle(t_const=6.56, t_post=0.05)
+    Y, p, y0 = run_forklift(U)
+    c = closure(F.LEDGER, F.OUTPUTS, y0, Y[-1])
+    assert c["inputs"] > 7e4
+    assert abs(c["relative"]) < FORKLIFT_BOUND, c
+
+
+def test_forklift_ledger_books_the_top_end_stop():
+    """A 3000 rpm lift held against the top stop: the piston's impact is a loss (E_stop), the
+    pump's flow then goes over the relief. Closure at the integration error."""
+    pr = load_profile("forklift")
+    t, U = forklift_lift_cycle(speed_rpm=3000, t_acc=0.5, t_const=9.5, t_dec=0.5)
+    Y, p, y0 = run_forklift(U, pr=pr)
+    assert Y[:, OF["x_fork"]].max() == pytest.approx(pr.values["cyl.L"], abs=1e-9)   # on the stop
+    c = closure(F.LEDGER, F.OUTPUTS, y0, Y[-1])
+    assert abs(c["relative"]) < FORKLIFT_BOUND, c
+    assert c["terms"]["E_stop"] > 10 * FORKLIFT_BOUND * c["inputs"]      # the term matters here
+
+
+def _compression_work_missing(prof, y0, Y):
+    """int p^2/(2 Be) dV over the cap and rod chambers of the cylinders [J], from the traces
+    of p3, p4 and the cylinder length dl (trapezoidal in the pressures): the difference between
+    the work of compression int p (V/Be) dp and the state function V p^2/(2 Be)."""
+    v = prof.values
+    Be = v["fluid.Ec"]
+    if v["effects.fluid_compliance.on"] > 0.5:
+        Be = 1.0 / (1.0 / v["fluid.Ec"] + 1.0 / v["effects.fluid_compliance.E_extra"])
+    n = v["cyl.n"]
+    A_cap = math.pi / 4 * v["cyl.D"] ** 2
+    A_rod = A_cap - math.pi / 4 * v["cyl.d"] ** 2
+    o = {nm: i for i, nm in enumerate(wl.OUTPUTS)}
+    Yf = np.vstack([y0, Y])
+    ddl = np.diff(Yf[:, o["dl"]])
+    p3 = 0.5 * (Yf[1:, o["p3"]] + Yf[:-1, o["p3"]])
+    p4 = 0.5 * (Yf[1:, o["p4"]] + Yf[:-1, o["p4"]])
+    # dV_cap = n A_cap d(dl), dV_rod = -n A_rod d(dl)
+    return float(np.sum((p3 ** 2 * n * A_cap - p4 ** 2 * n * A_rod) * ddl) / (2.0 * Be))
+
+
+def test_wheel_loader_ledger_closes_over_the_ers_cycle_with_the_compression_work():
+    prof = load_profile("wheel_loader")
+    p = prof.param_vector({"load.m": 1400.0, "init.x0": prof.values["cyl.stroke"]})
+    U, phase = figure_11_cycle(34 / 64, 1000.0)
+    n_sub = int(round(1e-3 / prof.dt))
+    x = wl.init(p)
+    Y = np.zeros((len(U), wl.N_OUT))
+    wl.simulate(x, U, p, 1e-3 / n_sub, n_sub, Y)
+    y0 = wl.initial_outputs(p, U[0])
+    c = closure(wl.LEDGER, wl.OUTPUTS, y0, Y[-1])
+    o = {nm: i for i, nm in enumerate(wl.OUTPUTS)}
+    assert Y[:, o["dl"]].min() < 1e-3 and Y[-1, o["dl"]] > prof.values["cyl.stroke"] - 1e-3
+    missing = _compression_work_missing(prof, y0, Y)
+    rel = (c["residual"] + missing) / c["inputs"]
+    assert abs(rel) < WHEEL_LOADER_BOUND, (rel, c["relative"], missing, c)
+    assert c["terms"]["E_stop"] > 2 * WHEEL_LOADER_BOUND * c["inputs"]   # both stops are hit
