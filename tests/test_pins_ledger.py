@@ -7,19 +7,17 @@ How the bounds were set: each closure was measured at the profile's step and at 
   residual -1.39e-7 (dt) and -6.95e-8 (dt/2) over the Table I lift, -1.33e-7 and -6.6e-8 over
   a lift into the top stop: first order in dt, an integration error. Bound 1e-6, about 7 times
   the error at dt; the top-stop loss it must see is 7.4e-4 of the input.
-- wheel loader, Figure 11 ERS cycle at 1400 kg: the rig's closure is 8.57e-3 at dt, 8.58e-3
-  at dt/2 and at dt/4, i.e. not an integration error. It is the oil compression energy: the rig
-  reports E_fluid = sum V p^2/(2 Be) as a state function, but with a linear bulk modulus the
-  work of compression is int p (V/Be) dp, and the two differ by int p^2/(2 Be) dV when a
-  chamber's volume V changes under pressure (the cylinders' strokes; -2444 J of the 2476 J
-  residual). The test adds that term, computed here from the channels (p3, p4, dl) and the
-  profile's geometry; what is left is 1.08e-4 at dt and 1.12e-4 at dt/2 (again not an
-  integration error; its source is not identified here). Bound 3e-4, about 3 times that; the
-  end-stop loss it must see is 8.8e-4. When the rig books the compression work as a path
-  integral, the added term must go (this test then fails by about 0.85 %, which says so).
+- wheel loader, Figure 11 ERS cycle at 1400 kg: relative residual 1.09e-4 at dt, 1.12e-4 at
+  dt/2, 1.15e-4 at dt/4, i.e. not an integration error. The rig books the oil's compression
+  as the work p (V/Be) dp (state W_dV: the state function V p^2/(2 Be) less int p^2/(2 Be) dV,
+  which the cylinders' strokes make 2444 J over this cycle, 0.85 % of the input). Of what is
+  left (31 J), 23 J come from the cavitation clamp at the start of the cycle (they vanish with
+  fluid.p_min out of reach: the clamp holds a pressure the linearised flows did not see); the
+  rest sits at the valve's opening and at the stops, not identified here. Bound 3e-4, about 3
+  times the closure; the end-stop loss it must see is 8.8e-4 of the input, the compression
+  term 8.5e-3.
 """
 
-import math
 
 import numpy as np
 import pytest
@@ -58,27 +56,7 @@ def test_forklift_ledger_books_the_top_end_stop():
     assert c["terms"]["E_stop"] > 10 * FORKLIFT_BOUND * c["inputs"]      # the term matters here
 
 
-def _compression_work_missing(prof, y0, Y):
-    """int p^2/(2 Be) dV over the cap and rod chambers of the cylinders [J], from the traces
-    of p3, p4 and the cylinder length dl (trapezoidal in the pressures): the difference between
-    the work of compression int p (V/Be) dp and the state function V p^2/(2 Be)."""
-    v = prof.values
-    Be = v["fluid.Ec"]
-    if v["effects.fluid_compliance.on"] > 0.5:
-        Be = 1.0 / (1.0 / v["fluid.Ec"] + 1.0 / v["effects.fluid_compliance.E_extra"])
-    n = v["cyl.n"]
-    A_cap = math.pi / 4 * v["cyl.D"] ** 2
-    A_rod = A_cap - math.pi / 4 * v["cyl.d"] ** 2
-    o = {nm: i for i, nm in enumerate(wl.OUTPUTS)}
-    Yf = np.vstack([y0, Y])
-    ddl = np.diff(Yf[:, o["dl"]])
-    p3 = 0.5 * (Yf[1:, o["p3"]] + Yf[:-1, o["p3"]])
-    p4 = 0.5 * (Yf[1:, o["p4"]] + Yf[:-1, o["p4"]])
-    # dV_cap = n A_cap d(dl), dV_rod = -n A_rod d(dl)
-    return float(np.sum((p3 ** 2 * n * A_cap - p4 ** 2 * n * A_rod) * ddl) / (2.0 * Be))
-
-
-def test_wheel_loader_ledger_closes_over_the_ers_cycle_with_the_compression_work():
+def test_wheel_loader_ledger_closes_over_the_ers_cycle():
     prof = load_profile("wheel_loader")
     p = prof.param_vector({"load.m": 1400.0, "init.x0": prof.values["cyl.stroke"]})
     U, phase = figure_11_cycle(34 / 64, 1000.0)
@@ -90,7 +68,5 @@ def test_wheel_loader_ledger_closes_over_the_ers_cycle_with_the_compression_work
     c = closure(wl.LEDGER, wl.OUTPUTS, y0, Y[-1])
     o = {nm: i for i, nm in enumerate(wl.OUTPUTS)}
     assert Y[:, o["dl"]].min() < 1e-3 and Y[-1, o["dl"]] > prof.values["cyl.stroke"] - 1e-3
-    missing = _compression_work_missing(prof, y0, Y)
-    rel = (c["residual"] + missing) / c["inputs"]
-    assert abs(rel) < WHEEL_LOADER_BOUND, (rel, c["relative"], missing, c)
+    assert abs(c["relative"]) < WHEEL_LOADER_BOUND, c
     assert c["terms"]["E_stop"] > 2 * WHEEL_LOADER_BOUND * c["inputs"]   # both stops are hit

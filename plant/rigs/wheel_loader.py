@@ -41,9 +41,11 @@ Energy ledger (J, cumulative): input E_pump (pump outlet, Q*p1); losses E_line (
 E_orifice (valve lands, fittings, ERS section, make-up valves), E_relief (main and port
 shock valves), E_leak (pump and cylinder leakage), E_friction (cylinder), E_damping (tyres),
 E_stop (end stops), E_heat (gas heat to the wall); stored E_pot, E_kin, E_acc (gas), E_fluid
-(oil compression and hose inertia). ``plant.ledger.closure`` with ``LEDGER`` closes within
-0.5 % over the Figure 11 cycle at the profile's step (tests/test_wheel_loader_plant.py
-asserts 1 %).
+(oil compression and hose inertia). The compression is booked as the work p (V/Be) dp: the
+state function V p^2/(2 Be) less int p^2/(2 Be) dV (state W_dV), which the cylinders' strokes
+make 0.85 % of the input over the Figure 11 cycle. ``plant.ledger.closure`` with ``LEDGER``
+closes to 1.1e-4 of the input there at the profile's step, the same at dt/4
+(tests/test_pins_ledger.py says where the rest sits).
 
 ``steady_state``: the same component equations without inertia and compressibility, solved
 by a fixed bisection, for Table 4 (hil/analysis/tables_wheel_loader.py).
@@ -106,9 +108,10 @@ N_STATE = len(STATES)
 (S_TH, S_OM, S_Y, S_VY, S_PV, S_P3, S_P4, S_VS, S_TG, S_QPA, S_QAT, S_QPB, S_QBT, S_T) = indices(
     STATES, "theta", "omega", "y_base", "v_base", "p_v", "p3", "p4", "V_acc", "T_gas",
     "Q_PA", "Q_AT", "Q_PB", "Q_BT", "t")
-(S_EPUMP, S_ELINE, S_EORI, S_EREL, S_ELEAK, S_EFRIC, S_EDAMP, S_ESTOP, S_WGAS, S_U0) = indices(
+(S_EPUMP, S_ELINE, S_EORI, S_EREL, S_ELEAK, S_EFRIC, S_EDAMP, S_ESTOP, S_WGAS, S_U0,
+ S_WDV) = indices(
     STATES, "E_pump", "E_line", "E_orifice", "E_relief", "E_leak", "E_friction", "E_damping",
-    "E_stop", "W_gas", "U_pot0")
+    "E_stop", "W_gas", "U_pot0", "W_dV")
 
 N_OUT = len(OUTPUTS)
 O_P1, O_P2, O_P3, O_P4, O_DL, O_PACC = indices(OUTPUTS, *CHANNELS)
@@ -373,8 +376,13 @@ def _advance(x, u, p, dt, M, F, dP):
 
     # --- 3. node pressures, linearly implicit: (C/dt + G) dP = F
     Vcap, Vrod = cylinder_double.volumes(xcyl, n, A_cap, A_rod, p[P_CV0C], p[P_CV0R], p[P_CS])
+    # the chambers' volume change over the step, for the compression work (ledger)
+    Vcap0, Vrod0 = cylinder_double.volumes(boom.length(th, a, rc, ph) - p[P_BLMIN], n, A_cap,
+                                           A_rod, p[P_CV0C], p[P_CV0R], p[P_CS])
     Vcap += line.volume(L2, D2)
     Vrod += line.volume(L3, D3)
+    Vcap0 += line.volume(L2, D2)
+    Vrod0 += line.volume(L3, D3)
     Vv = p[P_VIN] + line.volume(p[P_L1L], p[P_L1D])
     Cv = Vv / Be
     C3 = Vcap / Be
@@ -497,6 +505,9 @@ def _advance(x, u, p, dt, M, F, dP):
         x[S_EDAMP] += dt * cb * vy_n * vy_n
     x[S_ESTOP] += e_stop
     x[S_WGAS] += dt * Qers * pam
+    # oil compression: the step's work p_m (V_n/Be) dp differs from the change of the state
+    # function V p^2/(2 Be) by p^2 dV/(2 Be) (start-of-step p) when a chamber's volume moves
+    x[S_WDV] += (p3 * p3 * (Vcap - Vcap0) + p4 * p4 * (Vrod - Vrod0)) / (2.0 * Be)
 
     # --- store
     x[S_TH] = th_n
@@ -586,7 +597,7 @@ def write_outputs(x, u, p, y):
     Vcap += line.volume(p[P_L2L], p[P_L2D])
     Vrod += line.volume(p[P_L3L], p[P_L3D])
     Vv = p[P_VIN] + line.volume(p[P_L1L], p[P_L1D])
-    E_f = 0.5 * (Vv * pv * pv + Vcap * p3 * p3 + Vrod * x[S_P4] * x[S_P4]) / Be
+    E_f = 0.5 * (Vv * pv * pv + Vcap * p3 * p3 + Vrod * x[S_P4] * x[S_P4]) / Be - x[S_WDV]
     I2 = line.inertance(rho, p[P_L2L], p[P_L2D])
     I3 = line.inertance(rho, p[P_L3L], p[P_L3D])
     I4 = line.inertance(rho, p[P_L4L], p[P_L4D])

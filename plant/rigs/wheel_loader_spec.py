@@ -46,7 +46,7 @@ PARAMS = ParamTable(
 STATES = ("theta", "omega", "y_base", "v_base", "p_v", "p3", "p4", "V_acc", "T_gas",
           "Q_PA", "Q_AT", "Q_PB", "Q_BT", "t",
           "E_pump", "E_line", "E_orifice", "E_relief", "E_leak", "E_friction", "E_damping",
-          "E_stop", "W_gas", "U_pot0")
+          "E_stop", "W_gas", "U_pot0", "W_dV")
 INPUTS = ("valve_cmd", "ers_cmd", "pump_cmd")
 CHANNELS = ("p1", "p2", "p3", "p4", "dl", "p_acc")
 CHANNEL_UNITS = {"p1": "Pa", "p2": "Pa", "p3": "Pa", "p4": "Pa", "dl": "m", "p_acc": "Pa"}
