@@ -10,10 +10,13 @@ What it shows:
   in its summary; the ring holds the whole run when ``--duration`` is given), the first and
   last windows' p99 and the slope of a straight line through every window's p99
   (``soak_lateness_p99_slope_us_per_h``), and the worst window's p99.9;
-- zero lost frames: commands the ECU sent against commands the bridge received (the ECU's
-  answers to the last sensor frames, sent after the bridge's run ended, are among the
-  "lost"), sensor frames missing at the ECU from its first one on (the gaps of the tick
-  counter), rejections and kernel drops;
+- zero lost frames: commands the ECU sent before the bridge's last read of the bus
+  (``frames.last_read_monotonic_ns`` in its summary; CLOCK_MONOTONIC is the machine's, so
+  the ECU's send times compare with it) against commands the bridge received; the ECU's
+  answers to the last sensor frames, sent after that read, are counted apart
+  (``soak_commands_after_stop``: missed by a bridge that had ended, not lost); sensor
+  frames missing at the ECU from its first one on (the gaps of the tick counter),
+  rejections and kernel drops;
 - the log complete: the MCAP read back, its ``/can/rx`` and ``/can/tx`` messages against
   the bridge's frame counts, and the logger's dropped count.
 
@@ -24,6 +27,7 @@ so that the pump, the converter and the valves keep working for the whole hour.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -53,6 +57,7 @@ def ecu(port: int, duration: float, out: str) -> None:
     sender = e2e.Sender(cmd.frame_id)
     xch = ch["x_fork"]
     sent = received = gaps = missed = 0
+    recent = collections.deque(maxlen=60000)     # the last 60 s of send times [ns]
     last_tick = None
     lifting = True
     t_end = time.monotonic() + duration + 5.0
@@ -77,12 +82,14 @@ def ecu(port: int, duration: float, out: str) -> None:
         w = 150.0 if lifting else 20.0 * math.sin(2 * math.pi * received / 4000.0)
         data = bytearray(cmd.message.encode({"CRC": 0, "AliveCounter": 0, "valve_open": 1,
                                              "speed_ref": w}, strict=False))
+        t_send = time.monotonic_ns()          # before the send: a frame in flight counts as sent
         if bus.send(can.Message(arbitration_id=cmd.frame_id, data=sender.protect(data),
                                 is_extended_id=False)):
             sent += 1
+            recent.append(t_send)
     bus.close()
     Path(out).write_text(json.dumps({"sent": sent, "received": received, "tick_gaps": gaps,
-                                     "ticks_missed": missed}))
+                                     "ticks_missed": missed, "recent_send_ns": list(recent)}))
 
 
 def _rss_mb(pid: int) -> float | None:
@@ -135,8 +142,11 @@ def run() -> dict:
     if after_1min:
         fig.update({"soak_rss_mb_start": round(after_1min[0], 1), "soak_rss_mb_end": round(after_1min[-1], 1),
                     "soak_rss_growth_mb": round(after_1min[-1] - after_1min[0], 1)})
+    stop_ns = fr.get("last_read_monotonic_ns")
+    after = sum(1 for t_s in e["recent_send_ns"] if stop_ns is None or t_s > stop_ns)
     fig.update({"soak_commands_sent": e["sent"], "soak_commands_received": fr["commands_in"],
-                "soak_commands_lost": e["sent"] - fr["commands_in"],
+                "soak_commands_after_stop": after,
+                "soak_commands_lost": e["sent"] - after - fr["commands_in"],
                 # sensor frames lost after the ECU's first one: the gaps of the tick counter
                 "soak_sensor_frames_lost": e["ticks_missed"], "soak_ecu_tick_gaps": e["tick_gaps"],
                 "soak_rejected": fr["rejected_total"],

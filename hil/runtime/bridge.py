@@ -184,6 +184,7 @@ class Bridge:
         self.frames_out_by_id: dict[int, int] = {}
         self.stop_requested = False
         self.after_last_cycle = 0       # frames booked after the last cycle (not applied)
+        self.last_read_ns: int | None = None   # CLOCK_MONOTONIC of the bus's last read
         self.events_path = None          # append each event as a JSON line (--events-file)
         self.io: BusIO | None = None     # the I/O threads, while run() runs in real time
         self._loop_thread = threading.get_ident()
@@ -729,6 +730,9 @@ class Bridge:
                 self._handle(msg, k, t_ns)
                 n += 1
         self.after_last_cycle = n
+        # the bus's last read (CLOCK_MONOTONIC, shared by the machine's processes): a frame
+        # sent after it can only be missed, one sent before it was either counted or lost
+        self.last_read_ns = time.monotonic_ns()
 
     def _where_interruptions_fall(self) -> dict | None:
         """The interruptions found at start, each with where it falls in the period: its
@@ -829,6 +833,7 @@ class Bridge:
             "frames": {"in": st["frames_in"], "out": st["frames_out"],
                        "commands_in": rx_cmds,
                        "after_last_cycle": self.after_last_cycle,
+                       "last_read_monotonic_ns": self.last_read_ns,
                        "commands_valid": sum(rx.valid for rx in self.cmd_rx.values()),
                        "in_by_id": {f"0x{k:X}": v for k, v in sorted(self.frames_in_by_id.items())},
                        "out_by_id": {f"0x{k:X}": v for k, v in sorted(self.frames_out_by_id.items())},

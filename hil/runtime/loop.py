@@ -34,6 +34,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import threading
 import time
 from fractions import Fraction
 
@@ -46,6 +47,41 @@ MODES = ("realtime", "fast", "scaled")
 SOURCE_HZ = (1000, 500, 300, 250, 200, 100)
 
 
+# the process's other threads (the control server's, the live page's, ...) under SCHED_FIFO
+# at the lowest real-time priority: see raise_other_threads
+OTHER_THREADS_PRIORITY = 1
+
+
+def raise_other_threads(priority: int = OTHER_THREADS_PRIORITY) -> dict:
+    """Put the process's threads other than the caller under SCHED_FIFO at ``priority``.
+
+    Why: every Python thread shares the GIL with the loop. A thread under the normal class
+    that wants the GIL makes the loop hand it over (after the switch interval) and wait
+    until that thread has taken it; on a busy machine the normal class may leave that
+    thread waiting for a CPU for tens of milliseconds, and the loop waits with it (a
+    priority inversion: seen as 80-100 ms cycles, a few a minute, with the other core
+    loaded). Under SCHED_FIFO, even at priority 1, such a thread runs as soon as it is
+    woken: no normal process delays it, and the loop (priority 50) still preempts it.
+    Threads created later by the loop inherit the loop's class. Returns the count raised and
+    the count refused."""
+    me = threading.get_native_id()
+    raised, refused = 0, 0
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError as e:
+        return {"applied": False, "why": e.strerror}
+    for tid in tids:
+        if tid == me:
+            continue
+        try:
+            if os.sched_getscheduler(tid) != os.SCHED_FIFO:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            raised += 1
+        except OSError:
+            refused += 1
+    return {"applied": refused == 0, "priority": priority, "threads": raised, "refused": refused}
+
+
 def realtime_setup(priority: int = 50, cpu: int | None = -1, mlock: bool = True) -> dict:
     """Try SCHED_FIFO, CPU affinity and mlockall; report each as applied or not, and why."""
     rep: dict = {}
@@ -54,6 +90,8 @@ def realtime_setup(priority: int = 50, cpu: int | None = -1, mlock: bool = True)
         rep["sched_fifo"] = {"applied": True, "priority": priority}
     except (OSError, AttributeError) as e:
         rep["sched_fifo"] = {"applied": False, "why": getattr(e, "strerror", None) or str(e)}
+    if rep["sched_fifo"]["applied"]:
+        rep["other_threads"] = raise_other_threads(OTHER_THREADS_PRIORITY)
     if cpu is not None:
         try:
             cpus = sorted(os.sched_getaffinity(0))
