@@ -625,3 +625,11 @@ def test_a_trace_on_the_ecu_dbc_reads_back_in_si(tmp_path, ecu):
     ok = ~np.isnan(x)
     assert ok.sum() >= 190 and np.nanmax(x) == pytest.approx(0.199, abs=1e-4)
     assert np.nanmedian(s.measurements["p_cyl"]) == pytest.approx(50e5, rel=1e-6)
+
+
+def test_two_frames_sharing_an_id_number_are_refused(tmp_path):
+    """An 11-bit and a 29-bit frame with the same id number: the bench keys its frames by the
+    number and checks the id type on receipt, so one contract may not hold both."""
+    msg = _problem(tmp_path, dbc_edit=("2566852857", str(0x80000000 | 929)))
+    assert msg.endswith("ecu.dbc: frames HIL_DRIVE_STAT and HIL_PUMP_DIAG share the id 0x3A1 "
+                        "(11-bit and 29-bit): one contract needs distinct id numbers"), msg

@@ -12,6 +12,7 @@ from cantools.database.can import Database, Message, Signal
 from hil.contract import e2e
 from hil.contract.busload import BusLoad, bus_load
 from hil.contract.codec import FrameCodec
+from hil.errors import HilError
 
 
 @dataclass
@@ -90,19 +91,34 @@ class FrameDef:
         return [s for s in self.signals if s.kind == kind]
 
 
+def _kind(f: FrameDef) -> str:
+    return ("29-bit" if f.extended else "11-bit") + (" FD" if f.is_fd else "")
+
+
 @dataclass
 class Contract:
     name: str
     frames: list[FrameDef]
     bitrate: int
     db: Database
-    by_id: dict[int, FrameDef] = field(default_factory=dict)
+    by_id: dict[int, FrameDef] = field(default_factory=dict)   # id number -> frame (unique)
     source: str | None = None          # an external contract: its DBC/ARXML/KCD file
     data_bitrate: int | None = None    # CAN FD data phase (bit-rate switch)
     j1939: object | None = None        # the bench's J1939 node (hil.contract.j1939)
 
     def __post_init__(self):
-        self.by_id = {f.frame_id: f for f in self.frames}
+        # A frame's identity on the bus is its id, id type and FD-ness; the bench keys its
+        # frames by the id number and checks the type and FD-ness on receipt (hil.contract.
+        # endpoint), so two frames of one contract may not share an id number (an 11-bit and
+        # a 29-bit 0x100, say): refused here, with both names.
+        self.by_id = {}
+        for f in self.frames:
+            other = self.by_id.get(f.frame_id)
+            if other is not None:
+                raise HilError(f"{self.source or self.name}: frames {other.name} and {f.name} "
+                               f"share the id 0x{f.frame_id:X} ({_kind(other)} and {_kind(f)}): "
+                               "one contract needs distinct id numbers")
+            self.by_id[f.frame_id] = f
 
     @property
     def commands(self) -> list[FrameDef]:
