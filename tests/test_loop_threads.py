@@ -6,7 +6,9 @@ other thread of the process at real-time priority 1 once the loop's own SCHED_FI
 import os
 import threading
 
-from hil.runtime.loop import OTHER_THREADS_PRIORITY, raise_other_threads
+import pytest
+
+from hil.runtime.loop import OTHER_THREADS_PRIORITY, SpinBudget, raise_other_threads, rt_share_limit
 
 
 def _with_a_sleeping_thread(fn):
@@ -53,3 +55,50 @@ def test_other_threads_are_raised_and_the_caller_is_left_alone():
                     except OSError:
                         pass
     _with_a_sleeping_thread(check)
+
+
+def _budget_run(shares, spin_us=500.0, limit=0.95, every=250, period_ns=1_000_000):
+    """SpinBudget over windows of ``every`` cycles whose CPU share is each of ``shares``."""
+    t = [0]
+    cpu = [0]
+    b = SpinBudget(int(spin_us * 1e3), limit=limit, every=every, clock=lambda: t[0],
+                   cpu=lambda: cpu[0])
+    b.start()
+    spins = []
+    for share in shares:
+        for k in range(every):
+            t[0] += period_ns
+            cpu[0] += int(share * period_ns)
+            spin = b.update(len(spins) * every + k)
+        spins.append(spin / 1e3)
+    return b, spins
+
+
+def test_the_spin_gives_way_before_the_kernel_throttles_the_loop():
+    # target = 0.95 - 0.15 = 0.80: a window at 0.95 takes 0.15 of the period (150 us) off
+    # the spin; one at 0.90 another 100 us; at 0.5 (below target - margin) it grows back by
+    # half the room, capped at the configured 500 us
+    b, spins = _budget_run([0.95, 0.90, 0.80, 0.5, 0.5, 0.5])
+    assert b.target == pytest.approx(0.80)
+    assert spins[0] == pytest.approx(500 - 150, abs=0.01)
+    assert spins[1] == pytest.approx(350 - 100, abs=0.01)
+    assert spins[2] == pytest.approx(250, abs=0.01)           # at the target: left alone
+    assert spins[3] == pytest.approx(250 + 150, abs=0.01)     # (0.80 - 0.5) / 2 of 1 ms
+    assert spins[4] == spins[5] == 500.0                      # never beyond the configured
+    assert b.report()["spin_us_min"] == pytest.approx(250, abs=0.01)
+    # never below zero
+    _, spins = _budget_run([1.0] * 5)
+    assert spins[-1] == 0.0
+
+
+def test_without_a_throttling_limit_the_spin_stays():
+    _, spins = _budget_run([1.0, 1.0], limit=None)
+    assert spins == [500.0, 500.0]
+
+
+def test_the_limit_is_read_from_the_kernel(tmp_path):
+    (tmp_path / "sched_rt_runtime_us").write_text("950000\n")
+    (tmp_path / "sched_rt_period_us").write_text("1000000\n")
+    assert rt_share_limit(str(tmp_path)) == 0.95
+    (tmp_path / "sched_rt_runtime_us").write_text("-1\n")     # throttling off
+    assert rt_share_limit(str(tmp_path)) is None

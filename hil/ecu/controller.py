@@ -546,8 +546,10 @@ def cmd_controller(args) -> int:
             ctl.stop_requested = True
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
             signal.signal(sig, stop)
+        # on the first CPU: the bridge's loop takes the last one (realtime_setup's default), and
+        # two real-time processes on one CPU add up towards the kernel's throttling limit
         rt = ({"sched_fifo": {"applied": False, "why": "--no-rt"}} if getattr(args, "no_rt", False)
-              else {"sched_fifo": realtime_setup(priority=40, cpu=None, mlock=False)["sched_fifo"]})
+              else realtime_setup(priority=40, cpu=0, mlock=False))
         print(f"hil controller: {prof.name} cycle {cycle.name} on {bcfg.describe()}; SCHED_FIFO "
               f"{'applied' if rt['sched_fifo']['applied'] else 'not applied'}", file=sys.stderr, flush=True)
         s = ctl.run(duration_s=args.duration, linger_s=getattr(args, "linger", 0.5),

@@ -113,6 +113,7 @@ class McapLogger:
         self.extra_metadata = metadata or {}
         self._batch: list = []
         self._pending = bytearray()
+        self.mirrors: list[McapLogger] = []  # other children offered the same batches (mirror_to)
         self._blobs = collections.deque()     # [bytes still pending, records] per batch
         self._queued = 0
         self._proc: subprocess.Popen | None = None
@@ -379,22 +380,40 @@ class McapLogger:
         self._batch.append(item)
         self._push()
 
+    def mirror_to(self, other: "McapLogger") -> None:
+        """Offer every batch from now on to ``other`` as well (a second child reading the same
+        stream: the live server beside the log writer). The batch is pickled once; each
+        child has its own non-blocking buffer, bound and drop count. Attach after both have
+        started (each child's ``init`` is its own)."""
+        if other is not self and other not in self.mirrors:
+            self.mirrors.append(other)
+
     def _push(self) -> None:
         b = self._batch
         self._batch_t0 = None
         if not b:
             self._drain()
+            for m in self.mirrors:
+                m._drain()
             return
         self._batch = []
         n = sum(1 for r in b if type(r) is not dict)
-        if self._proc is None or self._fd < 0:
-            self.dropped += n
-            return
-        if len(self._pending) > self.max_pending:
-            self.dropped += n
-            self._drain()
-            return
-        blob = pickle.dumps(b, protocol=pickle.HIGHEST_PROTOCOL)
+        targets = [self, *self.mirrors] if self.mirrors else (self,)
+        blob = None
+        for t in targets:
+            if t._proc is None or t._fd < 0:
+                t.dropped += n
+                continue
+            if len(t._pending) > t.max_pending:
+                t.dropped += n
+                t._drain()
+                continue
+            if blob is None:
+                blob = pickle.dumps(b, protocol=pickle.HIGHEST_PROTOCOL)
+            t._offer(blob, n)
+
+    def _offer(self, blob: bytes, n: int) -> None:
+        """Queue one pickled batch of ``n`` records for the child and write what the pipe takes."""
         self._pending += LEN.pack(len(blob))
         self._pending += blob
         self._blobs.append([4 + len(blob), n])

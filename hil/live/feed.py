@@ -176,6 +176,8 @@ class Tee:
     def __init__(self, log: McapLogger | None, live: LiveFeed):
         self.log_file = log
         self.live = live
+        if log is not None:
+            log.mirror_to(live)
         self.bridge = None
         self._next_state_ns = 0
         self._state_ns = int(round(STATE_PERIOD_S * 1e9))
@@ -198,42 +200,35 @@ class Tee:
         if self.log_file is not None:
             self.log_file.on_failure = fn
 
-    # the hot path: both, never blocking
+    # the hot path, never blocking. With a log file, the live server reads the log's own
+    # stream (McapLogger.mirror_to: each batch pickled once, offered to both children), and
+    # only /bench/state goes to the feed alone; without one, the feed is the logger.
+    def _primary(self):
+        return self.log_file if self.log_file is not None else self.live
+
     def log(self, topic, t_ns, record):
-        if self.log_file is not None:
-            self.log_file.log(topic, t_ns, record)
-        self.live.log(topic, t_ns, record)
+        self._primary().log(topic, t_ns, record)
 
     def log_frame(self, t_ns, arbitration_id, is_extended, dlc, data, direction="rx",
                   name=None, signals=None):
-        if self.log_file is not None:
-            self.log_file.log_frame(t_ns, arbitration_id, is_extended, dlc, data, direction,
-                                    name, signals)
-        self.live.log_frame(t_ns, arbitration_id, is_extended, dlc, data, direction, name, signals)
+        self._primary().log_frame(t_ns, arbitration_id, is_extended, dlc, data, direction,
+                                  name, signals)
 
     def plant_due(self, t_ns):
-        return ((self.log_file is not None and self.log_file.plant_due(t_ns))
-                or self.live.plant_due(t_ns) or t_ns >= self._next_state_ns)
+        return self._primary().plant_due(t_ns) or t_ns >= self._next_state_ns
 
     def log_plant(self, t_ns, inputs, channels, states=None, energy=None, force=False):
-        done = False
-        if self.log_file is not None:
-            done = self.log_file.log_plant(t_ns, inputs, channels, states, energy, force)
-        done = self.live.log_plant(t_ns, inputs, channels, states, energy, force) or done
+        done = self._primary().log_plant(t_ns, inputs, channels, states, energy, force)
         if self.bridge is not None and t_ns >= self._next_state_ns:
             self._next_state_ns = t_ns + self._state_ns
             self.live.log("/bench/state", t_ns, bench_state(self.bridge, t_ns))
         return done
 
     def event(self, t_ns, kind, **fields):
-        if self.log_file is not None:
-            self.log_file.event(t_ns, kind, **fields)
-        self.live.event(t_ns, kind, **fields)
+        self._primary().event(t_ns, kind, **fields)
 
     def schema(self, topic, json_schema):
-        if self.log_file is not None:
-            self.log_file.schema(topic, json_schema)
-        self.live.schema(topic, json_schema)
+        self._primary().schema(topic, json_schema)
 
     def flush(self):
         if self.log_file is not None:
@@ -242,6 +237,10 @@ class Tee:
 
     def close(self) -> dict:
         """Close the live feed and then the log; the log's stats (those of the run)."""
+        if self.log_file is not None:
+            self.log_file.flush()                  # the last batch reaches the feed too
+            if self.live in self.log_file.mirrors:
+                self.log_file.mirrors.remove(self.live)
         live = self.live.close()
         out = self.log_file.close() if self.log_file is not None else {}
         return {**out, "live": live} if self.log_file is not None else {"live": live}

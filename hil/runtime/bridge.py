@@ -52,7 +52,8 @@ from hil.errors import HilError
 from hil.runtime.bus import ManagedBus
 from hil.runtime.busio import BusIO, OwnFrames
 from hil.runtime.report import print_summary
-from hil.runtime.loop import GcGuard, LoopStats, Pacer, find_interruptions, realtime_setup, realtime_undo
+from hil.runtime.loop import (GcGuard, LoopStats, Pacer, SpinBudget, find_interruptions,
+                              realtime_setup, realtime_undo, rt_share_limit)
 
 STATE_ACTIVE, STATE_SAFE = 0, 1
 FOREIGN_LIMIT = 10          # sensor-id frames this bridge did not send: another bench
@@ -184,6 +185,7 @@ class Bridge:
         self.frames_out_by_id: dict[int, int] = {}
         self.stop_requested = False
         self.after_last_cycle = 0       # frames booked after the last cycle (not applied)
+        self.spin_budget: SpinBudget | None = None   # set by run()
         self.last_read_ns: int | None = None   # CLOCK_MONOTONIC of the bus's last read
         self.events_path = None          # append each event as a JSON line (--events-file)
         self.io: BusIO | None = None     # the I/O threads, while run() runs in real time
@@ -700,6 +702,12 @@ class Bridge:
             sys.setswitchinterval(SWITCH_INTERVAL_S)
             self.io = BusIO(self.bus, own=self.own)
             self.io.start()
+        # under SCHED_FIFO the spin gives way before the kernel's real-time throttling stops
+        # the loop (hil.runtime.loop.SpinBudget)
+        fifo = self.rt_report.get("sched_fifo", {}).get("applied") and self.mode == "realtime"
+        self.spin_budget = SpinBudget(pacer.spin_ns,
+                                      threads=self.io.threads if self.io is not None else (),
+                                      limit=rt_share_limit() if fifo else None)
         wall0 = time.monotonic()
         try:
             self._loop(n_cycles, fast, wall0, progress)
@@ -761,8 +769,10 @@ class Bridge:
             # real time --hold: the paced loop starts at the first advance
             if not ctl.wait_held(0):
                 return
+        budget = self.spin_budget
         with GcGuard() as gcg:
             pacer.start()
+            budget.start()
             try:
                 while not self.stop_requested and (n_cycles is None or pacer.k < n_cycles):
                     if ctl is not None and ctl.hold_k is not None and pacer.k >= ctl.hold_k:
@@ -783,6 +793,7 @@ class Bridge:
                         nxt = pacer.deadline(pacer.k)
                         st.record(t_end - t_start, late, t_end > nxt)
                         gcg.maybe_collect(k, nxt - t_end)
+                        pacer.spin_ns = budget.update(k)
                     if progress is not None and k % 1000 == 0:
                         progress(self, k)
                     if self.report_requested:
@@ -856,6 +867,7 @@ class Bridge:
                     "reopens": self.bus.reopens, "send_errors": self.bus.send_errors,
                     "recv_errors": self.bus.recv_errors},
             "realtime": self.rt_report,
+            "spin_budget": self.spin_budget.report() if self.spin_budget is not None else None,
             # periodic interruptions of the loop's CPU, found at start (hil.runtime.loop)
             "interruptions": self._where_interruptions_fall(),
             "bus_io": {"mode": "thread" if (self.io is not None or self.io_report is not None) else "cycle",

@@ -108,6 +108,11 @@ class BusIO:
     # hold a long catch-up, which then goes out as one burst, as it would from the cycle.
     MAX_BACKLOG = 1000
 
+    @property
+    def threads(self) -> list:
+        """The running I/O threads (their CPU clocks are read by hil.runtime.loop.SpinBudget)."""
+        return list(self._threads)
+
     def __init__(self, mbus, own: OwnFrames | None = None):
         self.mbus = mbus
         self.own = own if own is not None else OwnFrames()  # the bridge's own sensor frames

@@ -244,6 +244,95 @@ class Pacer:
         return late
 
 
+def rt_share_limit(path: str = "/proc/sys/kernel") -> float | None:
+    """The kernel's real-time throttling limit as a share of a CPU
+    (``sched_rt_runtime_us / sched_rt_period_us``, 0.95 by default); None when it is off
+    (runtime -1) or unreadable."""
+    try:
+        runtime = int(open(f"{path}/sched_rt_runtime_us").read())
+        period = int(open(f"{path}/sched_rt_period_us").read())
+    except (OSError, ValueError):
+        return None
+    return None if runtime < 0 or period <= 0 else runtime / period
+
+
+class SpinBudget:
+    """Keeps the real-time threads' share of their CPU under the kernel's throttling limit by
+    shortening the pacer's spin.
+
+    Why: a SCHED_FIFO thread that spins burns CPU, and once the real-time threads of a CPU
+    have used more than ``sched_rt_runtime_us`` of a ``sched_rt_period_us`` window (95 % of
+    1 s by default) the kernel stops them all for the rest of the window: a stall of up to
+    50 ms, once a second, far worse than any wake-up the spin protects against. The loop's
+    own work (TET), the bus I/O threads' and the spin add up; with a heavier cycle (a live
+    view, a log) the spin is what gives way.
+
+    Every ``every`` cycles, the CPU time of the loop thread (its spin included) and of the
+    ``threads`` given (their thread CPU clocks) over the window is taken as a share of the
+    window's wall time. Above ``target`` (the limit less ``margin``), the spin is shortened by
+    the excess; below ``target - margin`` it is lengthened by half the room, never beyond
+    the configured spin. ``update`` returns the spin to use (ns)."""
+
+    def __init__(self, spin_ns: int, threads=(), limit: float | None = None,
+                 margin: float = 0.15, every: int = 250, clock=time.monotonic_ns, cpu=None):
+        self.max_spin_ns = int(spin_ns)
+        self.spin_ns = int(spin_ns)
+        self.limit = limit
+        self.target = None if limit is None else limit - margin
+        self.margin = margin
+        self.every = int(every)
+        self.clock = clock
+        self._clocks = []
+        for t in threads:
+            try:
+                self._clocks.append(time.pthread_getcpuclockid(t.ident))
+            except (OSError, AttributeError, TypeError):
+                pass
+        self._cpu_fn = cpu or self._cpu       # CPU time used so far [ns] (a test gives its own)
+        self.shares: list[float] = []        # the share of each window (for the summary)
+        self.min_spin_ns = self.spin_ns
+        self._t0 = self._cpu0 = None
+
+    def _cpu(self) -> int:
+        n = time.thread_time_ns()
+        for c in self._clocks:
+            try:
+                n += time.clock_gettime_ns(c)
+            except OSError:
+                pass
+        return n
+
+    def start(self) -> None:
+        self._t0, self._cpu0 = self.clock(), self._cpu_fn()
+
+    def update(self, k: int) -> int:
+        if self.target is None or self._t0 is None or (k + 1) % self.every:
+            return self.spin_ns
+        t, cpu = self.clock(), self._cpu_fn()
+        wall, used = t - self._t0, cpu - self._cpu0
+        self._t0, self._cpu0 = t, cpu
+        if wall <= 0:
+            return self.spin_ns
+        share = used / wall
+        self.shares.append(share)
+        if share > self.target:
+            cut = int((share - self.target) * wall / self.every) + 1     # ns a cycle
+            self.spin_ns = max(0, self.spin_ns - cut)
+        elif share < self.target - self.margin and self.spin_ns < self.max_spin_ns:
+            room = int((self.target - share) * wall / self.every)
+            self.spin_ns = min(self.max_spin_ns, self.spin_ns + room // 2)
+        self.min_spin_ns = min(self.min_spin_ns, self.spin_ns)
+        return self.spin_ns
+
+    def report(self) -> dict:
+        sh = self.shares
+        return {"rt_limit": self.limit, "target": self.target,
+                "spin_us_configured": self.max_spin_ns / 1e3, "spin_us_end": self.spin_ns / 1e3,
+                "spin_us_min": self.min_spin_ns / 1e3,
+                "share_max": round(max(sh), 3) if sh else None,
+                "share_mean": round(sum(sh) / len(sh), 3) if sh else None}
+
+
 WINDOW_CYCLES = 60_000        # the lateness by window, in the summary: 60 s at 1 kHz
 
 

@@ -161,7 +161,8 @@ def cmd_run(args) -> int:
               f"{br.n_sub} plant steps per cycle; {contract.bus_load().summary()}", file=sys.stderr, flush=True)
         ready = getattr(args, "ready_file", None)
         if control_path:
-            # its threads start here, before the loop's real-time set-up: normal priority
+            # its threads start here, before the loop's real-time set-up, which raises them to
+            # the lowest real-time priority (hil.runtime.loop.raise_other_threads)
             server = ControlServer(control, control_path).start()
 
         def progress(_br, k):
