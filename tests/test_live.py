@@ -294,6 +294,15 @@ def test_set_parameters_over_the_connection_and_see_the_effect_in_the_mcap(tmp_p
 
     async def client():
         ws = await handshake(url)
+        # the loop runs once its first frames are advertised; the second before the fault
+        # is counted from there (the server listens before the loop starts, on a busy
+        # machine a second or more before)
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            m = await asyncio.wait_for(ws.recv(), 30)
+            if isinstance(m, str) and json.loads(m)["op"] == "advertise" and any(
+                    c["topic"] == "/can/tx" for c in json.loads(m)["channels"]):
+                break
         await ws.send(json.dumps({"op": "getParameters", "parameterNames": [], "id": "all"}))
         await ws.send(json.dumps({"op": "subscribeParameterUpdates",
                                   "parameterNames": ["fault.p_cyl.open_wire", "param.load.payload"]}))

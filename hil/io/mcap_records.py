@@ -9,6 +9,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import pickle
 import struct
 
 import numpy as np
@@ -17,6 +18,24 @@ from hil.config.schema import LoggingSection
 
 DEFAULT_CHUNK_SECONDS = LoggingSection.chunk_s      # the logging: section's default
 LEN = struct.Struct("<I")       # the pipe from logger to writer: each pickled batch's length
+
+
+def take_batches(rbuf: bytearray):
+    """The whole batches at the front of ``rbuf`` (each a 4-byte length and a pickled list),
+    unpickled one by one; what they took is removed from ``rbuf`` once the caller has read
+    them all, a partial batch stays for the next read."""
+    pos = 0
+    try:
+        while len(rbuf) - pos >= 4:
+            (n,) = LEN.unpack_from(rbuf, pos)
+            if len(rbuf) - pos - 4 < n:
+                break
+            batch = pickle.loads(memoryview(rbuf)[pos + 4:pos + 4 + n])
+            pos += 4 + n
+            yield batch
+    finally:
+        if pos:
+            del rbuf[:pos]
 
 FRAME_SCHEMA = {
     "type": "object", "title": "hil.CanFrame",

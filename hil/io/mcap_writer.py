@@ -20,7 +20,6 @@ import argparse
 import errno
 import json
 import os
-import pickle
 import selectors
 import signal
 import struct
@@ -35,8 +34,8 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkInde
                           Footer, Header, Metadata, MetadataIndex, Schema, Statistics,
                           SummaryOffset)
 
-from hil.io.mcap_records import (DEFAULT_CHUNK_SECONDS, EVENT_SCHEMA, FRAME_SCHEMA, LEN,
-                                 frame_json, infer_schema, record_encoder)
+from hil.io.mcap_records import (DEFAULT_CHUNK_SECONDS, EVENT_SCHEMA, FRAME_SCHEMA, frame_json,
+                                 infer_schema, record_encoder, take_batches)
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -392,13 +391,7 @@ def _pump(w: JsonMcapWriter, fd: int, chunk_seconds: float) -> bytearray:
         if not chunk:
             eof = True
         rbuf += chunk
-        pos = 0
-        while len(rbuf) - pos >= 4:
-            (n,) = LEN.unpack_from(rbuf, pos)
-            if len(rbuf) - pos - 4 < n:
-                break
-            batch = pickle.loads(memoryview(rbuf)[pos + 4:pos + 4 + n])
-            pos += 4 + n
+        for batch in take_batches(rbuf):
             for r in batch:
                 if len(r) == 6 and type(r) is tuple:                     # raw frame
                     t_ns, aid, ext, dlc, data, tx = r
@@ -429,8 +422,6 @@ def _pump(w: JsonMcapWriter, fd: int, chunk_seconds: float) -> bytearray:
                             sch = EVENT_SCHEMA if topic == "/events" else infer_schema(rec, "hil" + topic.replace("/", "."))
                         cid = channel(topic, sch)
                     message(cid, t_ns, encode(rec))
-        if pos:
-            del rbuf[:pos]
         w.maybe_finish_by_wall()
     return rbuf
 

@@ -35,7 +35,6 @@ import argparse
 import http.server
 import json
 import os
-import pickle
 import signal
 import sys
 import threading
@@ -48,8 +47,8 @@ from foxglove.channels import LogChannel
 from foxglove.messages import Log, LogLevel, Timestamp
 from foxglove.websocket import Capability, Parameter
 
-from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, LEN, frame_json, infer_schema,
-                                 record_encoder)
+from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, frame_json, infer_schema,
+                                 record_encoder, take_batches)
 from hil.io.mcap_writer import _writer_priority
 from hil.live.params import values_from_state
 
@@ -253,15 +252,8 @@ def pump(live: Live, fd: int) -> int:
         if not chunk:
             return len(rbuf)
         rbuf += chunk
-        pos = 0
-        while len(rbuf) - pos >= 4:
-            (n,) = LEN.unpack_from(rbuf, pos)
-            if len(rbuf) - pos - 4 < n:
-                break
-            live.batch(pickle.loads(memoryview(rbuf)[pos + 4:pos + 4 + n]))
-            pos += 4 + n
-        if pos:
-            del rbuf[:pos]
+        for batch in take_batches(rbuf):
+            live.batch(batch)
 
 
 def main(argv=None) -> int:
