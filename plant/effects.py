@@ -150,6 +150,16 @@ CATALOGUE: dict[str, Effect] = {e.name: e for e in (
                            "the cylinder's nominal friction (cyl.b, cyl.Fc, ...): kept beside this "
                            "friction, or replaced by it")),
            excludes=(("nominal", "replaced", "cylinder_friction"),)),
+    Effect("no_load_loss",
+           "Speed-dependent no-load losses of the electric drive (motor iron and windage, converter "
+           "switching and auxiliaries), drawn at the DC link: P = P_ref*(|Omega|/w_ref)^n",
+           (Param("P_ref", "W", "no-load loss of motor and converter at the reference speed w_ref",
+                  min=0.0, default=0.0),
+            Param("n", "-", "speed exponent of the loss: 0 constant (converter switching at a fixed "
+                  "frequency, auxiliaries), 1 iron hysteresis, 2 eddy currents, 3 windage",
+                  min=0.0, max=3.0, default=1.0),
+            Param("w_ref", "rad/s", "reference shaft speed of P_ref", min=1e-3,
+                  default=314.159))),
 )}
 
 

@@ -71,11 +71,13 @@ def test_ledger_closes_over_lift_hold_lower_with_effects_on():
           "effects.cylinder_friction.b": 2000.0, "effects.pump_leakage.on": 1,
           "effects.pump_leakage.K": 2e-12, "effects.cylinder_leakage.on": 1,
           "effects.cylinder_leakage.K": 1e-13, "effects.fluid_compliance.on": 1,
-          "effects.fluid_compliance.E_extra": 3e9}
+          "effects.fluid_compliance.E_extra": 3e9, "effects.no_load_loss.on": 1,
+          "effects.no_load_loss.P_ref": 300.0, "effects.no_load_loss.n": 1.0}
     Y, p, y0 = run(U, ov)
     c = closure(F.LEDGER, F.OUTPUTS, y0, Y[-1])
     assert abs(c["residual"]) < 5e-3 * max(abs(c["losses"]), abs(c["stored_change"]))
     assert c["terms"]["E_cyl_leak"] > 0 and c["terms"]["E_pump_vol"] > 0
+    assert c["terms"]["E_no_load"] > 0.01 * c["losses"]      # the term matters here
 
 
 def test_end_stop_holds_at_the_top_and_the_relief_valve_limits_pressure():

@@ -99,6 +99,7 @@ effects:
   pump_leakage: none
   cylinder_leakage: none
   fluid_compliance: none
+  no_load_loss: none
 
 # --- transducer channels (owner: drivers) ---
 # Sensor and ADC types: hil/profiles/sensors.yaml (drivers/config.py: layout). Values in SI

@@ -36,6 +36,14 @@ Converter losses (conduction + switching, lumped): P_conv = (6/pi)*U_loss*|i_s|,
 conduction loss of a three-phase bridge with a device forward drop U_loss at phase-current
 peak |i_s| (each phase carries on average (2/pi)*|i_s|, three phases). Booked also when
 regenerating (the loss is positive either way).
+
+No-load losses (the ``no_load_loss`` effect, off by default): the drive also dissipates power
+that does not follow the current: the motor's iron losses (hysteresis ~ Omega, eddy currents
+~ Omega^2) and windage (~ Omega^3), the converter's switching of the ripple current at its
+fixed modulation frequency and its auxiliaries (control, fan; ~ constant). They are lumped
+as P_nl = P_ref*(|Omega|/w_ref)^n and drawn at the DC link, like the conduction loss: the
+speed loop holds the speed, so the extra stator current an iron-loss torque would need
+changes the copper loss only to second order. Positive pumping and regenerating.
 """
 
 import math
@@ -113,3 +121,9 @@ def dtc_voltage(t_ref, psd, psq, isd, isq, wm, p, Rs, Lsq, psi_pm, k_db, T_mod, 
 def loss(U_loss, isd, isq):
     """Converter loss [W] = (6/pi)*U_loss*|i_s| (three-phase bridge, forward drop U_loss)."""
     return 6.0 / math.pi * U_loss * math.sqrt(isd * isd + isq * isq)
+
+
+@njit(cache=True)
+def no_load_loss(omega, P_ref, w_ref, n):
+    """No-load loss of motor and converter [W] = P_ref*(|omega|/w_ref)^n (>= 0 either way)."""
+    return P_ref * (abs(omega) / w_ref) ** n

@@ -33,7 +33,8 @@ Energy ledger (outputs E_*, J, cumulative): electric in (E_el), shaft (E_shaft: 
 pump at the coupling, pump inertia excluded), hydraulic at the pump outlet (E_hyd), losses:
 copper, converter, pump friction, pump volumetric (leakage, incl. the pump_leakage effect),
 valve throttling, relief, cylinder friction (incl. the cylinder_friction effect), cylinder
-leakage, end-stop impacts; stored: potential (m*g*x), kinetic (shaft + load), compression
+leakage, end-stop impacts, the drive's no-load losses (the no_load_loss effect, drawn at the
+DC link with the converter loss); stored: potential (m*g*x), kinetic (shaft + load), compression
 (booked as int p*(V/Be)*dp, the linear-bulk-modulus model's work of compression) and
 magnetic. ``plant.ledger.closure`` with ``LEDGER`` checks the balance.
 """
@@ -76,6 +77,8 @@ P_CF_ON, P_CF_FC, P_CF_FS, P_CF_VS, P_CF_B, P_CF_VE = (
 P_PL_ON = _I("effects.pump_leakage.on"); P_PL_K = _I("effects.pump_leakage.K")
 P_CL_ON = _I("effects.cylinder_leakage.on"); P_CL_K = _I("effects.cylinder_leakage.K")
 P_FC_ON = _I("effects.fluid_compliance.on"); P_FC_E = _I("effects.fluid_compliance.E_extra")
+P_NL_ON, P_NL_P, P_NL_N, P_NL_W = (
+    _I(f"effects.no_load_loss.{k}") for k in ("on", "P_ref", "n", "w_ref"))
 
 U_WREF, U_VALVE = indices(INPUTS, "speed_ref", "valve_open")
 
@@ -85,9 +88,9 @@ N_STATES = len(STATES)
     STATES, "isd", "isq", "omega", "p_pump", "p_cyl", "x", "v", "valve_s", "psi_d_est",
     "psi_q_est", "usd", "usq", "T_ref", "pid_int", "pid_err", "t_mod", "t")
 (S_EEL, S_ESH, S_EHY, S_ECU, S_ECV, S_EPF, S_EPV, S_ETH, S_ERL, S_ECF, S_ECL, S_EST,
- S_ECP) = indices(
+ S_ECP, S_ENL) = indices(
     STATES, "E_el", "E_shaft", "E_hyd", "E_cu", "E_conv", "E_pump_fric", "E_pump_vol",
-    "E_throttle", "E_relief", "E_cyl_fric", "E_cyl_leak", "E_stop", "E_comp")
+    "E_throttle", "E_relief", "E_cyl_fric", "E_cyl_leak", "E_stop", "E_comp", "E_no_load")
 S_ATE, S_ATQ, S_APEL, S_AQP, S_AQV, S_AQR, S_ATEST = indices(
     STATES, "a_Te", "a_torque", "a_p_el", "a_Q_pump", "a_Q_valve", "a_Q_relief", "a_T_est")
 
@@ -96,7 +99,7 @@ N_OUT = len(OUTPUTS)
 (O_V, O_TE, O_TREF, O_TEST, O_ID, O_IQ, O_UD, O_UQ, O_QP, O_QV, O_QR, O_VS, O_T) = indices(
     OUTPUTS, *INTERNAL)
 (O_E_EL, O_E_SH, O_E_HY, O_E_CU, O_E_CV, O_E_PF, O_E_PV, O_E_TH, O_E_RL, O_E_CF, O_E_CL,
- O_E_ST, O_E_POT, O_E_KIN, O_E_COMP, O_E_MAG) = indices(OUTPUTS, *LEDGER.names)
+ O_E_ST, O_E_NL, O_E_POT, O_E_KIN, O_E_COMP, O_E_MAG) = indices(OUTPUTS, *LEDGER.names)
 
 
 @njit(cache=True)
@@ -163,6 +166,10 @@ def _advance(x, u, p, dt):
     P_cu = pmsm.copper_loss(Rs, idm, iqm)
     P_conv = converter.loss(p[P_ULOSS], idm, iqm)
     P_el = 1.5 * (ud * idm + uq * iqm) + P_conv
+    P_nl = 0.0
+    if p[P_NL_ON] > 0.5:
+        P_nl = converter.no_load_loss(om0, p[P_NL_P], p[P_NL_W], p[P_NL_N])
+        P_el += P_nl
     psd, psq = converter.flux_estimator_step(x[S_PSD], x[S_PSQ], ud, uq, idm, iqm, wm, Rs,
                                              Lsd, Lsq, psi, p[P_TOBS], dt)
     x[S_ID] = id1; x[S_IQ] = iq1; x[S_PSD] = psd; x[S_PSQ] = psq
@@ -235,6 +242,7 @@ def _advance(x, u, p, dt):
     x[S_EEL] += P_el * dt
     x[S_ECU] += P_cu * dt
     x[S_ECV] += P_conv * dt
+    x[S_ENL] += P_nl * dt
     x[S_ESH] += (Tpth + Tfp) * omb * dt
     x[S_EPF] += Tfp * omb * dt
     x[S_EHY] += q_out * P0 * dt
@@ -260,7 +268,7 @@ def write_outputs(x, p, y):
     y[O_E_EL] = x[S_EEL]; y[O_E_SH] = x[S_ESH]; y[O_E_HY] = x[S_EHY]
     y[O_E_CU] = x[S_ECU]; y[O_E_CV] = x[S_ECV]; y[O_E_PF] = x[S_EPF]; y[O_E_PV] = x[S_EPV]
     y[O_E_TH] = x[S_ETH]; y[O_E_RL] = x[S_ERL]; y[O_E_CF] = x[S_ECF]; y[O_E_CL] = x[S_ECL]
-    y[O_E_ST] = x[S_EST]
+    y[O_E_ST] = x[S_EST]; y[O_E_NL] = x[S_ENL]
     m = lifted_mass(p)
     y[O_E_POT] = m * p[P_G] * x[S_X]
     y[O_E_KIN] = 0.5 * (p[P_JM] + p[P_JP]) * x[S_OM] ** 2 + 0.5 * m * x[S_V] ** 2

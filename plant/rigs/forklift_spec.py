@@ -15,7 +15,8 @@ from plant.ledger import LedgerLayout
 from plant.params import Param, ParamTable
 from plant.rig import RigModel, RigSpec
 
-EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compliance")
+EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compliance",
+           "no_load_loss")
 
 PARAMS = ParamTable(
     C.environment()
@@ -42,7 +43,7 @@ STATES = (
     "psi_d_est", "psi_q_est", "usd", "usq", "T_ref", "pid_int", "pid_err", "t_mod", "t",
     # ledger accumulators [J]
     "E_el", "E_shaft", "E_hyd", "E_cu", "E_conv", "E_pump_fric", "E_pump_vol", "E_throttle",
-    "E_relief", "E_cyl_fric", "E_cyl_leak", "E_stop", "E_comp",
+    "E_relief", "E_cyl_fric", "E_cyl_leak", "E_stop", "E_comp", "E_no_load",
     # signals of the last step, kept for the outputs
     "a_Te", "a_torque", "a_p_el", "a_Q_pump", "a_Q_valve", "a_Q_relief", "a_T_est",
 )
@@ -55,7 +56,7 @@ LEDGER = LedgerLayout(
     inputs=("E_el",),
     flows=("E_shaft", "E_hyd"),
     losses=("E_cu", "E_conv", "E_pump_fric", "E_pump_vol", "E_throttle", "E_relief",
-            "E_cyl_fric", "E_cyl_leak", "E_stop"),
+            "E_cyl_fric", "E_cyl_leak", "E_stop", "E_no_load"),
     stored=("E_pot", "E_kin", "E_comp", "E_mag"),
 )
 OUTPUTS = CHANNELS + INTERNAL + LEDGER.names
