@@ -143,6 +143,13 @@ def test_no_load_fit_takes_table_is_whole_budget_as_a_constant_loss(tables):
     assert f["P_ref_W"] == pytest.approx(641.0, rel=0.01)
     assert f["U_loss_V"] < 1e-3
     assert f["P_ref_10kw_W"] == pytest.approx(f["P_ref_W"] * 10.0 / 4.5)
+    # a loss that rises with speed does worse on the 0 kg lifts than none at all: at 0 kg the
+    # shaft turns slower than at Table I's 3000 rpm while the current is 70 % of Table I's
+    sens = tables["_forklift_fig_8_9_summary"]["sensitivity"]
+    before = {r["name"]: r["err_ours"] for r in tables["forklift_fig_8_9"]}
+    lift_0 = before["0 kg, gear + 4.5 kW: average lifting efficiency"]
+    assert sens["share_1_n_1"]["err_pt"]["lift_0kg"] > lift_0
+    assert sens["share_1_n_2"]["err_pt"]["lift_0kg"] > sens["share_1_n_1"]["err_pt"]["lift_0kg"]
 
 
 def test_table_i_still_matched_with_the_no_load_loss(tables):

@@ -362,6 +362,24 @@ def fig_8_9_summary(rows: list[dict], fit: dict) -> dict:
     }
 
 
+def fig_8_9_sensitivity(profile: Profile, fit: dict) -> dict:
+    """Ours - measured [points] at every Figure 8-9 point for the alternatives the fit did not
+    choose: the whole Table I budget as an iron-like (n = 1) or eddy-like (n = 2) loss, and
+    the fitted loss on the 10 kW machine without the rated-power scaling."""
+    meas = {k: m for k, _, m, _ in FIG_POINTS}
+
+    def errs(vals):
+        return {k: v - meas[k] for k, v in vals.items()}
+    out = {}
+    for n in (1.0, 2.0):
+        ov, ov10 = no_load_overrides(profile, 1.0, n)
+        out[f"share_1_n_{n:g}"] = {"P_ref_W": ov[NL + "P_ref"],
+                                   "err_pt": errs(fig_points(profile, None, ov, ov10))}
+    out["10kw_unscaled"] = {"P_ref_W": fit["P_ref_W"], "err_pt": errs(fig_points(
+        profile, ["lift_0kg_10kw"], fit["overrides"], fit["overrides"]))}
+    return out
+
+
 def with_overrides(profile: Profile, overrides: dict, source: str) -> Profile:
     """The profile with SI ``overrides`` written in as conditions (each with its unit)."""
     return profile.with_conditions(
@@ -414,5 +432,6 @@ def build(calibrate: bool = False) -> dict:
     t1 = table_i(profile)
     for r, ra in zip(t1, table_i(with_overrides(profile, fit["overrides"], "no_load_loss fit"))):
         r.update(ours_after=ra["ours"], err_after=ra["err_ours"])
-    return {"table_I": t1, "forklift_fig_8_9": rows,
-            "_forklift_fig_8_9_summary": fig_8_9_summary(rows, fit)}
+    summary = fig_8_9_summary(rows, fit)
+    summary["sensitivity"] = fig_8_9_sensitivity(profile, fit)
+    return {"table_I": t1, "forklift_fig_8_9": rows, "_forklift_fig_8_9_summary": summary}
