@@ -128,7 +128,8 @@ CATALOGUE: dict[str, Effect] = {e.name: e for e in (
            (Param("k", "N/m", "vertical stiffness", min=1.0, default=1e7),
             Param("c", "N*s/m", "vertical damping", min=0.0, default=1e4))),
     Effect("viscosity_drift",
-           "Oil warming over a session: nu(t) = nu0*(1 + (r - 1)*(1 - exp(-t/tau)))",
+           "Oil warming over a session: nu(t) = nu0*(1 + (r - 1)*(1 - exp(-t/tau))); the "
+           "rig's viscous laws follow nu (laminar drops) or nu0/nu (laminar leakage)",
            (Param("r", "-", "final viscosity ratio nu_end/nu0", min=0.05, max=2.0, default=1.0),
             Param("tau", "s", "warming time constant", min=1.0, default=600.0))),
     Effect("accumulator_heat",

@@ -137,3 +137,38 @@ def test_effects_off_is_nominal_bit_for_bit_and_on_changes_the_result():
     assert np.array_equal(Y0, Y1)                    # parameters without the flag: no effect
     Y2, _, _ = run(U, {"effects.pump_leakage.on": 1, "effects.pump_leakage.K": 5e-12})
     assert Y2[-1, O["x_fork"]] < Y0[-1, O["x_fork"]] - 1e-3
+
+
+def test_viscosity_drift_scales_the_laminar_leakages_by_nu0_over_nu():
+    """The oil warming: nu(t) = nu0*(1 + (r - 1)*(1 - exp(-t/tau))), and every laminar leakage
+    (the pump's volumetric loss, the leakage effects) as nu0/nu(t). Off is the nominal bit
+    for bit; on, the pump flow in steady lifting is Q_th - (1 - eta_vol)*Q_th*nu0/nu(t) (a
+    drift applied to the wrong term, or with the ratio inverted, moves it by percent), and
+    the ledger still closes with the growing loss booked."""
+    pr = profile()
+    t, U = forklift_lift_cycle(speed_rpm=2400, t_acc=0.5, t_const=3.0, t_dec=0.5)
+    Y0, _, _ = run(U)
+    Y1, _, _ = run(U, {"effects.viscosity_drift.r": 0.4, "effects.viscosity_drift.tau": 1.5})
+    assert np.array_equal(Y0, Y1)
+    r, tau = 0.4, 1.5
+    ov = {"effects.viscosity_drift.on": 1, "effects.viscosity_drift.r": r,
+          "effects.viscosity_drift.tau": tau}
+    Y2, _, y0 = run(U, ov)
+    k = np.searchsorted(t, 3.0)                # constant-speed part
+    omega = Y2[k, O["speed"]]
+    tk = Y2[k, O["t"]]
+    nu = 1.0 + (r - 1.0) * (1.0 - math.exp(-tk / tau))
+    q_th = omega * pr.values["pump.Vth"] / (2 * math.pi)
+    q_expect = q_th - (1.0 - pr.values["pump.eta_vol"]) * q_th / nu
+    # the outlet flow is evaluated on the step's mean speed and time: 1e-4 relative
+    assert Y2[k, O["Q_pump"]] == pytest.approx(q_expect, rel=1e-4)
+    assert Y2[-1, O["x_fork"]] < Y0[-1, O["x_fork"]] - 5e-3
+    # the leakage effects follow the same ratio: with pump_leakage on, its loss grows too
+    ovl = {"effects.pump_leakage.on": 1, "effects.pump_leakage.K": 2e-12}
+    Yl, _, _ = run(U, ovl)
+    Yld, _, yd0 = run(U, {**ovl, **ov})
+    extra_static = Y0[-1, O["x_fork"]] - Yl[-1, O["x_fork"]]
+    extra_drift = Y2[-1, O["x_fork"]] - Yld[-1, O["x_fork"]]
+    assert extra_drift > 1.5 * extra_static > 0.0
+    c = closure(F.LEDGER, F.OUTPUTS, yd0, Yld[-1])
+    assert abs(c["residual"]) < 5e-3 * max(abs(c["losses"]), abs(c["stored_change"]))

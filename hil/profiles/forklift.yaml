@@ -99,6 +99,7 @@ effects:
   pump_leakage: none
   cylinder_leakage: none
   fluid_compliance: none
+  viscosity_drift: none     # oil warming: the laminar leakages (pump volumetric loss, leakage effects) grow as nu0/nu(t) (plant/rigs/forklift.py)
 
 # --- transducer channels (owner: drivers) ---
 # Sensor and ADC types: hil/profiles/sensors.yaml (drivers/config.py: layout). Values in SI

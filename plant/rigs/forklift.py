@@ -29,6 +29,14 @@ One step of ``dt`` (fixed cost, no iteration):
    solve), then the cavitation clamp. This keeps the stiff valve/relief coupling of a small
    line volume stable at steps far above its time constant.
 
+Effect ``viscosity_drift`` (the oil warming over a session, plant.hydraulics.fluid: nu(t) =
+nu0*(1 + (r - 1)*(1 - exp(-t/tau)))): the model has no explicit viscosity, but its leakages
+are laminar gap flows, Q = K*dp with K proportional to 1/mu (Hagen-Poiseuille), so the
+pump's volumetric loss (1 - eta_vol)*|Q_th| and the pump_leakage and cylinder_leakage
+effects scale with nu0/nu(t). The viscous friction terms (pump.Tv, cyl.b) are calibrated
+lumps (Tv on Table I's shaft energy) that also hold non-viscous losses, and are left as
+they are, as the wheel loader's viscosity acts on its hoses and lands only.
+
 Energy ledger (outputs E_*, J, cumulative): electric in (E_el), shaft (E_shaft: into the
 pump at the coupling, pump inertia excluded), hydraulic at the pump outlet (E_hyd), losses:
 copper, converter, pump friction, pump volumetric (leakage, incl. the pump_leakage effect),
@@ -46,7 +54,7 @@ import numpy as np
 from numba import njit
 
 from plant.electric import converter, pmsm
-from plant.hydraulics import chamber, cylinder_single, poppet, pump, relief
+from plant.hydraulics import chamber, cylinder_single, fluid, poppet, pump, relief
 from plant.jit import key_cache_on_layout
 from plant.rig import indices
 from plant.rigs import get_rig
@@ -76,6 +84,7 @@ P_CF_ON, P_CF_FC, P_CF_FS, P_CF_VS, P_CF_B, P_CF_VE = (
 P_PL_ON = _I("effects.pump_leakage.on"); P_PL_K = _I("effects.pump_leakage.K")
 P_CL_ON = _I("effects.cylinder_leakage.on"); P_CL_K = _I("effects.cylinder_leakage.K")
 P_FC_ON = _I("effects.fluid_compliance.on"); P_FC_E = _I("effects.fluid_compliance.E_extra")
+P_VS_ON, P_VS_R, P_VS_TAU = (_I(f"effects.viscosity_drift.{k}") for k in ("on", "r", "tau"))
 
 U_WREF, U_VALVE = indices(INPUTS, "speed_ref", "valve_open")
 
@@ -179,8 +188,14 @@ def _advance(x, u, p, dt):
     x[S_OM] = om1
     x[S_ATQ] = Tpth + Tfp + p[P_JP] * (om1 - om0) / dt
 
-    # 4. pump flows
+    # 4. pump flows; with viscosity_drift every laminar leakage (the pump's volumetric loss
+    # and the leakage effects) scales as nu0/nu(t) (gap flow, Hagen-Poiseuille)
     q_th, q_out, q_leak = pump.flows(omb, P0, Vth, p[P_ETA])
+    k_nu = 1.0
+    if p[P_VS_ON] > 0.5:
+        k_nu = 1.0 / fluid.viscosity(1.0, x[S_T], p[P_VS_ON], p[P_VS_R], p[P_VS_TAU])
+        q_leak *= k_nu
+        q_out = q_th - q_leak
 
     # 5. piston (semi-implicit Euler) with end stops
     m = lifted_mass(p)
@@ -212,8 +227,8 @@ def _advance(x, u, p, dt):
     qv0, gv = poppet.flow_and_conductance(s1, dp0, p[P_VQN], p[P_VDP], p[P_VPL])
     qr0 = relief.flow(P0, p[P_RPC], p[P_RK], p[P_RQ])
     gr = p[P_RK] if (qr0 > 0.0 and qr0 < p[P_RQ]) else 0.0
-    Klp = p[P_PL_K] if p[P_PL_ON] > 0.5 else 0.0
-    Klc = p[P_CL_K] if p[P_CL_ON] > 0.5 else 0.0
+    Klp = p[P_PL_K] * k_nu if p[P_PL_ON] > 0.5 else 0.0
+    Klc = p[P_CL_K] * k_nu if p[P_CL_ON] > 0.5 else 0.0
     a11 = 1.0 + kP * (gv + gr + Klp)
     a12 = -kP * gv
     b1 = P0 + kP * (q_out - qv0 + gv * dp0 - qr0 + gr * P0)

@@ -15,7 +15,8 @@ from plant.ledger import LedgerLayout
 from plant.params import Param, ParamTable
 from plant.rig import RigModel, RigSpec
 
-EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compliance")
+EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compliance",
+           "viscosity_drift")
 
 PARAMS = ParamTable(
     C.environment()
