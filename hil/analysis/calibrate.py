@@ -47,6 +47,8 @@ import numpy as np
 import yaml
 
 from hil.analysis import diagnose as dg
+from hil.analysis import drift as dr
+from hil.analysis import known as kn
 from hil.analysis import fit as ft
 from hil.analysis.metrics import indices
 from hil.analysis.replay import read_sensor_effects
@@ -156,6 +158,51 @@ def _plausible(prob, r) -> bool:
         g = abs(r.values[c.params[1].name] - 1.0) * s.full_scale
         return max(off, g) > s.accuracy
     return True
+
+
+SENSOR_MAX_FACTOR = 10.0   # a sensor effect's largest error, in stated accuracies
+
+
+def sensor_beyond_accuracy(prob, r) -> str | None:
+    """Why a fitted ``sensor_offset`` is not a sensor effect, or None when it may be one.
+
+    Its error on this session's readings, max |(gain - 1)*y + offset| over the measured
+    values y, must stay within ``SENSOR_MAX_FACTOR`` times the channel's stated accuracy (the
+    drivers' datasheet figure: Kobold SEN-8600 3 bar, Kuebler D8 0.1 mm). A transducer out
+    of its calibration by a few accuracies is a sensor effect; one that reads tens of
+    accuracies off fits something else (a draw wire whose gain and offset follow a creeping
+    boom): the residual is then another effect's, or unexplained."""
+    c = r.candidate
+    if c.effect != "sensor_offset":
+        return None
+    j = prob.channels.index(c.channel)
+    s = prob.specs[j]
+    y = prob.meas[:, j]
+    y = y[np.isfinite(y)]
+    if y.size == 0:
+        return None
+    g = r.values[c.params[1].name]
+    o = r.values[c.params[0].name]
+    err = float(max(abs((g - 1.0) * y.min() + o), abs((g - 1.0) * y.max() + o)))
+    if err <= SENSOR_MAX_FACTOR * s.accuracy:
+        return None
+    u, f = DISPLAY.get(s.unit, (s.unit, 1.0))
+    return (f"gain {g:.4g} and offset {o * f:.4g} {u} read up to {err * f:.3g} {u} off, "
+            f"{err / s.accuracy:.0f} times the stated accuracy {s.accuracy * f:.3g} {u} "
+            f"({s.accuracy_source}): not a sensor effect (at most {SENSOR_MAX_FACTOR:g} times)")
+
+
+def refused_sensor_structure(channels: dict, refused: dict) -> None:
+    """A channel left beyond its tolerance whose residual a sensor gain and offset would
+    explain, refused as beyond the stated accuracy (:func:`sensor_beyond_accuracy`), has
+    structure (it follows that gain and offset), so it is ``unexplained``, not a plain
+    imperfection; its signature says why."""
+    for c, why in refused.items():
+        d = channels.get(c)
+        if d is None or d["verdict"] != "imperfection":
+            continue
+        d["verdict"] = "unexplained"
+        d["signature"] += f"; follows a sensor gain and offset, refused: {why}"
 
 
 def _cand_key(c):
@@ -283,6 +330,31 @@ def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
     return note, w
 
 
+def _to_fit(ranked) -> list:
+    """The plant candidates to fit, from the ranking [(cand, r2, x0, scan gain)], best first:
+    the new effects within half the best new one's scan gain (at most ``N_PLANT_FITS``), and
+    beside them the re-fits of the profile's own effects (hil.analysis.known) within half
+    the best scan gain of all. A re-fit does not take a new effect's place in the fits: the
+    two compete on the held-out part, where a new effect that explains the session beats a
+    known one stretched to it."""
+    new = [x for x in ranked if x[0].kind != kn.KIND]
+    old = [x for x in ranked if x[0].kind == kn.KIND]
+    g_new = max((g for *_, g in new), default=0.0)
+    g_all = max((g for *_, g in ranked), default=0.0)
+    out = [(c, r2, x0) for c, r2, x0, g in new if g > max(0.05, 0.5 * g_new)][:N_PLANT_FITS]
+    out += [(c, r2, x0) for c, r2, x0, g in old if g > max(0.05, 0.5 * g_all)][:N_PLANT_FITS]
+    return out
+
+
+def _drift_review(prob, results, cands, current, cur_val, tun, progress) -> dict:
+    """Time-varying effects (hil.analysis.drift): the windows' trend test of every drifting
+    candidate of the round, its fit when the trend is significant and the ranking left it
+    out; results that may not be selected get ``blocked``. Returns {effect: trend}."""
+    def fit(c, x0):
+        return ft.fit_candidate(prob, c, current, cur_val, x0=x0, max_nfev=MAX_NFEV, extra=tun)
+    return dr.review(prob, results, cands, current, cur_val, fit, progress, pmap=pmap)
+
+
 def run_calibration(session, profile, progress=_progress) -> dict:
     t_start = time.perf_counter()
     profile = read_sensor_effects(profile)
@@ -313,6 +385,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     warnings += [f"command {u}: {n}" for u, n in prob.command_notes.items()
                  if "held for each logged sample" in n]
     done_keys: set[str] = set()
+    drift_report: dict = {}
+    refused_sensor: dict = {}      # channel -> why its (otherwise winning) sensor effect was refused
 
     for rnd in range(MAX_EFFECTS):
         sys_c = _channel_sys(prob, Ycur, prob.val_rows)
@@ -325,11 +399,11 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         progress(f"round {rnd + 1}: residual beyond tolerance on {', '.join(sig_ch)}; ranking candidates")
         cands = [c for c in ft.plant_candidates(profile, float(prob.t[-1] - prob.t[0]))
                  if c.effect not in done_keys]
+        # the effects the profile already has, their parameters re-fitted (wear, drift)
+        cands += kn.refit_candidates(profile, done_keys)
         Yb_train = prob.simulate(current, rows=prob.n_fit)
         ranked = dg.sensitivity_rank(prob, cands, current, Yb_train, progress, pmap=pmap)
-        g_best = max((g for *_, g in ranked), default=0.0)
-        to_fit = [(c, r2, x0) for c, r2, x0, g in ranked
-                  if g > max(0.05, 0.5 * g_best)][:N_PLANT_FITS]
+        to_fit = _to_fit(ranked)
         # a session that starts elsewhere leaves offsets behind (oil the model's empty line
         # takes from the cylinder lowers the load for the whole session): no sensor offset
         # is fitted on it, the warning says why
@@ -350,6 +424,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             res = ft.fit_candidate(prob, c, current, cur_val, max_nfev=MAX_NFEV)
             res.signature_r2 = None
             results.append(res)
+        trends = _drift_review(prob, results, cands, current, cur_val, tun, progress)
         best_s = max((r for r in results if r.candidate.kind == "sensor"),
                      key=lambda r: r.validation_gain, default=None)
         if best_s is not None:
@@ -361,8 +436,20 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             r.sys_after = sysr
             r.sys_before = sys_c
             candidates_report.append(_cand_json(prob, r, rnd))
+        for r in results:
+            why = sensor_beyond_accuracy(prob, r)
+            if why:
+                r.blocked = why
+                if r.validation_gain >= GAIN_MIN and r.improvement >= 0.5:
+                    refused_sensor.setdefault(r.candidate.channel, why)
+        for cj, r in zip(candidates_report[-len(results):], results):
+            if getattr(r, "blocked", None):
+                cj["blocked"] = r.blocked
         ok = [r for r in results if r.validation_gain >= GAIN_MIN and r.improvement >= 0.5
-              and _plausible(prob, r)]
+              and _plausible(prob, r) and not getattr(r, "blocked", None)]
+        for e, tr in trends.items():     # the first round's test, or the one that selects
+            if e not in drift_report or tr["significant"]:
+                drift_report[e] = {"round": rnd + 1, **tr, "selected": False}
         if not ok:
             progress("  no candidate explains the residual on the held-out part")
             break
@@ -381,6 +468,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         progress(f"  selected {_cand_key(best.candidate)} (held-out gain {best.validation_gain:+.1%})")
         selected.append(best)
         done_keys.add(_cand_key(best.candidate))
+        if best.candidate.effect in drift_report:
+            drift_report[best.candidate.effect]["selected"] = True
         for w in best.warnings:
             warnings.append(f"{_cand_key(best.candidate)}: {w}")
         current.update(best.values)
@@ -396,6 +485,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     sys_f = _channel_sys(prob, Ycur, prob.val_rows)
     desc_f = dg.describe(prob, prob.raw_residual(Ycur, np.arange(prob.n)), prob.val_rows, sig)
     channels = channel_verdicts(prob, sys0, sys_f, desc_f, selected)
+    refused_sensor_structure(channels, refused_sensor)
     unexplained = {c: {k: d[k] for k in ("signature", "correlations", "spectral_peak_hz")}
                    for c, d in channels.items() if d["verdict"] == "unexplained"}
     if unexplained:
@@ -429,7 +519,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                 "ci95": ([lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None]
                          if why is None else [None, None]),
                 "identifiable": why is None,
-                **({"not_identifiable": why} if why else {})}
+                **({"not_identifiable": why} if why else {}),
+                **(_refit_change(profile, name, val) if r.candidate.kind == kn.KIND else {})}
         for fp in tun:
             if fp.name in r.values:
                 lo, hi = r.ci95.get(fp.name, (math.nan, math.nan))
@@ -440,11 +531,14 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         "verdict": verdict,
         "selected": sorted({r.candidate.effect for r in selected},
                            key=[r.candidate.effect for r in selected].index),
+        "known_effects": {r.candidate.effect: kn.changes(r, profile) for r in selected
+                          if r.candidate.kind == kn.KIND},
         "candidates": candidates_report,
         "params": params,
         "before": before, "after": after,
         "channels": channels,
         "unexplained": unexplained,
+        "drift": drift_report,
         "imperfections": {c: {"residual_rms": d["residual_rms"], "unit": d["unit"],
                               "signature": d["signature"]}
                           for c, d in channels.items() if d["verdict"] == "imperfection"},
@@ -473,6 +567,13 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     return report
 
 
+def _refit_change(profile, name, val) -> dict:
+    """A re-fitted parameter of an effect the profile has on: its profile value and the
+    relative change from it (hil.analysis.known)."""
+    old = float(profile.values.get(name, 0.0))
+    return {"profile_value": old, "change": (val / old - 1.0) if old != 0.0 else None}
+
+
 def _ind(y, m, spec):
     d = indices(y, m, rel_floor=max(spec.accuracy, 0.02 * spec.full_scale))
     d.pop("n", None)
@@ -483,7 +584,7 @@ def _ind(y, m, spec):
 
 def _cand_json(prob, r, rnd):
     c = r.candidate
-    d = {"effect": c.effect, "round": rnd + 1,
+    d = {"effect": c.effect, "kind": c.kind, "round": rnd + 1,
          "params": {k.removeprefix("effects."): v for k, v in r.values.items() if not k.endswith(".on")},
          "validation_gain": r.validation_gain,
          "train_cost": r.train_cost, "val_cost": r.val_cost, "base_val_cost": r.base_val_cost,
@@ -540,6 +641,15 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
                 lo, hi = r.ci95.get(fp.name, (math.nan, math.nan))
                 chentry[pn] = {"value": float(r.values[fp.name]), "unit": _param_unit(prob, fp.name),
                                "source": f"{src}, ci95 [{lo:.4g}, {hi:.4g}]"}
+        elif r.candidate.kind == kn.KIND:
+            # an effect the profile has: the re-fitted parameters change, the rest stay
+            for full in sorted(fitted):
+                pn = full.split(".")[-1]
+                lo, hi = r.ci95.get(full, (math.nan, math.nan))
+                old = prob.profile.values.get(full, 0.0)
+                entry[pn] = {"value": float(r.values[full]), "unit": model.params.get(full).unit,
+                             "source": f"{src}, ci95 [{lo:.4g}, {hi:.4g}] (re-fitted: the "
+                                       f"profile had {old:.4g})"}
         else:
             for p in CATALOGUE[e].params:
                 full = f"effects.{e}.{p.name}"

@@ -1,0 +1,292 @@
+"""Time-varying effects in calibration: fit in windows across the session, test for a trend,
+and name a drifting effect with its rate instead of a static one.
+
+A drifting effect (the oil warming: ``viscosity_drift``) has a *static form*, the same effect
+with its drifting quantity held constant over the session (the viscosity at a constant
+ratio r to nu0 from the start). :func:`window_trend` fits that constant in windows across
+the session (``N_WINDOWS`` equal windows from the end of the warm-up to the end, the
+held-out part included: the test is a diagnosis of the whole record; the selection still
+scores on the held-out part alone) and regresses the log of the windows' values on time.
+The trend is significant when the slope's t statistic exceeds the two-sided 99 % quantile of
+Student's t with (informative windows - 2) degrees of freedom. The windows' values
+understate the drift (each window's constant also explains the states the earlier part of
+the run left behind: a position integrates a leakage since the last stop), so the size of
+the drift is the drifting effect's own fit: it is named only when its change over the
+session is at least ``MIN_CHANGE``.
+
+:func:`review` applies the rule to a round's fitted candidates (hil.analysis.calibrate):
+
+- a drifting effect is selectable only with a significant trend in its windows and a fitted
+  change of at least ``MIN_CHANGE`` (else a static session could get a drift verdict: a
+  drift with a short time constant is a static effect in disguise);
+- with a significant trend the drifting effect is fitted (if the ranking did not already
+  pick it) and competes with the static candidates on the held-out part, which is a
+  forecast: a static effect fitted to a growing one is the drift's average over the
+  training part and falls behind it later, so the drift wins where it is one.
+
+Each window's value comes from a grid of the static form's parameter (``grid``, one plant
+run over the whole session per grid value, shared by all windows), refined by a parabola
+through the best grid point and its neighbours; a window whose cost hardly changes over the
+grid carries no information on the effect (a standstill) and is left out, as is one whose
+best value is at the grid's edge.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize, stats
+
+from hil.analysis import fit as ft
+from plant import sensor_effects as se
+from plant import sensor_kernels as sk
+
+N_WINDOWS = 6
+MIN_INFORMATIVE = 4         # windows with information needed for a trend test
+T_QUANTILE = 0.995          # two-sided 99 %
+MIN_CHANGE = 0.2            # relative change over the session for a drift to be named
+FLAT = 0.05                 # a window whose cost varies less than this over the grid is uninformative
+
+
+@dataclass(frozen=True)
+class DriftSpec:
+    """How a drifting effect is tested and reported."""
+    effect: str
+    param: str                  # the drifting quantity's parameter of the static form
+    fixed: dict                 # the static form's other parameters (SI)
+    grid: tuple                 # (lo, hi, n): log-spaced values of ``param``
+    quantity: str               # what the windows estimate
+    rate_unit: str
+
+    def static_overrides(self, value: float) -> dict:
+        d = {f"effects.{self.effect}.on": 1.0, f"effects.{self.effect}.{self.param}": value}
+        d.update({f"effects.{self.effect}.{k}": v for k, v in self.fixed.items()})
+        return d
+
+
+def _viscosity_rate(values: dict, t_end: float) -> dict:
+    """nu(t)/nu0 = 1 + (r - 1)*(1 - exp(-t/tau)): its change over the session, the mean
+    rate (well determined where r and tau trade off) and the initial rate (r - 1)/tau."""
+    r = values["effects.viscosity_drift.r"]
+    tau = values["effects.viscosity_drift.tau"]
+    ratio_end = 1.0 + (r - 1.0) * (1.0 - math.exp(-t_end / tau))
+    return {"rate": float((ratio_end - 1.0) / t_end), "initial_rate": float((r - 1.0) / tau),
+            "ratio_end": float(ratio_end), "change": float(ratio_end - 1.0)}
+
+
+# static form of viscosity_drift: tau 1 ms, so the viscosity sits at r*nu0 from the start
+DRIFTS = {
+    "viscosity_drift": DriftSpec("viscosity_drift", "r", {"tau": 1e-3}, (0.05, 2.0, 19),
+                                 "viscosity ratio nu/nu0", "1/s"),
+}
+RATES = {"viscosity_drift": _viscosity_rate}
+RATE_TEXT = {"viscosity_drift": "mean change of nu/nu0 per second over the session, "
+                                "(nu(t_end)/nu0 - 1)/t_end"}
+
+
+def windows(prob) -> list[np.ndarray]:
+    """The rows of ``N_WINDOWS`` equal windows from the warm-up's end to the session's end."""
+    edges = np.linspace(prob.i0, prob.n, N_WINDOWS + 1).astype(int)
+    return [np.arange(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _vector(prob, overrides):
+    vals = prob.values(overrides)
+    return vals, prob.model.params.vector({k: v for k, v in vals.items() if k in prob.model.params})
+
+
+def _channels(prob, Yraw, vals):
+    """The measured channels of a raw output run, as Problem.simulate makes them: the
+    transducers' declared lag, then the profile's sensor effects."""
+    Yc = np.ascontiguousarray(Yraw[:, prob.out_idx])
+    for j, sp in enumerate(prob.specs):
+        if sp.tau > 0.0:
+            col = np.empty(Yc.shape[0])
+            sk.first_order_lag(Yc[:, j].copy(), prob.dt_s, sp.tau, col)
+            Yc[:, j] = col
+    if not prob.rig_sensor:
+        sv = se.sensor_vector(vals, tuple(prob.channels))
+        if sv[0] > 0.5 or sv[1] > 0.5:
+            Yc = sk.apply_sensor_effects(Yc, prob.dt_s, sv)
+    return Yc
+
+
+def _grid_job(prob, spec, base, v, Y, x0, rows, demean):
+    """The window's cost with the static form at ``v``: the window run from state ``x0``
+    (the end of the previous window's fitted run), the rows before it as fitted, after it
+    as the current model."""
+    t0 = time.perf_counter()
+    ov = dict(base)
+    ov.update(spec.static_overrides(v))
+    vals, p = _vector(prob, ov)
+    a, b = int(rows[0]), int(rows[-1]) + 1
+    Y = Y.copy()
+    prob.model.simulate(x0.copy(), prob.U[a:b], p, prob.dt_step, prob.n_sub, Y[a:b])
+    z = prob.residual(_channels(prob, Y, vals), rows, nuisance=not demean)
+    if demean:
+        with np.errstate(invalid="ignore"):
+            z = z - np.nanmean(z, axis=0)
+    return ft.robust_cost(z), time.perf_counter() - t0
+
+
+def _refine(lg, costs):
+    """The grid's best point refined by a parabola through it and its neighbours (log
+    value), the parabola's curvature (d2 cost / d(log value)^2: the window's weight), and
+    whether it is informative (inside the grid, the cost not flat over it)."""
+    n = lg.size
+    k = int(np.argmin(costs))
+    cmin, cmax = float(costs[k]), float(np.max(costs))
+    informative = (cmax - cmin) > FLAT * max(cmin, 1e-12) and 0 < k < n - 1
+    x, curv = lg[k], 0.0
+    if 0 < k < n - 1:
+        c0, c1, c2 = costs[k - 1], costs[k], costs[k + 1]
+        den = c0 - 2.0 * c1 + c2
+        h = lg[k + 1] - lg[k]
+        if den > 0:
+            x = lg[k] + 0.5 * h * (c0 - c2) / den
+            curv = den / (h * h)
+    informative = informative and curv > 0.0
+    return float(x), float(curv), bool(informative)
+
+
+# the window's residual with each channel's mean in the window removed (instead of the
+# within-accuracy gain and offset fitted on the training part): a level the sensors or the
+# earlier windows left is not the window's
+DEMEAN = True
+
+
+def _polish(prob, spec, base, Y, x, rows, lg, costs, lv):
+    """The window's value by a bounded scalar search between the grid neighbours of the
+    best grid point (log value, to 0.005), from the parabola's estimate."""
+    k = int(np.argmin(costs))
+    f = lambda l: _grid_job(prob, spec, base, math.exp(l), Y, x, rows, DEMEAN)[0]  # noqa: E731
+    r = optimize.minimize_scalar(f, bounds=(lg[k - 1], lg[k + 1]), method="bounded",
+                                 options={"xatol": 0.005, "maxiter": 12})
+    return float(r.x) if r.fun <= f(lv) else lv
+
+
+def window_trend(prob, spec: DriftSpec, base: dict, pmap=None) -> dict:
+    """Fit the static form's parameter window after window; regress log(value) on time.
+
+    The windows are fitted in order, each run from the state the previous windows' fitted
+    values left (a piecewise-constant drifting quantity), so that a window's value is its
+    own and not a compromise with the history a constant from the start would carry.
+    Returns ``windows`` [{t_s, value, informative}], ``slope_per_s`` (of the natural log of
+    the value), its ``t_stat`` and ``t_crit``, the windows' ``windows_change`` over the
+    session (exp(slope*T) - 1), and ``trend`` (the t test passed)."""
+    lo, hi, n = spec.grid
+    grid = np.geomspace(lo, hi, n)
+    lg = np.log(grid)
+    wins = windows(prob)
+    model = prob.model
+    t0 = time.perf_counter()
+    _, pb = _vector(prob, base)
+    x = model.init(pb)
+    Y = np.zeros((prob.n, len(model.outputs)))
+    model.simulate(x.copy(), prob.U, pb, prob.dt_step, prob.n_sub, Y)     # the current model
+    a0 = int(wins[0][0])
+    if a0 > 0:
+        model.simulate(x, prob.U[:a0], pb, prob.dt_step, prob.n_sub, Y[:a0])
+    prob.n_sims += 1
+    out = []
+    for rows in wins:
+        jobs = [(prob, spec, base, float(v), Y, x, rows, DEMEAN) for v in grid]
+        res = (pmap or (lambda f, a: [f(*j) for j in a]))(_grid_job, jobs)
+        costs = np.array([c for c, _ in res])
+        t_mid = float(np.mean(prob.t[rows]))
+        if not np.all(np.isfinite(costs)):
+            value, curv, informative = 1.0, 0.0, False
+        else:
+            lv, curv, informative = _refine(lg, costs)
+            if informative:
+                lv = _polish(prob, spec, base, Y, x, rows, lg, costs, lv)
+            value = math.exp(lv)
+        out.append({"t_s": t_mid, "value": value, "curvature": curv, "informative": informative})
+        # continue from this window's fitted run (the current model where it told nothing)
+        _, pw = _vector(prob, {**base, **spec.static_overrides(value)} if informative else base)
+        a, b = int(rows[0]), int(rows[-1]) + 1
+        model.simulate(x, prob.U[a:b], pw, prob.dt_step, prob.n_sub, Y[a:b])
+    prob.n_sims += n + 1            # the grid's runs add up to one session each
+    prob.sim_time += time.perf_counter() - t0
+    info = [w for w in out if w["informative"]]
+    T = float(prob.t[-1] - prob.t[0])
+    d = {"quantity": spec.quantity, "windows": out, "slope_per_s": None, "t_stat": None,
+         "windows_change": None, "trend": False, "significant": False}
+    if len(info) < MIN_INFORMATIVE:
+        d["why"] = f"{len(info)} of {N_WINDOWS} windows carry information on {spec.effect}"
+        return d
+    # weighted least squares, each window weighted by its cost's curvature (a window whose
+    # cost hardly changes over the grid says little), weights normalised to a mean of 1;
+    # the scale from the weighted scatter about the line (n - 2 degrees of freedom), at
+    # least a tenth of the grid's log step (the parabola's resolution)
+    tt = np.array([w["t_s"] for w in info])
+    yy = np.log([w["value"] for w in info])
+    ww = np.array([w["curvature"] for w in info])
+    ww = ww / ww.mean()
+    tm = float(np.sum(ww * tt) / np.sum(ww))
+    sxx = float(np.sum(ww * (tt - tm) ** 2))
+    slope = float(np.sum(ww * (tt - tm) * yy) / sxx)
+    icpt = float(np.sum(ww * yy) / np.sum(ww))
+    dof = len(info) - 2
+    ssr = float(np.sum(ww * (yy - icpt - slope * (tt - tm)) ** 2))
+    s_ = max(math.sqrt(ssr / dof), 0.1 * (lg[1] - lg[0]))
+    se_ = s_ / math.sqrt(sxx)
+    tstat = slope / se_
+    tcrit = float(stats.t.ppf(T_QUANTILE, dof))
+    d.update(slope_per_s=slope, t_stat=float(tstat), t_crit=tcrit,
+             windows_change=float(math.exp(slope * T) - 1.0), trend=bool(abs(tstat) >= tcrit))
+    if not d["trend"]:
+        d["why"] = f"no trend in the windows: |t| = {abs(tstat):.2f} against {tcrit:.2f}"
+    return d
+
+
+def review(prob, results: list, cands: list, base: dict, base_val: float, fit_fn,
+           progress, pmap=None) -> dict:
+    """The drift rule on one round's fitted candidates (see the module docstring).
+
+    ``results``: the round's FitResults (appended to when a drift is fitted here);
+    ``cands``: the round's plant candidates; ``fit_fn(cand, x0) -> FitResult``. Sets
+    ``blocked`` (a reason) on results that may not be selected. Returns {effect: trend}."""
+    report = {}
+    T = prob.n * prob.dt_s          # the plant's time at the last row (it starts at 0)
+    for c in cands:
+        spec = DRIFTS.get(c.effect)
+        if spec is None or c.kind != "plant":
+            continue
+        tr = window_trend(prob, spec, base, pmap)
+        report[c.effect] = tr
+        progress(f"  drift test of {c.effect}: {spec.quantity} in {N_WINDOWS} windows, "
+                 + (f"slope {tr['slope_per_s']:+.3g}/s, t = {tr['t_stat']:+.2f} "
+                    f"(critical {tr['t_crit']:.2f})" if tr["t_stat"] is not None
+                    else tr.get("why", "")))
+        mine = [r for r in results if r.candidate.effect == c.effect and r.candidate.kind == "plant"]
+        if not tr["trend"]:
+            for r in mine:
+                r.blocked = f"not a drift: {tr.get('why', '')}"
+            continue
+        if not mine:
+            # started at the windows' end value and a third of the session
+            end = [w["value"] for w in tr["windows"] if w["informative"]][-1]
+            x0 = {f"effects.{c.effect}.{spec.param}": end}
+            x0.update({fp.name: T / 3.0 for fp in c.params if fp.name.endswith(".tau")})
+            r = fit_fn(c, x0)
+            r.signature_r2 = None
+            progress(f"    {c.effect} (drift): held-out gain {r.validation_gain:+.1%}")
+            results.append(r)
+            mine = [r]
+        best = max(mine, key=lambda r: r.validation_gain)
+        tr["fitted"] = {k.removeprefix("effects."): float(v) for k, v in best.values.items()
+                        if not k.endswith(".on")}
+        tr.update(RATES[c.effect](best.values, T))
+        tr["rate_unit"] = spec.rate_unit
+        tr["rate_definition"] = RATE_TEXT[c.effect]
+        tr["significant"] = bool(abs(tr["change"]) >= MIN_CHANGE)
+        if not tr["significant"]:
+            tr["why"] = (f"the fitted drift changes {spec.quantity} by {tr['change']:+.0%} over "
+                         f"the session (at least {MIN_CHANGE:.0%} needed)")
+            for r in mine:
+                r.blocked = f"not a drift: {tr['why']}"
+    return report

@@ -1,0 +1,175 @@
+"""Time-varying effects, effects the profile already has, and sensor effects beyond the
+sensor's accuracy (hil.analysis.drift, hil.analysis.known, hil.analysis.calibrate):
+
+- a session whose leakage grows as the oil warms comes back as ``viscosity_drift`` with its
+  rate, found by a trend in windows across the session, not as a static leakage; a session
+  with a static effect, or with the oil at another but constant viscosity, gets no drift;
+- worn seals (more cylinder friction on the wheel loader, whose profile has that friction
+  on) are found as that effect grown, with the change from the profile's value;
+- a position sensor's gain far beyond the Kuebler D8's stated accuracy is not a sensor
+  effect.
+
+Each test names the mutation it kills. Sessions from hil.analysis.synthetic (the plant at
+half the profile's step, through the drivers), calibrated as ``hil calibrate`` does.
+"""
+
+import math
+
+import numpy as np
+import yaml
+
+from hil.analysis import drift as dr
+from hil.analysis import fit as ft
+from hil.analysis.replay import read_sensor_effects
+from hil.config.profile import load_profile
+from hil.io.sessions import load_session
+from tests import calib_cases as cc
+from tests.calib_cases import _on
+
+
+def _mean_rate(r, tau, t_end):
+    """The report's rate: (nu(t_end)/nu0 - 1)/t_end for nu/nu0 = 1 + (r - 1)(1 - exp(-t/tau))."""
+    return (r - 1.0) * (1.0 - math.exp(-t_end / tau)) / t_end
+
+
+def test_leakage_growing_as_the_oil_warms_is_viscosity_drift_with_its_rate(tmp_path):
+    """Forklift, the oil's viscosity halving with tau = 6 s over a 13.8 s session: the pump's
+    leakage grows by 80 %. Kills: no window test (no ``drift`` report, no rate), a rate from
+    the wrong law or the wrong time base (off by tens of per cent), a static leakage named
+    in the drift's place."""
+    r, tau = 0.5, 6.0
+    rep, _ = cc.run_case("forklift", tmp_path, "vd", "viscosity_drift",
+                         _on("viscosity_drift", r=r, tau=tau))
+    assert rep["verdict"] == "effect_found", (rep["selected"], rep["unexplained"])
+    assert rep["selected"] == ["viscosity_drift"], rep["selected"]
+    d = rep["drift"]["viscosity_drift"]
+    assert d["trend"] and d["significant"] and d["selected"]
+    assert abs(d["t_stat"]) > d["t_crit"]
+    # the windows fall with the viscosity: each window's constant ratio follows
+    # nu(t)/nu0 at the window's middle within 0.1 (window-local fits; the ratio changes by
+    # 0.1 to 0.2 within a window early on)
+    for w in d["windows"]:
+        assert w["informative"]
+        truth = 1.0 + (r - 1.0) * (1.0 - math.exp(-w["t_s"] / tau))
+        assert abs(w["value"] - truth) < 0.1, (w, truth)
+    # the rate: the mean over the session, well determined where r and tau trade off
+    # (observed within 1 %; 10 % allows another noise seed)
+    t_end = 13.8
+    assert d["rate_unit"] == "1/s"
+    assert abs(d["rate"] / _mean_rate(r, tau, t_end) - 1.0) < 0.10, d["rate"]
+    assert abs(rep["params"]["viscosity_drift.r"]["value"] / r - 1.0) < 0.15
+    # a static leakage was a candidate and lost on the held-out part (the forecast)
+    static = [c for c in rep["candidates"] if c["effect"] in ("pump_leakage", "cylinder_leakage")]
+    sel = [c for c in rep["candidates"] if c["selected"]][0]
+    assert static and max(c["validation_gain"] for c in static) < sel["validation_gain"] - 0.2
+
+
+def test_a_static_leakage_gets_no_drift_verdict(tmp_path):
+    """Forklift pump leakage, constant: found as pump_leakage; the drift test runs and finds
+    no trend. Kills: a trend test that passes on noise (critical value or windows wrong)."""
+    cid, effect, ov, truth = next(c for c in cc.FORKLIFT_CASES if c[0] == "pl_hi")
+    rep, _ = cc.run_case("forklift", tmp_path, cid, effect, ov)
+    assert rep["selected"] == ["pump_leakage"], rep["selected"]
+    d = rep["drift"]["viscosity_drift"]
+    assert not d["trend"] and not d["significant"] and not d["selected"]
+    assert abs(d["t_stat"]) < d["t_crit"]
+
+
+def test_oil_at_another_constant_viscosity_is_not_a_drift(tmp_path):
+    """The oil at 0.6 nu0 from the start to the end (warmer than the profile says, but not
+    warming): the windows find that constant in every window, and a well-fitted drift (its
+    time constant at the fit range's 0.5 s, so that it is a constant from the first second
+    on) is refused. Kills: windows that are not window-local (they then scatter), and the
+    rule that a drift needs a trend (the drift fit would then be selectable: its held-out
+    gain is far above the selection's threshold)."""
+    prof_path = cc.profile_without("forklift", None, tmp_path)
+    prof = load_profile(prof_path)
+    from hil.analysis.synthetic import generate
+    path = tmp_path / "warm.csv"
+    generate(prof, cc.forklift_commands(), 500.0, path,
+             overrides=_on("viscosity_drift", r=0.6, tau=1e-3), seed=11)
+    prof = read_sensor_effects(prof)
+    prob = ft.Problem(prof, load_session(path, prof))
+    base_val = ft.robust_cost(prob.residual(prob.simulate({}), prob.val_rows))
+    cand = next(c for c in ft.plant_candidates(prof, float(prob.t[-1])) if c.effect == "viscosity_drift")
+    res = ft.fit_candidate(prob, cand, {}, base_val, max_nfev=10,
+                           x0={"effects.viscosity_drift.r": 0.6, "effects.viscosity_drift.tau": 0.5})
+    # selectable by the selection's thresholds alone (held-out gain about 0.9)
+    from hil.analysis.calibrate import GAIN_MIN
+    assert res.validation_gain > 3 * GAIN_MIN, res.validation_gain
+    results = [res]
+    trends = dr.review(prob, results, [cand], {}, base_val, lambda c, x0: None, lambda m: None)
+    tr = trends["viscosity_drift"]
+    # every window's constant is the session's 0.6 within 2 % (window-local fits)
+    vals = [w["value"] for w in tr["windows"] if w["informative"]]
+    assert len(vals) == dr.N_WINDOWS and np.all(np.abs(np.array(vals) / 0.6 - 1.0) < 0.02), vals
+    assert not tr["trend"] and not tr["significant"]
+    assert getattr(res, "blocked", "").startswith("not a drift")
+
+
+def test_worn_seals_are_the_profiles_cylinder_friction_grown(tmp_path):
+    """Wheel loader (its profile has cylinder_friction on, b = 2459 N*s/m, no Coulomb part):
+    the session's seals are worn, b = 8000 N*s/m and Fc = 1500 N. Kills: effects the profile
+    has left out of the candidates (the session then comes back as pressure_friction, which
+    wins 78 % on the held-out part against this friction's 99.8 %), and a written profile
+    that loses the friction's other parameters."""
+    rep, _ = cc.run_case("wheel_loader", tmp_path, "wear", None,
+                         {"effects.cylinder_friction.b": 8000.0,
+                          "effects.cylinder_friction.Fc": 1500.0})
+    assert rep["verdict"] == "effect_found", (rep["selected"], rep["unexplained"])
+    assert rep["selected"] == ["cylinder_friction"], rep["selected"]
+    sel = [c for c in rep["candidates"] if c["selected"]]
+    assert len(sel) == 1 and sel[0]["kind"] == "refit"
+    b = rep["params"]["cylinder_friction.b"]
+    assert abs(b["value"] / 8000.0 - 1.0) < 0.15, b
+    assert abs(b["profile_value"] - 2459.0) < 1.0
+    assert abs(b["change"] - (8000.0 / 2459.0 - 1.0)) < 0.15 * 8000.0 / 2459.0, b
+    fc = rep["params"]["cylinder_friction.Fc"]
+    assert abs(fc["value"] / 1500.0 - 1.0) < 0.15, fc
+    ch = rep["known_effects"]["cylinder_friction"]["cylinder_friction.b"]
+    assert ch["profile_value"] == b["profile_value"] and ch["value"] == b["value"]
+    # the written profile: the friction re-fitted, its unfitted parameters as they were
+    raw = yaml.safe_load((tmp_path / "out_wear" / "profile.yaml").read_text())
+    cf = raw["effects"]["cylinder_friction"]
+    assert abs(cf["b"]["value"] / b["value"] - 1.0) < 1e-9 and "re-fitted" in cf["b"]["source"]
+    assert "vs" not in cf and "v_eps" not in cf
+    reloaded = load_profile(tmp_path / "out_wear" / "profile.yaml")
+    assert abs(reloaded.values["effects.cylinder_friction.b"] / b["value"] - 1.0) < 1e-9
+
+
+def test_a_sensor_error_far_beyond_its_accuracy_is_not_a_sensor_effect(tmp_path):
+    """Wheel loader, p3 reading 60 bar high (20 times the Kobold SEN-8600's stated 3 bar): a
+    sensor offset would explain it (held-out gain near 100 %) but is refused, and the
+    channel is unexplained, with the reason, not a plain imperfection (a constant offset
+    correlates with nothing, yet it follows that refused gain and offset). Kills: no upper
+    bound on a sensor effect (sensor_offset selected), a bound not in stated accuracies
+    (the pinned 8 / 12 accuracies below), and a refused sensor leaving the channel as a
+    plain imperfection (the session would pass as no_missing_effect)."""
+    rep, _ = cc.run_case("wheel_loader", tmp_path, "p3off60", "sensor_offset",
+                         _on("sensor_offset", **{"p3.offset": 60e5, "p3.gain": 1.0}))
+    assert "sensor_offset" not in rep["selected"], rep["selected"]
+    so = [c for c in rep["candidates"] if c["effect"] == "sensor_offset" and c.get("channel") == "p3"]
+    assert so and so[0]["validation_gain"] > 0.9
+    assert "20 times the stated accuracy 3 bar" in so[0]["blocked"], so[0].get("blocked")
+    assert rep["channels"]["p3"]["verdict"] == "unexplained", rep["channels"]["p3"]
+    assert "refused" in rep["unexplained"]["p3"]["signature"]
+    assert rep["verdict"] == "unexplained_residual"
+    # the bound, in stated accuracies (10): 24 bar (8) is a sensor effect, 36 bar (12) not
+    from types import SimpleNamespace
+    from hil.analysis.calibrate import SENSOR_MAX_FACTOR, sensor_beyond_accuracy
+    assert SENSOR_MAX_FACTOR == 10.0
+    prof = read_sensor_effects(load_profile(cc.profile_without("wheel_loader", None, tmp_path)))
+    prob = ft.Problem(prof, load_session(tmp_path / "p3off60.csv", prof))
+    cand = ft.Candidate("sensor_offset", [
+        ft.FitParam("effects.sensor_offset.p3.offset", -6e7, 6e7, False, 0.0, "Pa"),
+        ft.FitParam("effects.sensor_offset.p3.gain", 0.5, 1.5, False, 1.0, "-")],
+        channel="p3", kind="sensor")
+    def res(offset, gain=1.0):
+        return SimpleNamespace(candidate=cand, values={"effects.sensor_offset.p3.offset": offset,
+                                                       "effects.sensor_offset.p3.gain": gain})
+    assert sensor_beyond_accuracy(prob, res(24e5)) is None
+    assert sensor_beyond_accuracy(prob, res(36e5)) is not None
+    # a gain counts by the error it gives on this session's readings
+    pmax = float(np.nanmax(prob.meas[:, prob.channels.index("p3")]))
+    assert sensor_beyond_accuracy(prob, res(0.0, 1.0 + 24e5 / pmax)) is None
+    assert sensor_beyond_accuracy(prob, res(0.0, 1.0 + 36e5 / pmax)) is not None
