@@ -133,8 +133,12 @@ CATALOGUE: dict[str, Effect] = {e.name: e for e in (
            (Param("r", "-", "final viscosity ratio nu_end/nu0", min=0.05, max=2.0, default=1.0),
             Param("tau", "s", "warming time constant", min=1.0, default=600.0))),
     Effect("accumulator_heat",
-           "Gas heat exchange with the wall (thermal time constant), between adiabatic and isothermal",
-           (Param("tau", "s", "thermal time constant", min=1e-3, default=10.0),)),
+           "Gas heat exchange with the wall (thermal time constant), between adiabatic and "
+           "isothermal; the wall at T0 + dT + warm*t (a warm, or warming, accumulator)",
+           (Param("tau", "s", "thermal time constant", min=1e-3, default=10.0),
+            Param("dT", "K", "wall temperature above the pre-charge temperature acc.T0 from the "
+                  "start (a difference)", default=0.0),
+            Param("warm", "K/s", "warming rate of the wall over the session", default=0.0))),
     Effect("pressure_friction",
            "Seal friction proportional to the chamber pressure force (seals pressed by the oil): "
            "F = (p_cap*A_cap [+ p_rod*A_rod])*(v/v_ref + f_c*tanh(v/v_eps))",

@@ -38,6 +38,8 @@ FORKLIFT_CASES = [
     ("so_hi", "sensor_offset", _on("sensor_offset", **{"p_pump.offset": 0.0, "p_pump.gain": 1.06}), {"p_pump.gain": 1.06}),
     ("sl_lo", "sensor_lag", _on("sensor_lag", **{"p_cyl.tau": 0.06}), {"p_cyl.tau": 0.06}),
     ("sl_hi", "sensor_lag", _on("sensor_lag", **{"x_fork.tau": 0.1}), {"x_fork.tau": 0.1}),
+    ("vdr_lo", "viscosity_drift", _on("viscosity_drift", r=0.6, tau=6.0), {"r": 0.6}),
+    ("vdr_hi", "viscosity_drift", _on("viscosity_drift", r=0.3, tau=6.0), {"r": 0.3}),
 ]
 
 

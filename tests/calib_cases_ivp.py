@@ -1,5 +1,5 @@
-"""Cases on the independent forklift generator (tests/calib_gen_ivp.py): ten sessions, each
-with one hidden effect written in the generator's own law, or none.
+"""Cases on the independent forklift generator (tests/calib_gen_ivp.py): eleven sessions,
+each with one hidden effect written in the generator's own law, or none.
 
 The magnitudes are those of tests/calib_cases.py's strong cases (beyond the sensors'
 tolerance on at least one channel). The truth checked is the catalogue parameter the
@@ -13,8 +13,9 @@ from __future__ import annotations
 from tests import calib_cases as cc
 from tests.calib_cases import _on
 
-# (case id, effect or None, secret, {param: true value}); "viscosity_drift" is outside the
-# forklift's catalogue: the expected verdict is not effect_found with a static effect alone.
+# (case id, effect or None, secret, {param: true value}). i_vd's drift opens a cylinder
+# leakage from zero, which the catalogue's viscosity_drift (scaling the leakages the model
+# has) cannot produce; i_vd2's grows the pump's own leakage by another law than ours.
 IVP_CASES = [
     ("i_ctrl1", None, {}, {}),
     ("i_ctrl2", None, {}, {}),
@@ -27,6 +28,8 @@ IVP_CASES = [
     ("i_sl", "sensor_lag", _on("sensor_lag", **{"x_fork.tau": 0.1}), {"x_fork.tau": 0.1}),
     ("i_cf_lo", "cylinder_friction", _on("cylinder_friction", Fc=800.0, b=1500.0), {"Fc": 800.0}),
     ("i_vd", "viscosity_drift", _on("viscosity_drift", K=6e-13, r=1.0, tau=8.0), {}),
+    # the pump's own volumetric loss growing by the generator's law, x(1 + r(1 - exp(-t/tau)))
+    ("i_vd2", "viscosity_drift", _on("viscosity_drift", r=1.0, tau=6.0, vol=1.0), {}),
 ]
 SEEDS = {"i_ctrl1": 3, "i_ctrl2": 29}
 

@@ -1,5 +1,5 @@
 """Confusion table on the independent forklift generator (tests/calib_gen_ivp.py):
-``python -m tests.calib_confusion_ivp [CASE ...] > table.md`` (all ten cases by default).
+``python -m tests.calib_confusion_ivp [CASE ...] > table.md`` (all eleven cases by default).
 
 Columns as tests/calib_confusion.py's (the table on our own generator), plus the channels
 left unexplained, so the two tables read side by side."""

@@ -37,7 +37,10 @@ hidden effects (the secret), each with its own law, parameterised so that the ca
     - ``sensor_offset`` / ``sensor_lag``: gain, offset and a first-order lag applied to the
       true value before the transducer (exact discretisation of the lag on the sample grid);
     - ``viscosity_drift``: the pump's and the cylinder's leakage growing in time as the oil
-      warms, K(t) = K*(1 + r*(1 - exp(-t/tau))) (not in the forklift's catalogue).
+      warms, K(t) = K*(1 + r*(1 - exp(-t/tau))), with ``vol`` = 1 also the pump's own
+      volumetric loss by the same factor (the catalogue's law is nu0/nu(t) with
+      nu/nu0 = 1 + (r - 1)(1 - exp(-t/tau)): another shape), and ``K`` an extra cylinder
+      leakage that the warming opens from zero.
 
 The nominal parameters are read from the profile (load_profile), so the model is the same
 machine; only the way it is written and solved differs. The secret never reaches the files.
@@ -107,6 +110,7 @@ class ForkliftIVP:
         self.vd_r = s.get("effects.viscosity_drift.r", 0.0)
         self.vd_tau = s.get("effects.viscosity_drift.tau", 1.0)
         self.vd_K = s.get("effects.viscosity_drift.K", 0.0)
+        self.vd_vol = s.get("effects.viscosity_drift.vol", 0.0) > 0.5
 
     # state: omega, T_m, integ, p_pump, p_cyl, x, v, s_valve, int p_el dt, int T_m dt
     def _bulk(self, p):
@@ -151,10 +155,11 @@ class ForkliftIVP:
             self.Tco + self.Tso * math.exp(-abs(omega) / self.Cs))
         domega = (Tm - Tp - Tf) / self.J
         q_th = self.Vth * omega / (2.0 * math.pi)
-        q_out = q_th - (1.0 - self.eta) * abs(q_th) * math.tanh(pp / 2e4)
         k_drift = 1.0
         if self.vd:
             k_drift = 1.0 + self.vd_r * (1.0 - math.exp(-t / self.vd_tau))
+        q_vol = (1.0 - self.eta) * abs(q_th) * math.tanh(pp / 2e4)
+        q_out = q_th - (q_vol * k_drift if self.vd_vol else q_vol)
         q_pl = self._leak(self.K_pl, pp) * k_drift
         q_cl = self._leak(self.K_cl, pc) * k_drift
         if self.vd and self.vd_K > 0.0:

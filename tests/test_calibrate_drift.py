@@ -173,3 +173,33 @@ def test_a_sensor_error_far_beyond_its_accuracy_is_not_a_sensor_effect(tmp_path)
     pmax = float(np.nanmax(prob.meas[:, prob.channels.index("p3")]))
     assert sensor_beyond_accuracy(prob, res(0.0, 1.0 + 24e5 / pmax)) is None
     assert sensor_beyond_accuracy(prob, res(0.0, 1.0 + 36e5 / pmax)) is not None
+
+
+def test_a_warming_accumulator_is_named_with_its_rate_a_static_one_is_not(tmp_path):
+    """Wheel loader, the accumulator's shell warming at 1.5 K/s (28 K over the session) with
+    the gas following it at tau = 2 s; the profile has accumulator_heat off. The plain
+    candidate (tau alone, the wall at T0) explains 73 % of the held-out cost; the windows'
+    wall temperature rises, the drift (tau and the warming rate together) is fitted and
+    named with its rate. A session with the plain effect (tau = 8 s, the wall at T0) gets
+    no drift. Kills: no drift for the accumulator (the plain tau is then selected and p_acc
+    stays unexplained), a rate off by tens of per cent, a trend test that passes on a
+    static accumulator."""
+    rep, _ = cc.run_case("wheel_loader", tmp_path, "ahw", "accumulator_heat",
+                         _on("accumulator_heat", tau=2.0, warm=1.5))
+    assert rep["verdict"] == "effect_found", (rep["selected"], rep["unexplained"])
+    assert rep["selected"] == ["accumulator_heat"], rep["selected"]
+    sel = [c for c in rep["candidates"] if c["selected"]]
+    assert len(sel) == 1 and sel[0]["kind"] == "drift"
+    d = rep["drift"]["accumulator_heat"]
+    assert d["trend"] and d["significant"] and d["selected"] and d["rate_unit"] == "K/s"
+    # the warming rate within 10 % (observed 0.3 %), tau within 15 % (the cases' bound)
+    assert abs(d["rate"] / 1.5 - 1.0) < 0.10, d["rate"]
+    assert abs(rep["params"]["accumulator_heat.tau"]["value"] / 2.0 - 1.0) < 0.15
+    assert rep["channels"]["p_acc"]["verdict"] == "effect"
+    cid, effect, ov, truth, _ = next(c for c in cc.WHEEL_LOADER_CASES if c[0] == "ah_lo")
+    (tmp_path / "static").mkdir()
+    rep2, _ = cc.run_case("wheel_loader", tmp_path / "static", cid, effect, ov)
+    assert rep2["selected"] == ["accumulator_heat"], rep2["selected"]
+    d2 = rep2["drift"]["accumulator_heat"]
+    assert not d2["trend"] and not d2["selected"]
+    assert [c["kind"] for c in rep2["candidates"] if c["selected"]] == ["plant"]

@@ -63,3 +63,26 @@ def test_independent_effect_found(tmp_path, cid):
         assert abs(got / v - 1.0) <= 0.25, (k, got, v)
     sel = [c for c in rep["candidates"] if c["selected"]]
     assert len(sel) == 1 and sel[0]["validation_gain"] > 0.2
+
+
+def test_independent_drift_is_named_with_its_rate(tmp_path):
+    """The generator's pump leakage grows as x(1 + (1 - exp(-t/6 s))), its own law (ours:
+    nu0/nu(t) with nu/nu0 = 1 + (r - 1)(1 - exp(-t/tau))). The windows find the trend and
+    viscosity_drift is named, its rate (the mean change of the equivalent viscosity ratio,
+    1/factor, per second) within 10 % (observed -5 %: the two laws' shapes differ), not a
+    static leakage. The verdict stays unexplained: the last lowering ends on the bottom stop,
+    which the session reaches some 1.5 mm earlier than the fitted model, and the stop's
+    impact is far beyond every tolerance. Kills: no window test (no drift, no rate), a
+    static leakage selected in the drift's place."""
+    import math
+    cid, effect, secret, _ = next(c for c in ci.IVP_CASES if c[0] == "i_vd2")
+    rep, _ = ci.run_ivp_case(tmp_path, cid, effect, secret)
+    assert rep["selected"][:1] == ["viscosity_drift"], rep["selected"]
+    d = rep["drift"]["viscosity_drift"]
+    assert d["trend"] and d["significant"] and d["selected"]
+    t_end = 13.8
+    factor = 1.0 + 1.0 * (1.0 - math.exp(-t_end / 6.0))
+    truth = (1.0 / factor - 1.0) / t_end
+    assert abs(d["rate"] / truth - 1.0) < 0.10, (d["rate"], truth)
+    assert not any(c["selected"] for c in rep["candidates"]
+                   if c["effect"] in ("pump_leakage", "cylinder_leakage"))

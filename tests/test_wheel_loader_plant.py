@@ -176,3 +176,39 @@ def test_random_commands_stay_finite_and_bounded(prof):
     assert Y[:, O["dl"]].min() >= -1e-12 and Y[:, O["dl"]].max() <= prof.values["cyl.stroke"] + 1e-12
     c = closure(wl.LEDGER, wl.OUTPUTS, wl.initial_outputs(p, U[0]), Y[-1])
     assert abs(c["relative"]) < 0.02, c
+
+
+def test_a_warming_accumulator_wall_heats_the_held_charge(prof):
+    """accumulator_heat with the wall at T0 + dT + warm*t: the gas follows the wall with its
+    time constant (here 0.2 s, against a wall warming 2 K/s: a lag of 0.4 K), so a charge
+    held while the ERS section is closed (phase B) sits at the wall's temperature, and its
+    pressure follows the gas law at that temperature. dT = warm = 0 is the plain effect. The ledger still closes: the wall's heat into the gas is a negative
+    E_heat. Kills: the wall's temperature not reaching the gas law (T_gas at T0), a rate
+    applied with the wrong sign or time base (off by degrees), the heat left out of the
+    ledger (closure off by the heat, about 1 %)."""
+    heat = {"effects.accumulator_heat.on": 1.0, "effects.accumulator_heat.tau": 0.2}
+    p0, U, phase, Yc = _cycle(prof, **heat)
+    pz, _, _, Yz = _cycle(prof, **heat, **{"effects.accumulator_heat.dT": 0.0,
+                                           "effects.accumulator_heat.warm": 0.0})
+    assert np.array_equal(Yc, Yz)
+    warm = 2.0
+    pw, _, _, Yw = _cycle(prof, **heat, **{"effects.accumulator_heat.dT": 5.0,
+                                           "effects.accumulator_heat.warm": warm})
+    T0 = pw[wl.SPEC.index("acc.T0")]
+    from hil.analysis.cycles_wheel_loader import PHASES
+    kB = np.flatnonzero(phase == PHASES.index("B"))
+    k = kB[-1]                                 # the end of the store
+    t = (k + 1) * 1e-3                         # rows at 1 kHz (_run)
+    T_wall = T0 + 5.0 + warm * t
+    assert abs(Yw[k, O["T_gas"]] - T_wall) < 1.0, (Yw[k, O["T_gas"]], T_wall)
+    assert abs(Yc[k, O["T_gas"]] - T0) < 0.1
+    # the held charge's pressure by the gas law at the gas's temperature (p V_gas / T the
+    # pre-charge's p0 V0 / T0; the charged volumes differ, the warm gas took less oil), and
+    # above the cold wall's
+    p_0, V0 = pw[wl.SPEC.index("acc.p0")], pw[wl.SPEC.index("acc.V0")]
+    pv_T = Yw[k, O["p_acc"]] * (V0 - Yw[k, O["V_acc"]]) / Yw[k, O["T_gas"]]
+    assert pv_T == pytest.approx(p_0 * V0 / T0, rel=1e-6)
+    assert Yw[k, O["p_acc"]] > 1.05 * Yc[k, O["p_acc"]]
+    c = closure(wl.LEDGER, wl.OUTPUTS, wl.initial_outputs(pw, U[0]), Yw[-1])
+    assert abs(c["relative"]) < 0.01, c
+    assert Yw[-1, O["E_heat"]] < Yc[-1, O["E_heat"]]

@@ -468,7 +468,9 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         progress(f"  selected {_cand_key(best.candidate)} (held-out gain {best.validation_gain:+.1%})")
         selected.append(best)
         done_keys.add(_cand_key(best.candidate))
-        if best.candidate.effect in drift_report:
+        if best.candidate.effect in drift_report and (
+                best.candidate.kind == "drift" or best.candidate.effect in dr.DRIFTS
+                and dr.DRIFTS[best.candidate.effect].plain_is_drift):
             drift_report[best.candidate.effect]["selected"] = True
         for w in best.warnings:
             warnings.append(f"{_cand_key(best.candidate)}: {w}")
@@ -478,7 +480,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         Ycur, cur_val = best.Y, best.val_cost
         for j, cj in enumerate(candidates_report):
             if cj["effect"] == best.candidate.effect and cj.get("channel") == best.candidate.channel \
-                    and cj["round"] == rnd + 1:
+                    and cj["round"] == rnd + 1 and cj.get("kind") == best.candidate.kind:
                 cj["selected"] = True
 
     # verdict, per channel and overall
@@ -727,7 +729,9 @@ def write_markdown(report: dict, out: Path) -> Path:
         r2 = c.get("signature_r2")
         lines.append(f"| {c['round']} | {c['effect']} | {c.get('channel', '')} | "
                      f"{c['validation_gain']:+.1%} | {'-' if r2 is None else f'{r2:.2f}'} | "
-                     f"{'yes' if c['selected'] else ''} | {'; '.join(c['warnings'])} |")
+                     f"{'yes' if c['selected'] else ''} | "
+                     f"{'; '.join(c['warnings'] + ([c['blocked']] if c.get('blocked') else []))} |")
+    lines += _markdown_drift_known(report)
     lines += ["", "## Verdict per channel", "", "| channel | verdict | effects | held-out "
               "systematic residual before | after | tolerance |", "|---|---|---|---|---|---|"]
     for c, d in report["channels"].items():
@@ -758,6 +762,33 @@ def write_markdown(report: dict, out: Path) -> Path:
     p = out / "report.md"
     p.write_text("\n".join(lines))
     return p
+
+
+def _markdown_drift_known(report: dict) -> list[str]:
+    """report.md's sections on drifting effects (the windows' trend test) and on re-fitted
+    effects of the profile (their change from the profile's value)."""
+    lines = []
+    if report.get("drift"):
+        lines += ["", "## Drift: windows across the session", "",
+                  "| effect | round | windows (t s: value) | t / critical | drift | rate |",
+                  "|---|---|---|---|---|---|"]
+        for e, d in report["drift"].items():
+            ws = ", ".join(f"{w['t_s']:.1f}: {w['value']:.3g}" + ("" if w["informative"] else " (-)")
+                           for w in d["windows"])
+            tt = (f"{d['t_stat']:+.2f} / {d['t_crit']:.2f}" if d.get("t_stat") is not None else "-")
+            rate = (f"{d['rate']:+.3g} {d['rate_unit']} ({d['rate_definition']})"
+                    if d.get("rate") is not None else "-")
+            verdict = ("selected" if d["selected"] else "named" if d["significant"]
+                       else f"no: {d.get('why', '')}")
+            lines.append(f"| {e} | {d['round']} | {d['quantity']}: {ws} | {tt} | {verdict} | {rate} |")
+    if report.get("known_effects"):
+        lines += ["", "## Effects of the profile, re-fitted", "",
+                  "| parameter | profile | fitted | change |", "|---|---|---|---|"]
+        for e, ps in report["known_effects"].items():
+            for k, v in ps.items():
+                ch = "-" if v["change"] is None else f"{v['change']:+.1%}"
+                lines.append(f"| {k} | {v['profile_value']:.4g} | {v['value']:.4g} | {ch} |")
+    return lines
 
 
 def write_plots(report: dict, out: Path) -> list[Path]:

@@ -53,18 +53,34 @@ FLAT = 0.05                 # a window whose cost varies less than this over the
 
 @dataclass(frozen=True)
 class DriftSpec:
-    """How a drifting effect is tested and reported."""
+    """How a drifting effect is tested, fitted and reported.
+
+    ``plain_is_drift``: the catalogue candidate itself is the drift (viscosity_drift); else
+    the plain candidate is static (accumulator_heat's tau) and the drift is that candidate
+    with ``drift_params`` freed beside its own."""
     effect: str
     param: str                  # the drifting quantity's parameter of the static form
     fixed: dict                 # the static form's other parameters (SI)
-    grid: tuple                 # (lo, hi, n): log-spaced values of ``param``
+    grid: tuple                 # (lo, hi, n) of ``param``: log-spaced if ``log``, else linear
+    log: bool                   # regress log(value) (a ratio) or the value (a difference)
     quantity: str               # what the windows estimate
     rate_unit: str
+    plain_is_drift: bool = True
+    inherit: tuple = ()         # static-form parameters taken from the round's plain fit
+    drift_params: tuple = ()    # (name, lo, hi, log) freed for the drift fit
+    min_change: float | None = MIN_CHANGE     # on the fitted change over the session
+    demean: bool = True         # compare each window with each channel's mean removed
+    channels: tuple = ()        # the channels the windows compare (all when empty)
 
-    def static_overrides(self, value: float) -> dict:
+    def static_overrides(self, value: float, inherited: dict | None = None) -> dict:
         d = {f"effects.{self.effect}.on": 1.0, f"effects.{self.effect}.{self.param}": value}
         d.update({f"effects.{self.effect}.{k}": v for k, v in self.fixed.items()})
+        d.update(inherited or {})
         return d
+
+    def grid_values(self) -> np.ndarray:
+        lo, hi, n = self.grid
+        return np.geomspace(lo, hi, n) if self.log else np.linspace(lo, hi, n)
 
 
 def _viscosity_rate(values: dict, t_end: float) -> dict:
@@ -77,14 +93,32 @@ def _viscosity_rate(values: dict, t_end: float) -> dict:
             "ratio_end": float(ratio_end), "change": float(ratio_end - 1.0)}
 
 
-# static form of viscosity_drift: tau 1 ms, so the viscosity sits at r*nu0 from the start
+def _wall_rate(values: dict, t_end: float) -> dict:
+    """The accumulator's wall at T0 + dT + warm*t: the rate is ``warm``, the change over
+    the session warm*t_end (K)."""
+    w = values["effects.accumulator_heat.warm"]
+    return {"rate": float(w), "change": float(w * t_end)}
+
+
 DRIFTS = {
-    "viscosity_drift": DriftSpec("viscosity_drift", "r", {"tau": 1e-3}, (0.05, 2.0, 19),
+    # static form: tau 1 ms, so the viscosity sits at r*nu0 from the start
+    "viscosity_drift": DriftSpec("viscosity_drift", "r", {"tau": 1e-3}, (0.05, 2.0, 19), True,
                                  "viscosity ratio nu/nu0", "1/s"),
+    # static form: the wall warmer by a constant dT, the gas following it with the plain
+    # fit's time constant; the drift frees the warming rate beside tau. Named from 5 K over
+    # the session: a held charge's pressure then changes by 1.6 % (1.6 bar at 100 bar, half
+    # the Kobold SEN-8600's stated 3 bar); the level is compared as it is (no mean removed:
+    # a warmer gas is a higher pressure at rest)
+    "accumulator_heat": DriftSpec("accumulator_heat", "dT", {"warm": 0.0}, (-30.0, 60.0, 19),
+                                  False, "wall temperature above acc.T0 [K]", "K/s",
+                                  plain_is_drift=False, inherit=("tau",),
+                                  drift_params=(("warm", -10.0, 10.0, False),),
+                                  min_change=5.0, demean=False, channels=("p_acc",)),
 }
-RATES = {"viscosity_drift": _viscosity_rate}
+RATES = {"viscosity_drift": _viscosity_rate, "accumulator_heat": _wall_rate}
 RATE_TEXT = {"viscosity_drift": "mean change of nu/nu0 per second over the session, "
-                                "(nu(t_end)/nu0 - 1)/t_end"}
+                                "(nu(t_end)/nu0 - 1)/t_end",
+             "accumulator_heat": "warming rate of the accumulator's wall (K/s)"}
 
 
 def windows(prob) -> list[np.ndarray]:
@@ -114,72 +148,69 @@ def _channels(prob, Yraw, vals):
     return Yc
 
 
-def _grid_job(prob, spec, base, v, Y, x0, rows, demean):
+def _grid_job(prob, spec, base, v, Y, x0, rows, inherited):
     """The window's cost with the static form at ``v``: the window run from state ``x0``
     (the end of the previous window's fitted run), the rows before it as fitted, after it
     as the current model."""
-    t0 = time.perf_counter()
     ov = dict(base)
-    ov.update(spec.static_overrides(v))
+    ov.update(spec.static_overrides(v, inherited))
     vals, p = _vector(prob, ov)
     a, b = int(rows[0]), int(rows[-1]) + 1
     Y = Y.copy()
     prob.model.simulate(x0.copy(), prob.U[a:b], p, prob.dt_step, prob.n_sub, Y[a:b])
-    z = prob.residual(_channels(prob, Y, vals), rows, nuisance=not demean)
-    if demean:
+    z = prob.residual(_channels(prob, Y, vals), rows, nuisance=not spec.demean)
+    if spec.channels:
+        z = z[:, [j for j, c in enumerate(prob.channels) if c in spec.channels]]
+    if spec.demean:
         with np.errstate(invalid="ignore"):
             z = z - np.nanmean(z, axis=0)
-    return ft.robust_cost(z), time.perf_counter() - t0
+    return ft.robust_cost(z)
 
 
-def _refine(lg, costs):
-    """The grid's best point refined by a parabola through it and its neighbours (log
-    value), the parabola's curvature (d2 cost / d(log value)^2: the window's weight), and
-    whether it is informative (inside the grid, the cost not flat over it)."""
-    n = lg.size
+def _refine(xs, costs):
+    """The grid's best point refined by a parabola through it and its neighbours (in the
+    grid's coordinate: log value or value), the parabola's curvature (the window's weight),
+    and whether it is informative (inside the grid, the cost not flat over it)."""
+    n = xs.size
     k = int(np.argmin(costs))
     cmin, cmax = float(costs[k]), float(np.max(costs))
     informative = (cmax - cmin) > FLAT * max(cmin, 1e-12) and 0 < k < n - 1
-    x, curv = lg[k], 0.0
+    x, curv = xs[k], 0.0
     if 0 < k < n - 1:
         c0, c1, c2 = costs[k - 1], costs[k], costs[k + 1]
         den = c0 - 2.0 * c1 + c2
-        h = lg[k + 1] - lg[k]
+        h = xs[k + 1] - xs[k]
         if den > 0:
-            x = lg[k] + 0.5 * h * (c0 - c2) / den
+            x = xs[k] + 0.5 * h * (c0 - c2) / den
             curv = den / (h * h)
     informative = informative and curv > 0.0
     return float(x), float(curv), bool(informative)
 
 
-# the window's residual with each channel's mean in the window removed (instead of the
-# within-accuracy gain and offset fitted on the training part): a level the sensors or the
-# earlier windows left is not the window's
-DEMEAN = True
-
-
-def _polish(prob, spec, base, Y, x, rows, lg, costs, lv):
+def _polish(prob, spec, base, Y, x, rows, xs, costs, x1, inherited):
     """The window's value by a bounded scalar search between the grid neighbours of the
-    best grid point (log value, to 0.005), from the parabola's estimate."""
+    best grid point (a 200th of the grid's step), from the parabola's estimate."""
     k = int(np.argmin(costs))
-    f = lambda l: _grid_job(prob, spec, base, math.exp(l), Y, x, rows, DEMEAN)[0]  # noqa: E731
-    r = optimize.minimize_scalar(f, bounds=(lg[k - 1], lg[k + 1]), method="bounded",
-                                 options={"xatol": 0.005, "maxiter": 12})
-    return float(r.x) if r.fun <= f(lv) else lv
+    to_v = math.exp if spec.log else float
+    f = lambda u: _grid_job(prob, spec, base, to_v(u), Y, x, rows, inherited)  # noqa: E731
+    r = optimize.minimize_scalar(f, bounds=(xs[k - 1], xs[k + 1]), method="bounded",
+                                 options={"xatol": 0.005 * (xs[1] - xs[0]), "maxiter": 12})
+    return float(r.x) if r.fun <= f(x1) else x1
 
 
-def window_trend(prob, spec: DriftSpec, base: dict, pmap=None) -> dict:
-    """Fit the static form's parameter window after window; regress log(value) on time.
+def window_trend(prob, spec: DriftSpec, base: dict, pmap=None, inherited=None) -> dict:
+    """Fit the static form's parameter window after window; regress it (its log for a
+    ratio) on time.
 
     The windows are fitted in order, each run from the state the previous windows' fitted
     values left (a piecewise-constant drifting quantity), so that a window's value is its
     own and not a compromise with the history a constant from the start would carry.
-    Returns ``windows`` [{t_s, value, informative}], ``slope_per_s`` (of the natural log of
-    the value), its ``t_stat`` and ``t_crit``, the windows' ``windows_change`` over the
-    session (exp(slope*T) - 1), and ``trend`` (the t test passed)."""
-    lo, hi, n = spec.grid
-    grid = np.geomspace(lo, hi, n)
-    lg = np.log(grid)
+    ``inherited``: static-form parameters from the round's plain fit (accumulator_heat's
+    tau). Returns ``windows`` [{t_s, value, curvature, informative}], ``slope_per_s`` (of
+    the log of the value for a ratio), its ``t_stat`` and ``t_crit``, the windows'
+    ``windows_change`` over the session, and ``trend`` (the t test passed)."""
+    grid = spec.grid_values()
+    xs = np.log(grid) if spec.log else grid
     wins = windows(prob)
     model = prob.model
     t0 = time.perf_counter()
@@ -190,26 +221,25 @@ def window_trend(prob, spec: DriftSpec, base: dict, pmap=None) -> dict:
     a0 = int(wins[0][0])
     if a0 > 0:
         model.simulate(x, prob.U[:a0], pb, prob.dt_step, prob.n_sub, Y[:a0])
-    prob.n_sims += 1
     out = []
     for rows in wins:
-        jobs = [(prob, spec, base, float(v), Y, x, rows, DEMEAN) for v in grid]
-        res = (pmap or (lambda f, a: [f(*j) for j in a]))(_grid_job, jobs)
-        costs = np.array([c for c, _ in res])
+        jobs = [(prob, spec, base, float(v), Y, x, rows, inherited) for v in grid]
+        costs = np.array((pmap or (lambda f, a: [f(*j) for j in a]))(_grid_job, jobs))
         t_mid = float(np.mean(prob.t[rows]))
         if not np.all(np.isfinite(costs)):
-            value, curv, informative = 1.0, 0.0, False
+            x1, curv, informative = (0.0 if spec.log else float(np.median(grid))), 0.0, False
         else:
-            lv, curv, informative = _refine(lg, costs)
+            x1, curv, informative = _refine(xs, costs)
             if informative:
-                lv = _polish(prob, spec, base, Y, x, rows, lg, costs, lv)
-            value = math.exp(lv)
+                x1 = _polish(prob, spec, base, Y, x, rows, xs, costs, x1, inherited)
+        value = math.exp(x1) if spec.log else x1
         out.append({"t_s": t_mid, "value": value, "curvature": curv, "informative": informative})
         # continue from this window's fitted run (the current model where it told nothing)
-        _, pw = _vector(prob, {**base, **spec.static_overrides(value)} if informative else base)
+        ov = {**base, **spec.static_overrides(value, inherited)} if informative else base
+        _, pw = _vector(prob, ov)
         a, b = int(rows[0]), int(rows[-1]) + 1
         model.simulate(x, prob.U[a:b], pw, prob.dt_step, prob.n_sub, Y[a:b])
-    prob.n_sims += n + 1            # the grid's runs add up to one session each
+    prob.n_sims += grid.size + 2        # the grid's window runs add up to a session each
     prob.sim_time += time.perf_counter() - t0
     info = [w for w in out if w["informative"]]
     T = float(prob.t[-1] - prob.t[0])
@@ -221,9 +251,11 @@ def window_trend(prob, spec: DriftSpec, base: dict, pmap=None) -> dict:
     # weighted least squares, each window weighted by its cost's curvature (a window whose
     # cost hardly changes over the grid says little), weights normalised to a mean of 1;
     # the scale from the weighted scatter about the line (n - 2 degrees of freedom), at
-    # least a tenth of the grid's log step (the parabola's resolution)
+    # least a tenth of the grid's step (the refinement's resolution)
     tt = np.array([w["t_s"] for w in info])
-    yy = np.log([w["value"] for w in info])
+    yy = np.array([w["value"] for w in info])
+    if spec.log:
+        yy = np.log(yy)
     ww = np.array([w["curvature"] for w in info])
     ww = ww / ww.mean()
     tm = float(np.sum(ww * tt) / np.sum(ww))
@@ -232,15 +264,27 @@ def window_trend(prob, spec: DriftSpec, base: dict, pmap=None) -> dict:
     icpt = float(np.sum(ww * yy) / np.sum(ww))
     dof = len(info) - 2
     ssr = float(np.sum(ww * (yy - icpt - slope * (tt - tm)) ** 2))
-    s_ = max(math.sqrt(ssr / dof), 0.1 * (lg[1] - lg[0]))
+    s_ = max(math.sqrt(ssr / dof), 0.1 * (xs[1] - xs[0]))
     se_ = s_ / math.sqrt(sxx)
     tstat = slope / se_
     tcrit = float(stats.t.ppf(T_QUANTILE, dof))
+    change = math.exp(slope * T) - 1.0 if spec.log else slope * T
     d.update(slope_per_s=slope, t_stat=float(tstat), t_crit=tcrit,
-             windows_change=float(math.exp(slope * T) - 1.0), trend=bool(abs(tstat) >= tcrit))
+             windows_change=float(change), trend=bool(abs(tstat) >= tcrit))
     if not d["trend"]:
         d["why"] = f"no trend in the windows: |t| = {abs(tstat):.2f} against {tcrit:.2f}"
     return d
+
+
+def _drift_candidate(c, spec, x0):
+    """The drift of an effect whose plain candidate is static: its parameters and the
+    drifting ones (``spec.drift_params``), kind ``drift``."""
+    params = list(c.params)
+    for name, lo, hi, log in spec.drift_params:
+        full = f"effects.{c.effect}.{name}"
+        params.append(ft.FitParam(full, lo, hi, log, x0.get(full, 0.0), ""))
+    return ft.Candidate(c.effect, params, fixed=dict(c.fixed), strength_exp=None,
+                        kind="drift")
 
 
 def review(prob, results: list, cands: list, base: dict, base_val: float, fit_fn,
@@ -249,30 +293,45 @@ def review(prob, results: list, cands: list, base: dict, base_val: float, fit_fn
 
     ``results``: the round's FitResults (appended to when a drift is fitted here);
     ``cands``: the round's plant candidates; ``fit_fn(cand, x0) -> FitResult``. Sets
-    ``blocked`` (a reason) on results that may not be selected. Returns {effect: trend}."""
+    ``blocked`` (a reason) on drift results that may not be selected. Returns
+    {effect: trend}."""
     report = {}
     T = prob.n * prob.dt_s          # the plant's time at the last row (it starts at 0)
     for c in cands:
         spec = DRIFTS.get(c.effect)
         if spec is None or c.kind != "plant":
             continue
-        tr = window_trend(prob, spec, base, pmap)
+        plain = [r for r in results if r.candidate.effect == c.effect and r.candidate.kind == "plant"]
+        inherited = {}
+        for name in spec.inherit:
+            full = f"effects.{c.effect}.{name}"
+            src = max(plain, key=lambda r: r.validation_gain).values if plain else prob.values(base)
+            inherited[full] = float(src.get(full, next(fp.probe for fp in c.params if fp.name == full)))
+        tr = window_trend(prob, spec, base, pmap, inherited)
         report[c.effect] = tr
         progress(f"  drift test of {c.effect}: {spec.quantity} in {N_WINDOWS} windows, "
                  + (f"slope {tr['slope_per_s']:+.3g}/s, t = {tr['t_stat']:+.2f} "
                     f"(critical {tr['t_crit']:.2f})" if tr["t_stat"] is not None
                     else tr.get("why", "")))
-        mine = [r for r in results if r.candidate.effect == c.effect and r.candidate.kind == "plant"]
+        mine = plain if spec.plain_is_drift else []
         if not tr["trend"]:
             for r in mine:
                 r.blocked = f"not a drift: {tr.get('why', '')}"
             continue
         if not mine:
-            # started at the windows' end value and a third of the session
-            end = [w["value"] for w in tr["windows"] if w["informative"]][-1]
-            x0 = {f"effects.{c.effect}.{spec.param}": end}
-            x0.update({fp.name: T / 3.0 for fp in c.params if fp.name.endswith(".tau")})
-            r = fit_fn(c, x0)
+            info = [w for w in tr["windows"] if w["informative"]]
+            if spec.plain_is_drift:
+                # started at the windows' end value and a third of the session
+                x0 = {f"effects.{c.effect}.{spec.param}": info[-1]["value"]}
+                x0.update({fp.name: T / 3.0 for fp in c.params if fp.name.endswith(".tau")})
+                cand = c
+            else:
+                # started at the plain fit's parameters and the windows' slope
+                x0 = dict(inherited)
+                x0.update({f"effects.{c.effect}.{n}": tr["slope_per_s"]
+                           for n, *_ in spec.drift_params})
+                cand = _drift_candidate(c, spec, x0)
+            r = fit_fn(cand, x0)
             r.signature_r2 = None
             progress(f"    {c.effect} (drift): held-out gain {r.validation_gain:+.1%}")
             results.append(r)
@@ -283,10 +342,11 @@ def review(prob, results: list, cands: list, base: dict, base_val: float, fit_fn
         tr.update(RATES[c.effect](best.values, T))
         tr["rate_unit"] = spec.rate_unit
         tr["rate_definition"] = RATE_TEXT[c.effect]
-        tr["significant"] = bool(abs(tr["change"]) >= MIN_CHANGE)
+        tr["significant"] = bool(spec.min_change is None or abs(tr["change"]) >= spec.min_change)
         if not tr["significant"]:
-            tr["why"] = (f"the fitted drift changes {spec.quantity} by {tr['change']:+.0%} over "
-                         f"the session (at least {MIN_CHANGE:.0%} needed)")
+            fmt = (lambda v: f"{v:+.0%}") if spec.log else (lambda v: f"{v:+.3g}")  # noqa: E731
+            tr["why"] = (f"the fitted drift changes the {spec.quantity} by {fmt(tr['change'])} "
+                         f"over the session (at least {fmt(spec.min_change)} needed)")
             for r in mine:
                 r.blocked = f"not a drift: {tr['why']}"
     return report

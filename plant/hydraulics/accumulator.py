@@ -15,7 +15,11 @@ is an ideal gas compressed adiabatically (gamma) and relaxing to the wall temper
 
     dT/dt = -(gamma - 1) * T / V_gas * dV_gas/dt + (T0 - T)/tau,    p = p0 * (V0/V_gas) * T/T0
 
-(tau -> 0 is isothermal, tau -> infinity adiabatic).
+(tau -> 0 is isothermal, tau -> infinity adiabatic). The wall is at T0 unless the effect's
+``dT`` and ``warm`` say otherwise: T_wall = T0 + dT + warm*t, a warm accumulator or one
+warming over the session (the machine's oil and the sun heat its shell); the gas follows the
+wall with tau, so a held charge's pressure rises with it (p ~ T), and the heat the wall gives
+to the gas is booked as a negative E_heat (the wall is then an input).
 
 Limits ("the usual limits"): the gas volume never falls below V0 * vmin_frac (the bladder's
 minimum, a stability guard: p stays finite); a pressure above the accumulator's rated

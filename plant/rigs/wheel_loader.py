@@ -95,7 +95,8 @@ E_FC = _I("effects.fluid_compliance.on"); E_FC_E = _I("effects.fluid_compliance.
 E_VD = _I("effects.valve_deadband.on"); E_VD_D = _I("effects.valve_deadband.d")
 E_BC, E_BC_K, E_BC_C = (_I(f"effects.base_compliance.{k}") for k in ("on", "k", "c"))
 E_VS, E_VS_R, E_VS_TAU = (_I(f"effects.viscosity_drift.{k}") for k in ("on", "r", "tau"))
-E_AH = _I("effects.accumulator_heat.on"); E_AH_TAU = _I("effects.accumulator_heat.tau")
+E_AH, E_AH_TAU, E_AH_DT, E_AH_WARM = (
+    _I(f"effects.accumulator_heat.{k}") for k in ("on", "tau", "dT", "warm"))
 E_PF, E_PF_VR, E_PF_FC, E_PF_VE, E_PF_FORM, E_PF_NOM = (
     _I(f"effects.pressure_friction.{k}") for k in ("on", "v_ref", "f_c", "v_eps", "form", "nominal"))
 # option codes (integers the step compares with)
@@ -460,11 +461,14 @@ def _advance(x, u, p, dt, M, F, dP):
     # --- 4. accumulator
     Vs_n = Vs + dt * Qers
     Tg = x[S_TG]
-    if heat_on > 0.5 and Vs_n > 0.0:
-        Vg = accumulator.gas_volume(Vs, p[P_AV0], p[P_AVMIN])
-        Tg = Tg + dt * accumulator.temperature_rate(Tg, Vg, -Qers, p[P_AGAM], p[P_AT0], p[E_AH_TAU])
-    elif heat_on > 0.5:
-        Tg = Tg + dt * (p[P_AT0] - Tg) / p[E_AH_TAU]
+    if heat_on > 0.5:
+        # the wall: at the pre-charge temperature T0, or warmer by dT and warming at ``warm``
+        T_wall = p[P_AT0] + p[E_AH_DT] + p[E_AH_WARM] * x[S_T]
+        if Vs_n > 0.0:
+            Vg = accumulator.gas_volume(Vs, p[P_AV0], p[P_AVMIN])
+            Tg = Tg + dt * accumulator.temperature_rate(Tg, Vg, -Qers, p[P_AGAM], T_wall, p[E_AH_TAU])
+        else:
+            Tg = Tg + dt * (T_wall - Tg) / p[E_AH_TAU]
     pa_n = accumulator.pressure(Vs_n, Tg, p[P_AP0], p[P_AV0], p[P_AK], p[P_AT0], heat_on, Be,
                                 p[P_AVP], p[P_AVMIN])
 
