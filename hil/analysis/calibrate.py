@@ -16,6 +16,10 @@ Steps (issue 8):
    simulation) on the first 60 % (hil.analysis.fit); score each on the last 40 %. Select
    the largest held-out gain if it is at least ``GAIN_MIN`` and it brings at least one
    channel's held-out systematic residual down by half a tolerance.
+   The candidates include the effects the profile already has, re-fitted
+   (hil.analysis.known), and a drifting effect only with a trend across the session's
+   windows (hil.analysis.drift); a sensor gain and offset more than ``SENSOR_MAX_FACTOR``
+   stated accuracies off is not a sensor effect.
 5. Repeat once for a second effect, on top of the first, while a significant, structured
    residual remains (it follows an input or signature, or has a spectral peak).
 6. Verdict: ``effect_found`` when effects were selected and what remains is within

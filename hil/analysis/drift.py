@@ -1,34 +1,39 @@
 """Time-varying effects in calibration: fit in windows across the session, test for a trend,
 and name a drifting effect with its rate instead of a static one.
 
-A drifting effect (the oil warming: ``viscosity_drift``) has a *static form*, the same effect
-with its drifting quantity held constant over the session (the viscosity at a constant
-ratio r to nu0 from the start). :func:`window_trend` fits that constant in windows across
-the session (``N_WINDOWS`` equal windows from the end of the warm-up to the end, the
-held-out part included: the test is a diagnosis of the whole record; the selection still
-scores on the held-out part alone) and regresses the log of the windows' values on time.
-The trend is significant when the slope's t statistic exceeds the two-sided 99 % quantile of
-Student's t with (informative windows - 2) degrees of freedom. The windows' values
-understate the drift (each window's constant also explains the states the earlier part of
-the run left behind: a position integrates a leakage since the last stop), so the size of
-the drift is the drifting effect's own fit: it is named only when its change over the
-session is at least ``MIN_CHANGE``.
+A drifting effect has a *static form*, the same effect with its drifting quantity held
+constant: ``viscosity_drift`` (the oil warming) at a constant ratio r to nu0;
+``accumulator_heat``'s warming wall at a constant dT above T0, the gas following it with the
+plain fit's tau. :func:`window_trend` fits that constant in ``N_WINDOWS`` equal windows from
+the end of the warm-up to the session's end (the held-out part included: the test is a
+diagnosis of the whole record; the selection still scores on the held-out part alone),
+window after window: each window is run from the state the earlier windows' fitted values
+left (a piecewise-constant quantity), so that its value is its own and not a compromise with
+the history a constant from the start would carry (a position integrates a leakage since
+the last stop). Within a window the channels are compared with their means removed
+(``DriftSpec.demean``: a level the sensors or the earlier windows left is not the window's)
+or, for the accumulator, as they are on p_acc alone. A window's value comes from a grid of
+the static form's parameter (one run per value over the window), refined by a parabola and a
+bounded scalar search between the best point's neighbours; a window whose cost is flat over
+the grid (a standstill) or best at its edge is left out. The values (their log for a ratio)
+are regressed on time, each window weighted by its cost's curvature; the trend is
+significant when the slope's t statistic exceeds the two-sided 99 % quantile of Student's t
+with (informative windows - 2) degrees of freedom.
 
 :func:`review` applies the rule to a round's fitted candidates (hil.analysis.calibrate):
 
-- a drifting effect is selectable only with a significant trend in its windows and a fitted
-  change of at least ``MIN_CHANGE`` (else a static session could get a drift verdict: a
-  drift with a short time constant is a static effect in disguise);
-- with a significant trend the drifting effect is fitted (if the ranking did not already
-  pick it) and competes with the static candidates on the held-out part, which is a
-  forecast: a static effect fitted to a growing one is the drift's average over the
-  training part and falls behind it later, so the drift wins where it is one.
+- ``viscosity_drift`` is itself the drift: it is selectable only with a trend and a fitted
+  change of at least ``MIN_CHANGE`` over the session (else a static session could get a
+  drift verdict: a drift with a short time constant is a static effect in disguise);
+- ``accumulator_heat``'s plain candidate (tau, the wall at T0) is static and stays one; its
+  drift (kind ``drift``: tau and the wall's warming rate together) is fitted only with a
+  trend, and named from ``DriftSpec.min_change`` over the session;
+- a drift fitted here competes with the static candidates on the held-out part, which is a
+  forecast: a static effect fitted to a growing one is its average over the training part
+  and falls behind it later, so the drift wins where it is one.
 
-Each window's value comes from a grid of the static form's parameter (``grid``, one plant
-run over the whole session per grid value, shared by all windows), refined by a parabola
-through the best grid point and its neighbours; a window whose cost hardly changes over the
-grid carries no information on the effect (a standstill) and is left out, as is one whose
-best value is at the grid's edge.
+The windows' values are a diagnosis; the size and the rate of a drift are its own fit's
+(``RATES``).
 """
 
 from __future__ import annotations
