@@ -45,13 +45,14 @@ def test_leakage_growing_as_the_oil_warms_is_viscosity_drift_with_its_rate(tmp_p
     d = rep["drift"]["viscosity_drift"]
     assert d["trend"] and d["significant"] and d["selected"]
     assert abs(d["t_stat"]) > d["t_crit"]
-    # the windows fall with the viscosity: each window's constant ratio follows
-    # nu(t)/nu0 at the window's middle within 0.1 (window-local fits; the ratio changes by
-    # 0.1 to 0.2 within a window early on)
+    # the windows fall with the viscosity: each window's constant ratio follows nu(t)/nu0
+    # at the window's middle within 0.04 (observed 0.016 at most: the ratio changes by up
+    # to 0.2 within an early window, whose constant is its average; a constant from the
+    # session's start instead of window-local fits reads 0.75 in the last window, 0.19 off)
     for w in d["windows"]:
         assert w["informative"]
         truth = 1.0 + (r - 1.0) * (1.0 - math.exp(-w["t_s"] / tau))
-        assert abs(w["value"] - truth) < 0.1, (w, truth)
+        assert abs(w["value"] - truth) < 0.04, (w, truth)
     # the rate: the mean over the session, well determined where r and tau trade off
     # (observed within 1 %; 10 % allows another noise seed)
     t_end = 13.8
