@@ -16,7 +16,7 @@ from plant.params import Param, ParamTable
 from plant.rig import RigModel, RigSpec
 
 EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compliance",
-           "no_load_loss")
+           "no_load_loss", "viscosity_drift")
 
 PARAMS = ParamTable(
     C.environment()
