@@ -71,4 +71,6 @@ def test_demo_runs_one_lift_hold_lower_and_writes_its_log(tmp_path, mode):
     assert 0.45 <= eff["lower_regeneration_efficiency"] <= 0.70
     log = d["log"]
     assert (tmp_path / log["path"]).stat().st_size > 0      # relative to the run's directory
-    assert log["dropped"] == 0 and log["written"] == log["logged"] > 10_000
+    # every record the loop logged is in the file, and each event once more as foxglove.Log
+    assert log["dropped"] == 0 and log["written"] == log["logged"] + log["log_copies"]
+    assert log["logged"] > 10_000 and log["log_copies"] > 0

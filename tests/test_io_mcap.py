@@ -65,7 +65,9 @@ def test_log_then_read_back_equal(tmp_path):
     sent, stats = res["sent"], res["stats"]
     n_sent = sum(len(v) for v in sent.values())
     assert stats["dropped"] == 0
-    assert stats["written"] == n_sent == stats["logged"]
+    # each event is also written as foxglove.Log on /log (by the writer, not the loop)
+    assert stats["logged"] == n_sent
+    assert stats["written"] == n_sent + len(sent["/events"]) == stats["logged"] + stats["log_copies"]
     log = read_mcap(path, strict=True)
     assert log.complete and not log.recovery
     assert len(sent["/plant/state"]) == 300       # 3 s at 100 Hz (the state rate), not 1 kHz
@@ -99,6 +101,49 @@ def test_file_is_valid_for_the_mcap_library_seeking_reader(tmp_path):
         assert all(sc.encoding == "jsonschema" for sc in s.schemas.values())
         n = sum(1 for _ in r.iter_messages(topics=["/can/rx"]))
         assert n == 1500
+
+
+def test_events_are_also_foxglove_log_messages_for_the_mcap_library(tmp_path):
+    """Each event is in the file twice: as hil.Event on /events (what the project's readers
+    use) and as Foxglove's well-known foxglove.Log on /log, with the jsonschema encoding and
+    the fields that schema requires; read here with the mcap library's own reader."""
+    from mcap.reader import make_reader
+    path = tmp_path / "run.mcap"
+    lg = McapLogger(path).start()
+    t0 = 2_500_000_000
+    lg.event(t0, "ecu_connected", k=0)
+    lg.event(t0 + 1_000_000, "watchdog", k=1, last_valid_k=-49)
+    lg.event(t0 + 2_000_000, "ecu_fault", channel="p_cyl", code="open_wire")
+    lg.log("/plant/energy", t0 + 3_000_000, {"E_el": 1.0})
+    st = lg.close()
+    assert st["logged"] == 4 and st["log_copies"] == 3 and st["written"] == 7
+    with open(path, "rb") as f:
+        r = make_reader(f)
+        logs = [(sch, ch, m) for sch, ch, m in r.iter_messages(topics=["/log"])]
+    assert len(logs) == 3
+    sch = logs[0][0]
+    assert sch.name == "foxglove.Log" and sch.encoding == "jsonschema"
+    assert {c.message_encoding for _s, c, _m in logs} == {"json"}
+    js = json.loads(sch.data)
+    assert set(js["required"]) == {"timestamp", "level", "message", "name", "file", "line"}
+    assert [o["const"] for o in js["properties"]["level"]["oneOf"]] == [0, 1, 2, 3, 4, 5]
+    got = [json.loads(m.data) for _s, _c, m in logs]
+    for (_s, _c, m), d in zip(logs, got):
+        assert set(js["required"]) <= set(d)
+        # the timestamp is the log time (the plots' time axis), split as the schema says
+        assert d["timestamp"]["sec"] * 1_000_000_000 + d["timestamp"]["nsec"] == m.log_time
+        assert 0 <= d["timestamp"]["nsec"] <= 999_999_999
+        assert isinstance(d["line"], int) and isinstance(d["file"], str) and d["name"] == "hil.bridge"
+    assert [m.log_time for _s, _c, m in logs] == [t0, t0 + 1_000_000, t0 + 2_000_000]
+    # levels: INFO 2, WARNING 3, ERROR 4 (an ECU's own fault report)
+    assert [d["level"] for d in got] == [2, 3, 4]
+    assert got[1]["message"] == "watchdog k=1 last_valid_k=-49"
+    assert got[2]["message"].startswith("ecu_fault ") and "channel=p_cyl" in got[2]["message"]
+    # the project's reader: /events as before, /log beside it
+    log = read_mcap(path, strict=True)
+    assert [e["kind"] for _t, e in log.messages["/events"]] == ["ecu_connected", "watchdog", "ecu_fault"]
+    assert log.schemas["/events"]["title"] == "hil.Event"
+    assert log.schemas["/log"]["title"] == "foxglove.Log"
 
 
 CHILD = textwrap.dedent("""

@@ -19,6 +19,9 @@ topic                      content                                      method
 ``/loop/timing``           the loop's timing stats                      ``log``
 ``/events``                ``{"kind": ..., **fields}``: watchdog,       ``event``
                            rejected frames, inserted faults, modes
+``/log``                   each event again as Foxglove's well-known    (the writer, from
+                           ``foxglove.Log`` (timestamp, level,          ``/events``)
+                           message, name, file, line)
 =========================  ===========================================  ===================
 
 Any other topic may be logged with ``log(topic, t_ns, dict)``; its schema is inferred from
@@ -249,7 +252,8 @@ class McapLogger:
             atexit.unregister(self.close)
         except Exception:           # pragma: no cover
             pass
-        self._stats = {"written": int(child.get("written", 0)), "dropped": self.dropped,
+        self._stats = {"written": int(child.get("written", 0)),
+                       "log_copies": int(child.get("log_copies", 0)), "dropped": self.dropped,
                        "logged": self.logged, "queued_max": self.queued_max,
                        "pending_max_bytes": self.pending_max_bytes,
                        "chunks": int(child.get("chunks", 0)), "bytes": int(child.get("bytes", 0)),

@@ -2,7 +2,12 @@
 schema inferred for any other topic from its first record, and the JSON encoding of a
 record (raw CAN frames by a template, everything else by ``json``; numpy values become
 lists or numbers, non-finite floats ``null``). The writer process (hil.io.mcap_writer)
-builds every message with these; the loop side (hil.io.mcap_log) only queues tuples."""
+builds every message with these; the loop side (hil.io.mcap_log) only queues tuples.
+
+Each event is written twice: as ``hil.Event`` on ``/events`` (every field, what the
+project's readers use) and as Foxglove's well-known ``foxglove.Log`` on ``/log``
+(:func:`event_log`), which Foxglove's Log panel shows with no set-up, in the log file as on
+the live server (hil.live.server)."""
 
 from __future__ import annotations
 
@@ -36,6 +41,58 @@ EVENT_SCHEMA = {
     "properties": {"t": {"type": "number", "description": "s"}, "kind": {"type": "string"}},
     "additionalProperties": True,
 }
+
+# Foxglove's well-known schema foxglove.Log in its JSON Schema form (foxglove-sdk,
+# schemas/jsonschema/Log.json): the six fields the schema requires; level is the
+# foxglove.LogLevel enum (0 UNKNOWN, 1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL)
+LOG_TOPIC = "/log"
+LOG_LEVELS = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
+LOG_SCHEMA = {
+    "title": "foxglove.Log", "description": "A log message", "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "title": "time", "description": "Timestamp of log message",
+                      "properties": {"sec": {"type": "integer", "minimum": 0},
+                                     "nsec": {"type": "integer", "minimum": 0,
+                                              "maximum": 999999999}}},
+        "level": {"title": "foxglove.LogLevel", "description": "Log level",
+                  "oneOf": [{"title": n, "const": v} for n, v in LOG_LEVELS.items()]},
+        "message": {"type": "string", "description": "Log message"},
+        "name": {"type": "string", "description": "Process or node name"},
+        "file": {"type": "string", "description": "Filename"},
+        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
+    },
+    "required": ["timestamp", "level", "message", "name", "file", "line"],
+}
+LOG_NAME = "hil.bridge"
+# the events that are a warning in the Log panel (the rest are info; an ECU's own fault
+# report is an error)
+WARN_EVENTS = frozenset({"watchdog", "second_bench", "log_failed", "fault_inserted", "bus_down",
+                         "pause_link", "rejected_frame", "live_refused"})
+ERROR_EVENTS = frozenset({"ecu_fault"})
+
+
+def event_level(kind: str) -> int:
+    """The foxglove.LogLevel of an event kind."""
+    if kind in ERROR_EVENTS:
+        return LOG_LEVELS["ERROR"]
+    return LOG_LEVELS["WARNING"] if kind in WARN_EVENTS else LOG_LEVELS["INFO"]
+
+
+def event_message(rec: dict) -> str:
+    """An event as one line: its kind, then its other fields as ``key=value``."""
+    kind = str(rec.get("kind", ""))
+    rest = " ".join(f"{k}={v}" for k, v in rec.items() if k not in ("t", "kind"))
+    return f"{kind} {rest}".strip()
+
+
+def event_log(t_ns: int, rec: dict) -> dict:
+    """The ``foxglove.Log`` record (LOG_SCHEMA) of an event logged at ``t_ns``: its
+    timestamp is the event's log time, so the Log panel and the plots share one time axis."""
+    t_ns = max(int(t_ns), 0)
+    return {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+            "level": event_level(str(rec.get("kind", ""))), "message": event_message(rec),
+            "name": LOG_NAME, "file": "", "line": 0}
+
 
 # one raw frame as JSON (``frame_json``), the format of FRAME_SCHEMA
 _FRAME = '{"t":%r,"id":%d,"extended":%s,"dlc":%d,"data":"%s","dir":"%s"}'

@@ -36,7 +36,8 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkInde
                           SummaryOffset)
 
 from hil.io.mcap_records import (DEFAULT_CHUNK_SECONDS, EVENT_SCHEMA, FRAME_SCHEMA, LEN,
-                                 frame_json, infer_schema, record_encoder)
+                                 LOG_SCHEMA, LOG_TOPIC, event_log, frame_json, infer_schema,
+                                 record_encoder)
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -270,9 +271,13 @@ class JsonMcapWriter:
 
     def stats(self) -> dict:
         """What the file holds: messages and chunks written, bytes, topics, the record time
-        of its last message (``end_s``)."""
+        of its last message (``end_s``), how many of the messages are /log copies."""
+        log_cid = self.topic_ids.get(LOG_TOPIC)
         return {"written": self.written_done, "chunks": self.n_chunks, "bytes": self.good_end,
-                "topics": len(self.channels), "end_s": round(self.msg_end * 1e-9, 6)}
+                "topics": len(self.channels), "end_s": round(self.msg_end * 1e-9, 6),
+                # of the written: the events' foxglove.Log copies on /log (not logged by
+                # the loop: written = logged + log_copies when nothing was dropped)
+                "log_copies": self.counts.get(log_cid, 0) if log_cid is not None else 0}
 
     def abort(self, err: OSError) -> dict:
         """A write failed (disk full, file too large, I/O error): keep what was written.
@@ -372,7 +377,7 @@ def writer_main(path: str, chunk_seconds: float, fsync: bool, avoid_cpu: int | N
 
 def _pump(w: JsonMcapWriter, fd: int, chunk_seconds: float) -> bytearray:
     """Read and write until end-of-file on ``fd``; the unparsed rest."""
-    rx_id = tx_id = None
+    rx_id = tx_id = log_id = None
     channel = w.channel
     message = w.message
     encode = record_encoder()
@@ -429,6 +434,11 @@ def _pump(w: JsonMcapWriter, fd: int, chunk_seconds: float) -> bytearray:
                             sch = EVENT_SCHEMA if topic == "/events" else infer_schema(rec, "hil" + topic.replace("/", "."))
                         cid = channel(topic, sch)
                     message(cid, t_ns, encode(rec))
+                    if topic == "/events":
+                        # the same event as foxglove.Log, for Foxglove's Log panel
+                        if log_id is None:
+                            log_id = channel(LOG_TOPIC, LOG_SCHEMA)
+                        message(log_id, t_ns, encode(event_log(t_ns, rec)))
         if pos:
             del rbuf[:pos]
         w.maybe_finish_by_wall()

@@ -48,7 +48,8 @@ from foxglove.channels import LogChannel
 from foxglove.messages import Log, LogLevel, Timestamp
 from foxglove.websocket import Capability, Parameter
 
-from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, LEN, frame_json, infer_schema,
+from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, LEN, LOG_LEVELS, LOG_NAME,
+                                 LOG_TOPIC, event_level, event_message, frame_json, infer_schema,
                                  record_encoder)
 from hil.io.mcap_writer import _writer_priority
 from hil.live.params import values_from_state
@@ -59,8 +60,8 @@ BACKLOG = 1024           # messages queued per client before its oldest are drop
 # browser on a busy machine can decode in time (1 kHz of JSON puts a page seconds behind)
 PAGE_TOPIC = "/plant/state/plot"
 PAGE_RATE_HZ = 50.0
-WARN_EVENTS = {"watchdog", "second_bench", "log_failed", "fault_inserted", "bus_down",
-               "pause_link", "rejected_frame"}
+# foxglove.LogLevel by its number (hil.io.mcap_records.event_level), the SDK's enum
+_LEVEL = {v: getattr(LogLevel, n.capitalize()) for n, v in LOG_LEVELS.items()}
 
 
 class Out:
@@ -105,7 +106,7 @@ class Live:
         self.channels: dict[str, foxglove.Channel] = {}
         self.schemas: dict[str, dict] = {"/can/rx": FRAME_SCHEMA, "/can/tx": FRAME_SCHEMA,
                                          "/events": EVENT_SCHEMA}
-        self.log_channel = LogChannel("/log")
+        self.log_channel = LogChannel(LOG_TOPIC)
         self.encode = record_encoder()
         self.base_ns = time.time_ns()        # the loop clock's 0 in wall time
         self.meta: dict = {}
@@ -187,13 +188,11 @@ class Live:
 
     def event_log(self, t_ns: int, rec: dict) -> None:
         """An event as ``foxglove.Log`` on ``/log`` (Foxglove's Log panel shows it)."""
-        kind = str(rec.get("kind", ""))
-        rest = " ".join(f"{k}={v}" for k, v in rec.items() if k not in ("t", "kind"))
         ts = self.base_ns + t_ns
-        level = LogLevel.Warning if kind in WARN_EVENTS else LogLevel.Info
+        level = _LEVEL[event_level(str(rec.get("kind", "")))]
         self.log_channel.log(Log(timestamp=Timestamp(sec=ts // 1_000_000_000, nsec=ts % 1_000_000_000),
-                                 level=level, message=f"{kind} {rest}".strip(),
-                                 name="hil.bridge"), log_time=ts)
+                                 level=level, message=event_message(rec), name=LOG_NAME),
+                             log_time=ts)
         self.published += 1
 
     def batch(self, batch: list) -> None:
