@@ -232,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --control: keep every cycle's values of the last S simulated seconds for history requests (default 120; 0: none)")
     p.add_argument("--hold", action="store_true",
                    help="with --control: wait before cycle 0 for an advance request; with --fast run only as far as advance requests say")
+    _output(p, "--ecu-link", default=None, metavar="PATH",
+            help="the reference controller's side channel (hil controller --ecu-link PATH): its targets as parameters (set ecu.NAME), its fault reports as events")
     _add_live(p)
     p.set_defaults(target="hil.runtime.run:cmd_run")
 
@@ -247,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = csub.add_parser("clear", help="remove a channel's fault KIND (or all of its faults)")
     c.add_argument("channel")
     c.add_argument("kind", nargs="?", default=None)
-    c = csub.add_parser("set", help="set a tunable plant parameter: NAME VALUE[UNIT]")
+    c = csub.add_parser("set", help="set a tunable plant parameter, or a target of the reference controller as ecu.NAME: NAME VALUE[UNIT]")
     c.add_argument("name")
     c.add_argument("value")
     c = csub.add_parser("force", help="hold a plant input at a value (SI): INPUT VALUE")
@@ -289,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stay silent until the bench falls from running into its safe state (another ECU stopped), then take over")
     p.add_argument("--no-fault-detection", action="store_true",
                    help="do not stop on a faulted input (open wire, short): a deliberately broken ECU for tests")
+    p.add_argument("--ecu-link", default=None, metavar="PATH",
+                   help="the bench's side channel (hil run --ecu-link PATH): targets settable while running, fault reports")
     p.set_defaults(target="hil.ecu.controller:cmd_controller")
 
     p = sub.add_parser("dbc", help="export the profile's DBC (the ECU contract)")

@@ -11,10 +11,12 @@ ledger (cumulative joules, sampled every 10 cycles), and writes ``OUT/demo.json`
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -78,8 +80,14 @@ def cmd_demo(args) -> int:
         run_args.append("--fast")
     if getattr(args, "live", None) is not None:
         run_args += ["--live", args.live] if args.live else ["--live"]
+    # the controller's side channel (hil.runtime.ecu_link): its targets are parameters of
+    # the bench (hil ctl, the live view), its input-fault stop an event of the run; a
+    # socket path of its own (a Unix socket's path has at most 107 bytes)
+    link_dir = tempfile.mkdtemp(prefix="hil-demo-")
+    link = str(Path(link_dir) / "ecu.sock")
+    run_args += ["--ecu-link", link]
     ctl_args = ["controller", "--profile", args.profile, *bus_args, "--record",
-                str(out / "controller.json"), "--linger", "0.3"]
+                str(out / "controller.json"), "--linger", "0.3", "--ecu-link", link]
     if args.target_height is not None:
         ctl_args += ["--target", str(args.target_height)]
     if args.hold is not None:
@@ -115,6 +123,7 @@ def cmd_demo(args) -> int:
             bridge.kill()
             bridge.communicate()
         ready.unlink(missing_ok=True)
+        shutil.rmtree(link_dir, ignore_errors=True)
     if ctl is None or ctl.returncode != 0:
         raise HilError(f"hil controller: failed: {(ctl.stderr if ctl else '').strip()}")
     b = json.loads((out / "bridge.json").read_text())

@@ -31,10 +31,18 @@ safe inputs), the cycle ends in the phase ``fault``, and the controller reports 
 the fault code and the time on stderr and in its summary (``fault``). The stop latches, as an
 ECU's would until a service reset. ``--no-fault-detection`` turns this off: a deliberately
 broken ECU for the bench's own tests (it must fail the open-wire test).
+
+With ``--ecu-link PATH`` (hil.runtime.ecu_link; the bench's ``hil run --ecu-link PATH``) the
+controller offers its cycle's targets (``TARGETS`` of each cycle: the ``bridge.controller:``
+keys, with the schema's unit and bounds) as parameters the bench may change while it runs,
+applies each change at the tick the bench names, before that tick's command, and reports
+the change and a latched input fault back to the bench, which books them as events of its
+run and in its summary.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import signal
@@ -52,6 +60,7 @@ from hil.contract.endpoint import Endpoint
 from hil.errors import HilError
 from hil.runtime.bridge import BridgeConfig
 from hil.runtime.bus import ManagedBus, bus_config
+from hil.runtime.ecu_link import EcuEnd
 from hil.runtime.loop import realtime_setup
 
 
@@ -65,10 +74,46 @@ def _si(section: ControllerSection, key: str, default=None, source="profile"):
     return float(v)
 
 
+_SCHEMA = {f.metadata["key"]: f.metadata for f in dataclasses.fields(ControllerSection)}
+
+
+def cycle_targets(cycle) -> dict[str, dict]:
+    """The cycle's targets a bench may set while it runs: ``{key: {value, unit, lo, hi,
+    positive, description}}``, the key, unit, bounds and description those of the
+    ``bridge.controller:`` schema (hil.config.schema.ControllerSection), the value the
+    cycle's current one (SI)."""
+    out = {}
+    for key, attr in cycle.TARGETS.items():
+        m = _SCHEMA[key]
+        out[key] = {"value": float(getattr(cycle, attr)), "unit": m["dim"],
+                    "lo": None if m["lo"] == -math.inf else m["lo"],
+                    "hi": None if m["hi"] == math.inf else m["hi"],
+                    "positive": bool(m["positive"]), "description": m["doc"]}
+    return out
+
+
+def check_target(spec: dict, value) -> str | None:
+    """Why ``value`` is not a valid value of target ``spec`` (cycle_targets), or None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return f"{value!r} is not a finite number"
+    if spec.get("positive") and value <= 0:
+        return f"{value:g} {spec['unit']}: must be > 0"
+    if spec.get("lo") is not None and value < spec["lo"]:
+        return f"{value:g} {spec['unit']}: below {spec['lo']:g}"
+    if spec.get("hi") is not None and value > spec["hi"]:
+        return f"{value:g} {spec['unit']}: above {spec['hi']:g}"
+    return None
+
+
 class ForkliftCycle:
     """Lift, hold and lower to a target height on the decoded fork position."""
 
     name = "lift_hold_lower"
+    # the targets a bench may set while it runs (hil.runtime.ecu_link): schema key ->
+    # attribute; each is read where the cycle uses it, so a new target height counts from
+    # the next tick of a lift, a new hold time in the hold under way
+    TARGETS = {"target_height": "target", "bottom_height": "bottom", "hold": "hold_s",
+               "speed_max": "w_max", "tolerance": "tol"}
 
     def __init__(self, c: ControllerSection, source="profile", target=None, hold=None,
                  period=1e-3):
@@ -181,6 +226,8 @@ class WheelLoaderCycle:
     ERS section opens, the boom rises on the stored energy alone until it stops, then the
     main pump lifts it to the top.
     """
+
+    TARGETS = {"top": "top", "bottom": "bottom", "hold": "hold_s"}
 
     def __init__(self, c: ControllerSection, name: str, source="profile", target=None,
                  hold=None, period=1e-3, inputs=()):
@@ -341,6 +388,10 @@ class Controller:
         self.fault_detection = True
         self.fault_debounce_cycles = 5
         self.fault = None
+        # the bench's side channel (hil.runtime.ecu_link), with --ecu-link
+        self.link: EcuEnd | None = None
+        self._link_pending: list[dict] = []
+        self.link_applied: list[dict] = []
         self._bad: dict[str, int] = {}
         self._codes: dict[str, str | None] = {}
         self._dec = {}
@@ -411,6 +462,50 @@ class Controller:
             else:
                 self.send_failed += 1
 
+    def _link_hello(self) -> None:
+        self.link.hello({"cycle": self.cycle.name, "targets": cycle_targets(self.cycle)})
+
+    def _link_service(self) -> None:
+        """At a new tick, before its command: apply the bench's target changes meant for
+        this tick or an earlier one (``for_k``), and report each back."""
+        link = self.link
+        self._link_pending += link.poll()
+        if not self._link_pending:
+            return
+        k = self.k
+        keep = []
+        for msg in self._link_pending:
+            for_k = msg.get("k")
+            # a controller whose tick count differs from the bench's by more than a tick
+            # wrap (it joined late) applies at once
+            if isinstance(for_k, int) and k < for_k <= k + self.tick_mod:
+                keep.append(msg)
+                continue
+            self._link_apply(msg, k, for_k)
+        self._link_pending = keep
+
+    def _link_apply(self, msg: dict, k: int, for_k) -> None:
+        t = round((k - self.k0) * self.period_s, 6)
+        name, value = msg.get("name"), msg.get("value")
+        targets = cycle_targets(self.cycle)
+        if msg.get("op") != "set" or name not in targets:
+            self.link.send({"op": "refused", "name": name, "value": value, "k": k, "t": t,
+                            "error": f"{name!r}: not a target of the cycle {self.cycle.name} "
+                                     f"(targets: {', '.join(targets)})"})
+            return
+        why = check_target(targets[name], value)
+        if why:
+            self.link.send({"op": "refused", "name": name, "value": value, "k": k, "t": t,
+                            "error": f"{name}: {why}"})
+            return
+        attr = self.cycle.TARGETS[name]
+        old = float(getattr(self.cycle, attr))
+        setattr(self.cycle, attr, float(value))
+        rec = {"name": name, "value": float(value), "old": old, "k": k, "for_k": for_k, "t": t,
+               "phase": getattr(self.cycle, "phase", None)}
+        self.link_applied.append(rec)
+        self.link.send({"op": "applied", **rec})
+
     def _filter(self, frame_id) -> None:
         """Receive only ``frame_id`` (None: everything); in the kernel on socketcan."""
         if self.bus.bus is None:
@@ -429,7 +524,10 @@ class Controller:
         t_done = None
         wall0 = time.monotonic()
         last_rx = time.monotonic()
+        link = self.link
         while not self.stop_requested:
+            if link is not None and not link.connected:
+                self._link_hello()          # until the bench's socket is there
             self.bus.poll()
             msg = self.bus.recv(0.2)
             now = time.monotonic()
@@ -468,6 +566,8 @@ class Controller:
             if not self._on_sensor(f, ep.values):
                 continue
             t = (self.k - self.k0) * self.period_s
+            if link is not None:
+                self._link_service()
             if self.bench_state == 1:
                 self.safe_cycles += 1
             if self.fault is None and self.fault_detection and self._bad:
@@ -478,6 +578,8 @@ class Controller:
                     print(f"controller: input fault on {ch} ({self.fault['code']}) at t={t:.3f} s "
                           f"in phase {self.fault['phase']}: machine stopped", file=sys.stderr,
                           flush=True)
+                    if link is not None:        # the bench books it (event ecu_fault)
+                        link.send({"op": "fault", **self.fault})
             if self.fault is not None:
                 # stopped: every command 0 (speed 0, valves closed); the cycle stays stopped
                 cmd = {ref: 0.0 for ref in self._cmd_names()}
@@ -506,6 +608,9 @@ class Controller:
                 "safe_cycles_seen": self.safe_cycles,
                 "kernel_drops": self.bus.drops(), "bus": self.bus.report,
                 "done": bool(self.cycle.done), "fault": self.fault,
+                "link": None if self.link is None else {
+                    "path": self.link.path, "connected": self.link.connected,
+                    "applied": self.link_applied},
                 "fault_detection": self.fault_detection, **self.cycle.report(),
                 "position_channel": (self.channels[self.cycle.position].describe()
                                      if getattr(self.cycle, "position", None) in self.channels
@@ -534,11 +639,15 @@ def cmd_controller(args) -> int:
     bus = ManagedBus(bcfg)
     # from here on every exit, a HilError included, closes the bus (an open python-can bus
     # left to the garbage collector says it "was not properly shut down")
+    ctl = None
     try:
         bus.open()
         ctl = Controller(contract, channels, cycle, bus, cfg.period_ns * 1e-9)
         ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
+        if getattr(args, "ecu_link", None):
+            ctl.link = EcuEnd(args.ecu_link)
+            ctl._link_hello()
         ctl.fault_debounce_cycles = max(1, int(round(
             _si(prof.controller, "fault_debounce", 5e-3, str(prof.path)) / (cfg.period_ns * 1e-9))))
 
@@ -554,6 +663,8 @@ def cmd_controller(args) -> int:
                     wait_first_s=getattr(args, "wait", 60.0))
     finally:
         bus.close()
+        if ctl is not None and ctl.link is not None:
+            ctl.link.close()
     print(f"controller: {s['sensor_frames']} sensor frames, {s['commands_sent']} commands, "
           f"{s['tick_gaps']} missed ticks, kernel drops {s['kernel_drops']}, "
           f"rejected {s['rejected']}, done {s['done']}; "

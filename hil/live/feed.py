@@ -26,7 +26,7 @@ import threading
 
 from hil.errors import HilError
 from hil.io.mcap_log import McapLogger
-from hil.live.params import tunable_values
+from hil.live.params import ecu_state, tunable_values
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765              # Foxglove's default WebSocket port: the app connects to it as is
@@ -163,7 +163,7 @@ def bench_state(br, t_ns: int) -> dict:
             "tx_failed": int(br.tx_failed),
             "faults": {n: {k: (None if v is None else float(v)) for k, v in ch.faults.items()}
                        for n, ch in br.channels.items() if ch.faults},
-            "parameters": tunable_values(br)}
+            "parameters": tunable_values(br), "ecu": ecu_state(br)}
 
 
 class Tee:

@@ -11,6 +11,10 @@ Names and values (Foxglove parameters are name -> value):
 ``param.<NAME>``               a plant parameter the profile declares tunable
                                (``bridge.tunable``, e.g. ``param.load.payload``): a number
                                in its SI unit.
+``ecu.<NAME>``                 a target of the reference controller on the bench's ECU
+                               link (hil.runtime.ecu_link, e.g. ``ecu.target_height``): a
+                               number in its SI unit; listed once the controller has
+                               connected.
 =============================  ==========================================================
 
 :func:`describe` lists them for a bench (in the order of its channels), with their
@@ -47,6 +51,27 @@ def tunable_values(bridge) -> dict[str, float]:
     return {n: float(p[idx(n)]) for n in names}
 
 
+def ecu_state(bridge) -> dict | None:
+    """The reference controller as the bench's ECU link knows it (None without a link):
+    its targets (SI) and their units, the input faults it reported."""
+    link = getattr(bridge, "ecu_link", None)
+    if link is None:
+        return None
+    return {"connected": link.connected,
+            "targets": {n: t.get("value") for n, t in link.targets.items()},
+            "units": {n: t.get("unit") for n, t in link.targets.items()},
+            "faults": list(link.faults)}
+
+
+def ecu_parameters(ecu: dict | None) -> dict:
+    """The ``ecu.<NAME>`` parameter specs of an ecu_state."""
+    if not ecu:
+        return {}
+    units = ecu.get("units") or {}
+    return {f"ecu.{n}": {"value": v, "type": "number", "ecu": n, "unit": units.get(n, "")}
+            for n, v in (ecu.get("targets") or {}).items()}
+
+
 def describe(channels: dict, bridge=None) -> dict:
     """``{"parameters": {name: {"value", "type", "channel", "kind", "unit"}}, "faults":
     {CH: [kinds]}, "from_state": True}`` for the bench's transducer channels, and with
@@ -58,6 +83,7 @@ def describe(channels: dict, bridge=None) -> dict:
             decl = bridge.model.params.get(n)
             params[f"param.{n}"] = {"value": v, "type": "number", "param": n,
                                     "unit": decl.unit, "description": getattr(decl, "description", "")}
+        params.update(ecu_parameters(ecu_state(bridge)))
     for name, ch in channels.items():
         for kind in FAULT_KINDS:
             params[f"fault.{name}.{kind}"] = {
@@ -71,7 +97,7 @@ def values_from_state(desc: dict, state: dict) -> dict:
     """The parameter values a ``/bench/state`` record shows."""
     faults = state.get("faults") or {}
     tuned = state.get("parameters") or {}
-    out = {}
+    out = {n: p["value"] for n, p in ecu_parameters(state.get("ecu")).items()}
     for name, p in desc.get("parameters", {}).items():
         if "param" in p and p["param"] in tuned:
             out[name] = tuned[p["param"]]
@@ -93,8 +119,14 @@ def to_request(desc: dict, name: str, value) -> dict:
     ``clear`` (channel, kind) or ``set`` (name, value SI); ValueError for an unknown name
     or a bad value."""
     p = desc.get("parameters", {}).get(name)
+    if p is None and str(name).startswith("ecu."):
+        p = {"ecu": name[4:], "unit": "SI"}         # listed once the controller connected
     if p is None:
         raise ValueError(f"unknown parameter {name!r}")
+    if "ecu" in p:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name}: expected a number in {p['unit']}, got {value!r}")
+        return {"op": "set", "name": name, "value": float(value)}
     if "param" in p:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{name}: expected a number in {p['unit']}, got {value!r}")

@@ -8,7 +8,8 @@ protocol of hil.io.mcap_writer: length-prefixed pickled batches) and serves them
   with the same JSON schemas, plus ``/log`` (each event as Foxglove's well-known
   ``foxglove.Log``) and ``/bench/state`` (hil.live.feed.bench_state); and the parameters
   (faults, tunable plant parameters, controller targets; hil.live.params) with Foxglove's
-  parameter capability;
+  parameter capability; the reference controller's targets (``ecu.<NAME>``) join them
+  once it has connected to the bench (hil.runtime.ecu_link);
 - over HTTP on ``--http-port`` (default: the WebSocket port + 1): the page
   (hil/live/static/index.html, with uPlot) and ``/live.json`` (where the WebSocket is, the
   profile, the channels and parameters).
@@ -52,7 +53,7 @@ from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, LEN, LOG_LEVELS, LO
                                  LOG_TOPIC, event_level, event_message, frame_json, infer_schema,
                                  record_encoder)
 from hil.io.mcap_writer import _writer_priority
-from hil.live.params import values_from_state
+from hil.live.params import ecu_parameters, values_from_state
 
 STATIC = Path(__file__).resolve().parent / "static"
 BACKLOG = 1024           # messages queued per client before its oldest are dropped
@@ -168,6 +169,10 @@ class Live:
         self.last_t_ns = t_ns
         if topic == "/bench/state":
             self.state = rec
+            # the reference controller's targets, once it has connected to the bench
+            params = self.params.setdefault("parameters", {})
+            for n, spec in ecu_parameters(rec.get("ecu")).items():
+                params.setdefault(n, spec)
             if self.params.get("from_state"):
                 self._update_params(values_from_state(self.params, rec))
         ch = self.channels.get(topic) or self.channel(topic, rec)

@@ -199,6 +199,7 @@ class Bridge:
         self._asked: set[int] = set()    # own frames requested (J1939): sent next cycle
         self._build_tx()
         self.control = control
+        self.ecu_link = None        # hil.runtime.ecu_link.BenchLink (hil run --ecu-link)
         if control is not None:
             control.attach(self)
 
@@ -302,8 +303,9 @@ class Bridge:
         """Book an event of the cycle that just ran (``at_k``: of that cycle instead, e.g. a
         control request applied before cycle ``at_k``)."""
         if threading.get_ident() != self._loop_thread:
-            # raised by a bus call in an I/O thread: the loop thread books it next cycle
-            self._deferred_events.append((kind, fields))
+            # raised in another thread (a bus call in an I/O thread, the ECU link's
+            # reader): the loop thread books it next cycle, of the cycle it names
+            self._deferred_events.append((kind, fields if at_k is None else {**fields, "at_k": at_k}))
             return
         k = self.pacer.k - 1 if at_k is None else at_k
         ev = {"kind": kind, "k": k, "t": round(max(k, 0) * self.period_s, 6), **fields}

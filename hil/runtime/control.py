@@ -26,7 +26,10 @@ clear       channel, [kind]              remove that fault (no kind: every fault
 set         name, value                  a plant parameter listed in the profile's
                                          ``bridge.tunable``; value SI or text with a unit.
                                          Before the first cycle it also re-initialises the
-                                         plant state (a pre-charge, an initial position)
+                                         plant state (a pre-charge, an initial position).
+                                         ``ecu.NAME``: a target of the reference
+                                         controller (``--ecu-link``, hil.runtime.ecu_link),
+                                         sent to it for this cycle's tick
 force       input, value                 hold a plant input at value (SI), over the ECU's
                                          command and over the safe state
 release     [input]                      end that force (no input: every force)
@@ -81,6 +84,7 @@ MAX_PER_CYCLE = 16          # requests applied per cycle at most; the rest wait 
 OPS = ("fault", "clear", "set", "force", "release", "pause_link", "read", "history",
        "advance", "stop")
 DEFAULT_HISTORY_S = 120.0   # simulated seconds of per-cycle values kept for ``history``
+ECU_PREFIX = "ecu."         # ``set ecu.NAME``: a target of the reference controller
 
 
 class Request:
@@ -278,6 +282,8 @@ class Control:
     def _op_set(self, msg, k):
         br = self.bridge
         name = str(self._arg(msg, "name"))
+        if name.startswith(ECU_PREFIX):
+            return self._set_ecu(name, msg, k)
         tun = br.tunable
         if name not in tun:
             raise HilError(f"set: {name}: not tunable (the profile's bridge.tunable: "
@@ -295,6 +301,33 @@ class Control:
             br.plant.reset()
         self._event("set", k, name=name, value=value, old=old, reinit=reinit)
         return {"name": name, "value": value, "old": old, "unit": decl.unit}
+
+    def _set_ecu(self, name: str, msg: dict, k: int) -> dict:
+        """``set ecu.NAME``: checked against the target the controller declared (unit,
+        bounds), sent without waiting for the controller to apply before tick k; the
+        controller's report of it is the event ``ecu_param``."""
+        link = getattr(self.bridge, "ecu_link", None)
+        if link is None:
+            raise HilError(f"set: {name}: no ECU link (hil run --ecu-link PATH, and the "
+                           f"reference controller with --ecu-link PATH)")
+        target = name[len(ECU_PREFIX):]
+        spec = link.targets.get(target)
+        if spec is None:
+            have = ", ".join(ECU_PREFIX + n for n in link.targets) or "none yet"
+            raise HilError(f"set: {name}: not a target of the ECU (targets: {have})")
+        value = _si_value(self._arg(msg, "value"), spec["unit"], f"set: {name}")
+        if (spec.get("positive") and value <= 0) or \
+                (spec.get("lo") is not None and value < spec["lo"]) or \
+                (spec.get("hi") is not None and value > spec["hi"]):
+            lo = "> 0" if spec.get("positive") else f">= {spec.get('lo')}"
+            raise HilError(f"set: {name}: {value:g} {spec['unit']} out of bounds ({lo}"
+                           + (f", <= {spec['hi']:g}" if spec.get("hi") is not None else "") + ")")
+        why = link.send({"op": "set", "name": target, "value": value, "k": k})
+        if why:
+            raise HilError(f"set: {name}: {why}")
+        old = spec.get("value")
+        self._event("set", k, name=name, value=value, old=old, ecu=True)
+        return {"name": name, "value": value, "old": old, "unit": spec["unit"], "ecu": True}
 
     def _input(self, msg, op):
         name = str(self._arg(msg, "input"))
@@ -343,7 +376,11 @@ class Control:
         faults = {n: sorted(ch.faults) for n, ch in br.channels.items()
                   if getattr(ch, "faults", None)}
         forced = {n: br.forced[i] for n, i in self.inputs.items() if i in br.forced}
-        return {"values": vals, "faults": faults, "forced": forced,
+        link = getattr(br, "ecu_link", None)
+        ecu = None if link is None else {"connected": link.connected, "cycle": link.cycle,
+                                         "targets": {n: t.get("value") for n, t in link.targets.items()},
+                                         "faults": list(link.faults)}
+        return {"values": vals, "faults": faults, "forced": forced, "ecu": ecu,
                 "period_s": br.period_s, "held": self.hold_k is not None and k >= self.hold_k,
                 "link_paused": br.tx_paused_until > k,
                 "tunable": {n: float(br.plant.p[br.model.params.index(n)]) for n in br.tunable}}

@@ -60,3 +60,6 @@ def print_summary(s: dict, file=sys.stderr) -> None:
     print(f"  {interruptions_line(s)}", file=file)
     for ev in s["events"]:
         print(f"  event t={ev['t']:.3f} s: {ev['kind']}", file=file)
+    for f in (s.get("ecu") or {}).get("faults", ()):
+        print(f"  ECU fault: {f.get('channel')} ({f.get('code')}) at t={f.get('t', 0.0):.3f} s "
+              f"in phase {f.get('phase')}: the reference controller stopped the machine", file=file)

@@ -11,6 +11,10 @@ cycle boundary and logged as an event. ``--hold`` (with ``--fast``) starts the l
 held before cycle 0: it runs only as far as ``advance`` requests say, so a test decides
 simulated time exactly.
 
+``--ecu-link PATH`` is the reference controller's side channel (hil.runtime.ecu_link): its
+targets become parameters of the control path (``set ecu.NAME``), and the changes it
+applied and the input fault it latched are events of the run and its summary's ``ecu``.
+
 ``--live [HOST:PORT]`` serves the run live (hil.live: the log's topics over Foxglove's
 WebSocket protocol, a page beside it; docs/live.md); the clients' parameter changes and
 fault buttons are requests of the same control path (without ``--control``: no socket).
@@ -38,6 +42,7 @@ from hil.live.params import describe as describe_params, to_request
 from hil.runtime.bridge import Bridge, BridgeConfig
 from hil.runtime.bus import ManagedBus, bus_config
 from hil.runtime.control import DEFAULT_HISTORY_S, Control, ControlServer
+from hil.runtime.ecu_link import BenchLink
 from hil.runtime.report import print_summary
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
@@ -120,12 +125,14 @@ def cmd_run(args) -> int:
         raise HilError("--hold: needs --control (the loop waits for advance requests)")
     hist_s = getattr(args, "control_history", None)
     live_wanted = getattr(args, "live", None) is not None
+    ecu_link_path = getattr(args, "ecu_link", None)
     # the live view's parameters go through the same control path (without --control: no
     # socket and no history, only the request queue)
     control = (Control(history_s=(DEFAULT_HISTORY_S if hist_s is None else hist_s) if control_path
                        else 0.0, hold=hold and mode == "fast", hold_start=hold and mode != "fast")
-               if control_path or live_wanted else None)
+               if control_path or live_wanted or ecu_link_path else None)
     server = None
+    link = None
     bridge_ref = {}
     bus = ManagedBus(bcfg, on_event=lambda kind, **kw: bridge_ref["b"].event(kind, **kw))
     logger = None
@@ -139,6 +146,9 @@ def cmd_run(args) -> int:
                     rt=not getattr(args, "no_rt", False), control=control,
                     tunable=bridge_sec.tunable)
         bridge_ref["b"] = br
+        if ecu_link_path:
+            # the reference controller's targets and fault reports (hil.runtime.ecu_link)
+            link = br.ecu_link = BenchLink(ecu_link_path, on_event=br.event).start()
         logger = open_logger(args.log, prof, contract)
         live = open_live(getattr(args, "live", None), prof, contract, channels, br)
         sink = logger
@@ -173,6 +183,8 @@ def cmd_run(args) -> int:
     finally:
         if server is not None:
             server.close()
+        if link is not None:
+            link.close()
         bus.close()
         sink = Tee(logger, live) if live is not None else logger
         summary_log = _close_log(sink, bridge_ref.get("b"), cfg.period_ns)
@@ -180,6 +192,10 @@ def cmd_run(args) -> int:
     summary["log"] = {"path": args.log, **summary_log} if logger is not None else None
     if live is not None:
         summary["live"] = {"url": live.url, "page": live.page_url, **(live_stats or {})}
+    if link is not None:
+        # what the reference controller reported: its targets, the changes it applied, the
+        # input fault its detection latched (also events ecu_param / ecu_fault)
+        summary["ecu"] = link.summary()
     _print(summary)
     if getattr(args, "summary", None):
         Path(args.summary).parent.mkdir(parents=True, exist_ok=True)

@@ -117,6 +117,9 @@ class HilBench:
             # a Unix socket's path has at most 107 bytes; a deep test folder gets a short one
             self._sock_dir = tempfile.mkdtemp(prefix="hil-")
             self.sock_path = Path(self._sock_dir) / "control.sock"
+        # the reference controller's side channel (hil.runtime.ecu_link): its targets as
+        # ``set("ecu.NAME", ...)``, its fault reports as events; beside the control socket
+        self.link_path = self.sock_path.parent / "ecu.sock" if spec.ecu == "reference" else None
         self.events_path = self.out / "events.jsonl"
         self.summary_path = self.out / "bridge.json"
         self.profile = load_profile(spec.profile)
@@ -158,6 +161,8 @@ class HilBench:
         args = ["run", "--profile", s.profile, *bus, "--control", str(self.sock_path),
                 "--log", str(self.log_path), "--events-file", str(self.events_path),
                 "--summary", str(self.summary_path), *s.run_args]
+        if self.link_path is not None:
+            args += ["--ecu-link", str(self.link_path)]
         # --hold: lockstep runs only as far as the bench asks; real time starts its loop
         # at the first run_for, so that the test's t = 0 is when it begins
         args += ["--fast", "--hold"] if self.fast else ["--hold"]
@@ -172,7 +177,8 @@ class HilBench:
             self.ecu_err = open(self.ecu_err_path, "w")
             self.ecu_proc = subprocess.Popen(
                 _hil("controller", "--profile", s.profile, *bus, "--no-rt", "--linger", "1e6",
-                     "--wait", "600", "--record", str(self.out / "ecu.json"), *s.ecu_args),
+                     "--wait", "600", "--record", str(self.out / "ecu.json"),
+                     "--ecu-link", str(self.link_path), *s.ecu_args),
                 stdout=subprocess.DEVNULL, stderr=self.ecu_err)
         end = time.monotonic() + START_TIMEOUT_S
         while not self.sock_path.exists():
@@ -192,6 +198,12 @@ class HilBench:
                                    f"{self.ecu_proc.returncode}): {self._tail(self.ecu_err_path)}")
                 if time.monotonic() > end:
                     raise HilError(f"hil controller: not ready after {START_TIMEOUT_S:g} s")
+                time.sleep(0.02)
+            # and connected to the bench's ECU link: its targets can be set from t = 0 on
+            while not (self._call("read", names=["k"]).get("ecu") or {}).get("connected"):
+                if self.ecu_proc.poll() is not None or time.monotonic() > end:
+                    raise HilError(f"hil controller: no hello on the ECU link "
+                                   f"{self.link_path}: {self._tail(self.ecu_err_path)}")
                 time.sleep(0.02)
         return self
 
@@ -332,7 +344,14 @@ class HilBench:
         return self._change("clear", f"clear {channel}", channel=channel, kind=kind)
 
     def set(self, name: str, value) -> dict:
+        """A tunable plant parameter (``load.payload``), or with the reference controller
+        one of its targets (``ecu.target_height``, ``ecu.hold``; hil.runtime.ecu_link)."""
         return self._change("set", f"set {name}", name=name, value=value)
+
+    def ecu(self) -> dict:
+        """What the reference controller reported over the ECU link: ``connected``,
+        ``cycle``, ``targets`` (SI), ``faults`` (the input fault it latched)."""
+        return self._call("read", names=["k"]).get("ecu") or {}
 
     def force(self, input: str, value) -> dict:
         return self._change("force", f"force {input}", input=input, value=value)
