@@ -359,3 +359,96 @@ def test_set_parameters_over_the_connection_and_see_the_effect_in_the_mcap(tmp_p
     # the first frames after k already read it: applied at that cycle boundary
     first = [c for kk, c in frames if k <= kk < k + 2]
     assert first and all(abs(c - wire) < 10 for c in first), (first, wire)
+
+
+def test_a_target_of_the_reference_controller_set_over_the_connection(tmp_path):
+    """The reference controller's targets are Foxglove parameters too (``ecu.NAME``, listed
+    once it has said hello on the bench's ECU link): a client sets ``ecu.bottom_height``
+    while the lockstep bench is held at 1 s (mid-lift); the change goes through the bench's
+    control path (event ``control`` at that cycle), the controller applies it at that tick
+    (event ``ecu_param``), the client sees the bench's value, and the fork comes down to
+    the new bottom instead of the profile's."""
+    from hil.commands.demo import free_udp_port
+    from hil.runtime.control import ControlClient
+    bus = ["--bus", "udp_multicast", "--bus-opt", f"port={free_udp_port()}"]
+    sock, link, events = tmp_path / "ctl.sock", tmp_path / "ecu.sock", tmp_path / "events.jsonl"
+    run = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "run", "--profile", "forklift", *bus, "--fast",
+         "--no-rt", "--control", str(sock), "--hold", "--ecu-link", str(link),
+         "--events-file", str(events), "--log", str(tmp_path / "run.mcap"),
+         "--summary", str(tmp_path / "run.json"), "--live", "127.0.0.1:0"],
+        cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    ecu = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "controller", "--profile", "forklift", *bus,
+         "--no-rt", "--linger", "1e6", "--wait", "600", "--ecu-link", str(link),
+         "--target", "0.5", "--hold", "1.0"], cwd=ROOT, stderr=subprocess.DEVNULL)
+    try:
+        url = None
+        for line in run.stderr:
+            m = re.search(r"Foxglove at (ws://\S+),", line)
+            if m:
+                url = m.group(1)
+                break
+        assert url, "hil run --live did not say where it listens"
+        end = time.monotonic() + 180
+        while not sock.exists() and time.monotonic() < end:
+            time.sleep(0.05)
+        with ControlClient(sock, timeout=None) as c:
+            while not (c.call("read", names=["k"]).get("ecu") or {}).get("connected"):
+                assert ecu.poll() is None and time.monotonic() < end, "no hello on the ECU link"
+                time.sleep(0.05)
+            c.call("advance", until_k=1000)        # held at 1 s: lifting
+
+            async def client():
+                ws = await handshake(url)
+                await ws.send(json.dumps({"op": "subscribeParameterUpdates",
+                                          "parameterNames": ["ecu.bottom_height"]}))
+                first = {}
+                while "ecu.bottom_height" not in first:     # listed once the state shows it
+                    await ws.send(json.dumps({"op": "getParameters", "parameterNames": [],
+                                              "id": "all"}))
+                    m = json.loads(await asyncio.wait_for(ws.recv(), 30))
+                    if m.get("op") == "parameterValues" and m.get("id") == "all":
+                        first = {q["name"]: q.get("value") for q in m["parameters"]}
+                    await asyncio.sleep(0.1)
+                await ws.send(json.dumps({"op": "setParameters", "id": "bottom", "parameters": [
+                    {"name": "ecu.bottom_height", "value": 0.2}]}))
+                # applied while held (the control path serves requests between cycles)
+                t_end = time.monotonic() + 60
+                while not any(json.loads(x).get("name") == "ecu.bottom_height"
+                              for x in (events.read_text().splitlines() if events.exists() else [])):
+                    assert time.monotonic() < t_end, "the change never reached the bench"
+                    await asyncio.sleep(0.05)
+                # run on; the bench's value comes back once the controller has applied it
+                await asyncio.get_running_loop().run_in_executor(
+                    None, lambda: c.call("advance", until_k=7000))
+                seen = None
+                while seen != 0.2:
+                    m = await asyncio.wait_for(ws.recv(), 30)
+                    if isinstance(m, str) and json.loads(m)["op"] == "parameterValues":
+                        vals = {q["name"]: q.get("value") for q in json.loads(m)["parameters"]}
+                        seen = vals.get("ecu.bottom_height", seen)
+                await ws.close()
+                return first
+            first = asyncio.run(client())
+            c.call("stop")
+        assert first["ecu.bottom_height"] == pytest.approx(0.02)     # the profile's
+        assert isinstance(first["ecu.target_height"], float) and first["ecu.target_height"] == 0.5
+        assert run.wait(timeout=120) == 0
+    finally:
+        for p in (run, ecu):
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+    log = read_mcap(tmp_path / "run.mcap", topics=["/events", "/plant/state"])
+    evs = [e for _t, e in log.messages["/events"]]
+    (ctl,) = [e for e in evs if e["kind"] == "control" and e.get("name") == "ecu.bottom_height"]
+    (app,) = [e for e in evs if e["kind"] == "ecu_param"]
+    assert ctl["value"] == 0.2 and ctl["old"] == pytest.approx(0.02) and ctl["ecu"] is True
+    # applied between cycles while held at cycle 1000, by the controller at that tick
+    assert round(ctl["t"] / 1e-3) == 1000 and round(app["t"] / 1e-3) == 1000
+    assert app["name"] == "bottom_height" and app["value"] == 0.2
+    # the effect: after the lowering the fork rests at the new bottom (within the
+    # controller's 5 mm stop band and its settle), far above the profile's 0.02 m
+    x = [s["channels"]["x_fork"] for _t, s in log.messages["/plant/state"]]
+    assert max(x) > 0.45 and abs(x[-1] - 0.2) < 0.010, (max(x), x[-1])
