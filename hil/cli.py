@@ -293,6 +293,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not stop on a faulted input (open wire, short): a deliberately broken ECU for tests")
     p.add_argument("--ecu-link", default=None, metavar="PATH",
                    help="the bench's side channel (hil run --ecu-link PATH): targets settable while running, fault reports")
+    p.add_argument("--play", default=None, metavar="SESSION",
+                   help="play a recorded session's commands (session CSV or MCAP log) as this ECU's, from --play-at on")
+    p.add_argument("--play-at", type=finite_nonneg, default=0.0, metavar="S",
+                   help="simulated time the playback starts (before it: the cycle; default 0)")
+    p.add_argument("--play-from", type=finite_nonneg, default=0.0, metavar="S",
+                   help="where in the recording to start (s from its start; default 0)")
+    p.add_argument("--play-to", type=positive_float, default=None, metavar="S",
+                   help="where in the recording to end (default: its end); the last command is then held")
     p.set_defaults(target="hil.ecu.controller:cmd_controller")
 
     p = sub.add_parser("dbc", help="export the profile's DBC (the ECU contract)")

@@ -52,12 +52,14 @@ from collections import deque
 from pathlib import Path
 
 import can
+import numpy as np
 
 from hil.config.profile import load_profile
 from hil.config.schema import ControllerSection
 from hil.contract.dbc import Contract, contract_for, profile_channels
 from hil.contract.endpoint import Endpoint
 from hil.errors import HilError
+from hil.io.sessions import load_session
 from hil.runtime.bridge import BridgeConfig
 from hil.runtime.bus import ManagedBus, bus_config
 from hil.runtime.ecu_link import EcuEnd
@@ -311,6 +313,76 @@ class WheelLoaderCycle:
     def report(self) -> dict:
         return {"cycle": self.name, "target": self.top, "bottom": self.bottom,
                 "phases": self.phases, "reached": self.reached}
+
+
+class PlaybackCycle:
+    """The commands of a recorded session, played as this ECU's commands (``--play``).
+
+    Until ``at`` (simulated s) the wrapped cycle runs; from then on the command that answers
+    the tick of time t is the session's command at ``from_s + (t + period - at)`` (sample
+    and hold: the last sample at or before that time; the session's time starts at 0): a
+    session's commands at t are those applied from t on (docs/io.md), and the answer to
+    tick k is applied from cycle k + 1 on, so a recording of a bench run plays back on the
+    same cycles. To ``to_s`` (default its end); after that the last sample is held and the
+    cycle is done. The commands go out as the ECU's own
+    frames (its counter and CRC), so the bench takes them as it takes any ECU's: E2E,
+    clamping, the watchdog. The input fault detection stays on: a latched stop ends the
+    playback as it ends the cycle. ``session`` is a :class:`hil.io.session.Session`
+    (hil.io.sessions.load_session: a session CSV or our own MCAP log, whose commands are the
+    inputs applied to the plant)."""
+
+    TARGETS: dict = {}
+
+    def __init__(self, inner, session, at: float = 0.0, from_s: float = 0.0,
+                 to_s: float | None = None, inputs=(), period: float = 1e-3,
+                 source: str = "--play"):
+        t = np.asarray(session.t, dtype=float) - float(session.t[0])
+        end = float(t[-1]) if to_s is None else float(to_s)
+        if not 0.0 <= from_s < end <= float(t[-1]) + 1e-9:
+            raise HilError(f"{source}: {session.source or session.name}: -: from {from_s:g} s "
+                           f"to {end:g} s is not inside the recording (0 to {t[-1]:g} s)")
+        missing = [n for n in inputs if n not in session.commands]
+        if missing:
+            raise HilError(f"{source}: {session.source or session.name}: -: no command "
+                           f"{', '.join(missing)} in the recording")
+        self.inner = inner
+        self.period = float(period)
+        self.name = f"play({inner.name})"
+        self.at, self.from_s, self.to_s = float(at), float(from_s), end
+        self.t = t
+        self.cmd = {n: np.asarray(session.commands[n], dtype=float) for n in inputs}
+        self.source = session.source or session.name
+        self.playing = False
+        self.ticks = 0
+        self.done = False
+        self.position = getattr(inner, "position", None)
+
+    @property
+    def phase(self):
+        if self.done:
+            return "done"
+        return "play" if self.playing else self.inner.phase
+
+    @phase.setter
+    def phase(self, value):             # the fault stop: "fault" ends the playback too
+        self.inner.phase = value
+        self.playing = False
+
+    def step(self, t: float, meas: dict) -> dict:
+        if t < self.at - 1e-9:
+            return self.inner.step(t, meas)
+        self.playing = not self.done
+        tr = self.from_s + (t + self.period - self.at)     # applied from the next cycle on
+        i = max(0, int(np.searchsorted(self.t, min(tr, self.to_s) + 1e-9, side="right")) - 1)
+        self.ticks += 1
+        if tr >= self.to_s - 1e-9:
+            self.done = True
+        return {n: float(v[i]) for n, v in self.cmd.items()}
+
+    def report(self) -> dict:
+        return {**self.inner.report(), "cycle": self.name,
+                "play": {"session": str(self.source), "at": self.at, "from": self.from_s,
+                         "to": self.to_s, "ticks": self.ticks, "done": self.done}}
 
 
 def make_cycle(profile, name=None, target=None, hold=None, period=1e-3):
@@ -635,6 +707,12 @@ def cmd_controller(args) -> int:
     step_s = max(ticks[0] if ticks else 0.0, cfg.period_ns * 1e-9)
     cycle = make_cycle(prof, args.cycle, target=getattr(args, "target_height", None),
                        hold=getattr(args, "hold", None), period=step_s)
+    if getattr(args, "play", None):
+        # a recorded session's commands as this ECU's, from --play-at on (loaded before
+        # the bus opens: the loop never waits for a file)
+        cycle = PlaybackCycle(cycle, load_session(args.play, prof), at=args.play_at,
+                              from_s=args.play_from, to_s=args.play_to,
+                              inputs=prof.model.inputs, period=step_s)
     bcfg = bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None), str(prof.path))
     bus = ManagedBus(bcfg)
     # from here on every exit, a HilError included, closes the bus (an open python-can bus

@@ -20,6 +20,11 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       - {at: 2.5, release: {input: speed_ref}}               # input: optional
       - {at: 1.0, pause_link: 0.2}
       - {at: 4.0, stop_ecu: true}                            # the ECU goes silent
+      # the ECU's commands from a recording (a session CSV or an MCAP log, relative to this
+      # file) instead of its own cycle, from ``at`` on; ``from``/``to`` cut the recording
+      # (s from its start); after its end the last command is held. The reference
+      # controller plays it (ecu: reference), as its own frames; at most one play step
+      - {at: 0.0, play: {session: recorded_lift.csv, from: 0.0, to: 3.5}}
       # expectations, checked on the whole run once it has ended
       - expect: {signal: x_fork, reach: 1.5, tol: 0.005, by: 6.0}      # within tol by a time
       - expect: {signal: u.speed_ref, band: [-1, 1], from: 3.1, to: 6} # stays in a band
@@ -45,7 +50,7 @@ from hil.errors import HilError
 from hil.testing.bench import ECUS, MODES, HilAssertion, HilBench
 from hil.testing.report import BENCH_ATTR, spec_for
 
-ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu")
+ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play")
 TOP = ("name", "profile", "mode", "ecu", "ecu_args", "duration", "steps", "description")
 
 
@@ -61,6 +66,7 @@ class Scenario:
     stimuli: list[tuple[float, str, dict]] = field(default_factory=list)
     expects: list[dict] = field(default_factory=list)
     marker: dict = field(default_factory=dict)
+    play: dict | None = None             # the play step: the reference controller's --play
 
 
 def _num(v, where: str, lo: float = -math.inf) -> float:
@@ -136,12 +142,45 @@ def load_scenario(path: str | Path) -> Scenario:
             args = dict(_map(arg or {}, aw, ("input",)))
         elif act == "pause_link":
             args = {"seconds": _num(arg, aw, 0.0)}
+        elif act == "play":
+            _play_args(sc, marker, arg, aw, t, f)
+            continue
         else:
             if arg is not True:
                 raise ScenarioError(f"{aw}: {arg!r} must be true")
             args = {}
         sc.stimuli.append((t, act, args))
     return sc
+
+
+def _play_args(sc: Scenario, marker: dict, arg, aw: str, t: float, f: str) -> None:
+    """A ``play`` step: the reference controller's ``--play`` arguments (the recording is
+    loaded by the controller when the bench starts: a recording that does not fit the
+    profile fails the start with the loader's one line)."""
+    a = _map(arg, aw, ("session", "from", "to"), ("session",))
+    if sc.play is not None:
+        raise ScenarioError(f"{aw}: a scenario has at most one play step")
+    if marker.get("ecu", "reference") != "reference":
+        raise ScenarioError(f"{aw}: needs ecu: reference (the reference controller plays the "
+                            f"recording as its commands)")
+    if not isinstance(a["session"], str) or not a["session"]:
+        raise ScenarioError(f"{aw}.session: {a['session']!r} must be a file name")
+    path = (sc.path.parent / a["session"]).resolve()
+    if not path.is_file():
+        raise ScenarioError(f"{aw}.session: {a['session']}: no such file (relative to "
+                            f"{sc.path.parent})")
+    if path.suffix.lower() not in (".csv", ".mcap"):
+        raise ScenarioError(f"{aw}.session: {a['session']}: a session CSV or an MCAP log")
+    args = ["--play", str(path), "--play-at", repr(t)]
+    lo = _num(a.get("from", 0.0), f"{aw}.from", 0.0)
+    args += ["--play-from", repr(lo)]
+    if "to" in a:
+        hi = _num(a["to"], f"{aw}.to", 0.0)
+        if hi <= lo:
+            raise ScenarioError(f"{aw}.to: {hi:g} s must be after from ({lo:g} s)")
+        args += ["--play-to", repr(hi)]
+    sc.play = {"session": str(path), "at": t, "args": args}
+    marker["ecu_args"] = list(marker.get("ecu_args", [])) + args
 
 
 def _expect(e, w: str, duration: float) -> dict:
@@ -183,6 +222,9 @@ def _expect(e, w: str, duration: float) -> dict:
 def run_scenario(sc: Scenario, bench: HilBench) -> None:
     """Schedule the stimuli, run the duration, check every expectation (all of them: the
     failures are reported together)."""
+    if sc.play is not None and bench.spec.ecu != "reference":
+        raise HilError(f"{sc.path}: play: needs the reference controller as the ECU "
+                       f"(--hil-ecu {bench.spec.ecu} was given)")
     for t, act, args in sorted(sc.stimuli, key=lambda x: x[0]):
         bench.at(t, act, **args)
     bench.run_for(sc.duration - bench.t)
