@@ -83,3 +83,25 @@ def test_the_reference_controllers_input_fault_is_in_the_events_the_mcap_and_the
     # in Foxglove's Log panel as an error (foxglove.LogLevel 4)
     errs = [m for _t, m in log.messages["/log"] if m["level"] == 4]
     assert len(errs) == 1 and errs[0]["message"].startswith("ecu_fault channel=p_cyl code=open_wire")
+
+
+def test_a_real_time_failure_says_when_the_bench_lost_real_time(tmp_path):
+    """In real time a watchdog the test did not cause (no stop_ecu, no pause_link before
+    it) is named in every failed assertion: the failure may be the machine's. One the test
+    caused, and any in lockstep, is not."""
+    from hil.testing.bench import BenchSpec, HilAssertion, HilBench
+    b = HilBench(BenchSpec(mode="realtime"), tmp_path)       # not started: the events only
+    wd = b.profile.bridge.watchdog_cycles
+    evs = [{"kind": "watchdog", "k": 1695, "t": 1.695, "last_valid_k": 1695 - wd},
+           {"kind": "watchdog", "k": 4050, "t": 4.05, "last_valid_k": 4050 - wd}]
+    b.events_path.write_text("".join(json.dumps(e) + "\n" for e in evs))
+    b._silenced.append((4.0, float("inf")))                  # stop_ecu at 4 s
+    assert [e["k"] for e in b.lost_real_time()] == [1695]
+    msg = str(b._fail("x_fork did not reach 0.5"))
+    assert msg.startswith("x_fork did not reach 0.5\n  note: real time was not held")
+    assert "t=1.695 s" in msg and "4.050" not in msg
+    b._silenced.append((1.6, 1.65))                           # a pause_link before it
+    assert b.lost_real_time() == [] and "note" not in str(b._fail("x"))
+    lock = HilBench(BenchSpec(mode="fast"), tmp_path / "fast")
+    lock.events_path.write_text(json.dumps(evs[0]) + "\n")
+    assert isinstance(lock._fail("x"), HilAssertion) and str(lock._fail("x")) == "x"

@@ -45,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -596,6 +597,7 @@ class Controller:
         t_done = None
         wall0 = time.monotonic()
         last_rx = time.monotonic()
+        cpu0 = time.process_time()
         link = self.link
         while not self.stop_requested:
             if link is not None and not link.connected:
@@ -668,6 +670,9 @@ class Controller:
                 break
             if duration_s is not None and t >= duration_s:
                 break
+        # what it cost: this process's CPU per bench tick answered (a real ECU's task has
+        # its own core; this one shares the machine: docs/ecu_tests.md, real time)
+        self.cpu_s = time.process_time() - cpu0
         return self.summary()
 
     def summary(self) -> dict:
@@ -675,6 +680,9 @@ class Controller:
                 "sensor_frames_counted": self.counted, "sensor_frames_expected": self.expected,
                 "commands_sent": self.commands_sent, "send_failed": self.send_failed,
                 "tick_gaps": self.gaps, "first_k": self.k0, "last_k": self.k,
+                "cpu_s": round(getattr(self, "cpu_s", 0.0), 3),
+                "cpu_per_tick_us": (round(getattr(self, "cpu_s", 0.0) / (self.k - self.k0 + 1) * 1e6, 1)
+                                    if self.k is not None else None),
                 "other_frames": self.other_frames, "rejected": dict(self.rejected),
                 "clamped": {n: c for ep in self.rx.values() for n, c in ep.clamped.items()},
                 "safe_cycles_seen": self.safe_cycles,
@@ -693,6 +701,25 @@ class Controller:
 
     def _cmd_names(self):
         return [s.ref for f in self.cmd_frames for s in f.by_kind("input")]
+
+
+def off_the_bridge_cpu() -> dict:
+    """Keep this process off the CPU a real-time bridge on this machine pins its loop to
+    (hil.runtime.loop.realtime_setup: the last CPU of the affinity set). There the bridge
+    runs SCHED_FIFO above this controller: after a stall it catches up cycle after cycle
+    without sleeping, and a controller on its CPU answers none of those ticks, so the
+    bench's watchdog fires although the controller lost nothing; and the two together on
+    one CPU reach the kernel's RT throttling (95 % of each second), which stops both for
+    50 ms. Measured: docs/ecu_tests.md, real time."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) < 2:
+            return {"applied": False, "why": "one CPU"}
+        rest = set(cpus[:-1])
+        os.sched_setaffinity(0, rest)
+        return {"applied": True, "cpus": sorted(rest), "avoid": cpus[-1]}
+    except (AttributeError, OSError) as e:
+        return {"applied": False, "why": getattr(e, "strerror", None) or str(e)}
 
 
 def cmd_controller(args) -> int:
@@ -734,7 +761,8 @@ def cmd_controller(args) -> int:
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
             signal.signal(sig, stop)
         rt = ({"sched_fifo": {"applied": False, "why": "--no-rt"}} if getattr(args, "no_rt", False)
-              else {"sched_fifo": realtime_setup(priority=40, cpu=None, mlock=False)["sched_fifo"]})
+              else {"sched_fifo": realtime_setup(priority=40, cpu=None, mlock=False)["sched_fifo"],
+                    "affinity": off_the_bridge_cpu()})
         print(f"hil controller: {prof.name} cycle {cycle.name} on {bcfg.describe()}; SCHED_FIFO "
               f"{'applied' if rt['sched_fifo']['applied'] else 'not applied'}", file=sys.stderr, flush=True)
         s = ctl.run(duration_s=args.duration, linger_s=getattr(args, "linger", 0.5),

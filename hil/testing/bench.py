@@ -132,6 +132,7 @@ class HilBench:
         self._n_sched = 0
         self.run_proc = self.ecu_proc = None
         self.client: ControlClient | None = None
+        self._silenced: list[tuple[float, float]] = []  # (from, to): the test silenced the ECU
         self._closed = False
 
     # ---- start and stop ---------------------------------------------------------------
@@ -175,8 +176,12 @@ class HilBench:
             # speaks; the ECU waits for the bench's first sensor frame
             self.ecu_err_path = self.out / "ecu.stderr"
             self.ecu_err = open(self.ecu_err_path, "w")
+            # in real time the ECU stand-in asks for SCHED_FIFO (below the bridge's), as an
+            # ECU has its own CPU: a normal process answers 1000 ticks a second only when the
+            # machine has time for it, and under `nice` or load it has not (docs/ecu_tests.md)
+            rt = ["--no-rt"] if self.fast else []
             self.ecu_proc = subprocess.Popen(
-                _hil("controller", "--profile", s.profile, *bus, "--no-rt", "--linger", "1e6",
+                _hil("controller", "--profile", s.profile, *bus, *rt, "--linger", "1e6",
                      "--wait", "600", "--record", str(self.out / "ecu.json"),
                      "--ecu-link", str(self.link_path), *s.ecu_args),
                 stdout=subprocess.DEVNULL, stderr=self.ecu_err)
@@ -216,6 +221,7 @@ class HilBench:
 
     def stop_ecu(self) -> None:
         """End the ECU process at once (SIGKILL): the ECU goes silent, as a crashed one."""
+        self._silenced.append((self.t, float("inf")))
         if self.ecu_proc is not None and self.ecu_proc.poll() is None:
             self.ecu_proc.kill()
             self.ecu_proc.wait()
@@ -313,7 +319,7 @@ class HilBench:
             if cond(vals):
                 return self.t
             if self.k >= k_end:
-                raise HilAssertion(f"run_until: the condition did not hold within {timeout:g} s "
+                raise self._fail(f"run_until: the condition did not hold within {timeout:g} s "
                                    f"(t={self.t:.3f} s; last values {_short(vals)})")
             self._advance_to(min(self.k + n, k_end))
 
@@ -360,7 +366,9 @@ class HilBench:
         return self._change("release", f"release {input or 'all'}", input=input)
 
     def pause_link(self, seconds: float) -> dict:
-        return self._change("pause_link", f"pause link {seconds:g} s", seconds=seconds)
+        ack = self._change("pause_link", f"pause link {seconds:g} s", seconds=seconds)
+        self._silenced.append((ack["t"], ack["t"] + float(ack["seconds"])))
+        return ack
 
     def at(self, t: float, action: str | Callable, *args, **kw) -> None:
         """Schedule ``action`` (a bench method name such as ``"fault"``, or a callable) at
@@ -384,12 +392,12 @@ class HilBench:
         s = self._hist_for(name)
         w = s.window(t0, t1)
         if not len(w):
-            raise HilAssertion(f"{name}: no samples in [{t0}, {t1}] s (the run reached "
+            raise self._fail(f"{name}: no samples in [{t0}, {t1}] s (the run reached "
                                f"t={self.t:.3f} s)")
         bad = np.flatnonzero(~((w.v >= lo) & (w.v <= hi)))
         if len(bad):
             i = int(bad[0])
-            raise HilAssertion(f"{name} left [{lo:g}, {hi:g}] at t={w.t[i]:.3f} s: {w.v[i]:.6g} "
+            raise self._fail(f"{name} left [{lo:g}, {hi:g}] at t={w.t[i]:.3f} s: {w.v[i]:.6g} "
                                f"({len(bad)} of {len(w)} samples in [{_w(t0)}, {_w(t1)}] s "
                                f"outside)\n{_around(s, w.t[i], lo, hi)}")
 
@@ -405,7 +413,7 @@ class HilBench:
             best = int(np.argmin(np.abs(w.v - target))) if len(w) else None
             near = (f"; closest {w.v[best]:.6g} at t={w.t[best]:.3f} s" if best is not None
                     else "")
-            raise HilAssertion(f"{name} did not reach {target:g} +- {tol:g} by t={by:g} s{near}"
+            raise self._fail(f"{name} did not reach {target:g} +- {tol:g} by t={by:g} s{near}"
                                f"\n{_around(s, by, target - tol, target + tol)}")
         t_hit = float(s.t[hit[0]])
         if hold_until is not None:
@@ -420,9 +428,37 @@ class HilBench:
         w = s.window(after, after + within)
         ok = np.flatnonzero(np.asarray(cond(w.v), dtype=bool))
         if not len(ok):
-            raise HilAssertion(f"{name}: {what} did not hold within {within * 1e3:g} ms after "
+            raise self._fail(f"{name}: {what} did not hold within {within * 1e3:g} ms after "
                                f"t={after:g} s\n{_around(s, after + within, None, None)}")
         return float(w.t[ok[0]] - after)
+
+    # ---- real time: what a failure may owe to the machine --------------------------------
+    def lost_real_time(self) -> list[dict]:
+        """The watchdog events the test did not cause (no ``stop_ecu``, no ``pause_link``
+        before them): the ECU's commands stopped coming while the test let it run. In
+        lockstep the bench waits for every answer, so there are none unless the ECU failed;
+        in real time a machine that does not give the bridge and the ECU their CPU in time
+        causes them as well (docs/ecu_tests.md, real time)."""
+        wd = self.profile.bridge.watchdog_cycles * self.period_s
+        out = []
+        for e in self.events("watchdog"):
+            t_last = e.get("last_valid_k", e["k"]) * self.period_s
+            if not any(t0 - 1e-9 <= t_last and e["t"] <= t1 + wd + 1e-9 for t0, t1 in self._silenced):
+                out.append(e)
+        return out
+
+    def _fail(self, msg: str) -> HilAssertion:
+        """The assertion to raise; in real time it says when the bench lost real time
+        before it (then the failure may be the machine's, not the ECU's)."""
+        if not self.fast:
+            lost = self.lost_real_time()
+            if lost:
+                ts = ", ".join(f"{e['t']:.3f}" for e in lost[:8]) + (" ..." if len(lost) > 8 else "")
+                msg += (f"\n  note: real time was not held: the bench's watchdog fired at t={ts} s "
+                        f"without the test silencing the ECU (its commands came too late: a "
+                        f"machine that did not run the bridge and the ECU in time); run it in "
+                        f"lockstep (--hil-mode fast) to tell the ECU's failure from the machine's")
+        return HilAssertion(msg)
 
     # ---- the report ---------------------------------------------------------------------
     def plot(self, path: str | os.PathLike, names=None) -> Path | None:
