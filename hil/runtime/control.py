@@ -44,6 +44,9 @@ advance     cycles | seconds | until_k   acknowledged once the bridge has run th
 stop                                     end the run after this cycle
 ==========  ===========================  ====================================================
 
+``read`` also gives ``ecu`` with an ECU link (hil.runtime.ecu_link): whether the reference
+controller has connected, its cycle, its targets (SI) and the input faults it reported.
+
 Names (read, history): a plant output (``p_cyl``, ``x_fork``, ``E_el``: the true value),
 ``sensor.CH`` (what the channel sends: counts or volts, faults included), ``u.IN`` (the input
 applied to the plant), ``cmd.IN`` (the ECU's latest valid command), ``state`` (0 running, 1
