@@ -102,3 +102,23 @@ def test_at_most_one_play_step(tmp_path):
     f.write_text(f.read_text() + "  - {at: 1, play: {session: rec.csv}}\n")
     with pytest.raises(ScenarioError, match=r"steps\[1\]\.play: a scenario has at most one play step"):
         load_scenario(f)
+
+
+def test_a_bench_runs_mcap_log_plays_back_on_the_same_cycles(tmp_path):
+    """Bench A plays the example's CSV recording; bench B plays A's own MCAP log (the inputs
+    A applied, 1 kHz): B's inputs and fork are A's, cycle for cycle, to the last bit (lockstep
+    and a deterministic plant: a playback one cycle off would differ at every step of the
+    speed command)."""
+    from pathlib import Path
+    from hil.testing.bench import BenchSpec, HilBench
+    rec = Path(__file__).resolve().parents[1] / "examples" / "ecu_tests" / "recorded_lift.csv"
+    runs = {}
+    for name, src in (("a", rec), ("b", tmp_path / "a" / "run.mcap")):
+        with HilBench(BenchSpec(ecu_args=["--play", str(src)]), tmp_path / name) as b:
+            b.run_for(3.5)
+            runs[name] = {n: b.history(n) for n in ("u.speed_ref", "u.valve_open", "x_fork")}
+    a, b = runs["a"], runs["b"]
+    assert np.ptp(a["u.speed_ref"].v) > 300          # the lift ran
+    for n in a:
+        assert np.array_equal(a[n].t, b[n].t)
+        assert np.array_equal(a[n].v, b[n].v), (n, np.flatnonzero(a[n].v != b[n].v)[:5])

@@ -337,7 +337,10 @@ class PlaybackCycle:
     def __init__(self, inner, session, at: float = 0.0, from_s: float = 0.0,
                  to_s: float | None = None, inputs=(), period: float = 1e-3,
                  source: str = "--play"):
-        t = np.asarray(session.t, dtype=float) - float(session.t[0])
+        # time from the recording's start; an MCAP log of a bench run keeps the bench's own
+        # time (its first plant sample is cycle 1's: hil.io.session_mcap's t0_ns)
+        t = (np.asarray(session.t, dtype=float) - float(session.t[0])
+             + float(session.meta.get("t0_ns", 0)) * 1e-9)
         end = float(t[-1]) if to_s is None else float(to_s)
         if not 0.0 <= from_s < end <= float(t[-1]) + 1e-9:
             raise HilError(f"{source}: {session.source or session.name}: -: from {from_s:g} s "
