@@ -54,7 +54,10 @@ def test_demo_runs_one_lift_hold_lower_and_writes_its_log(tmp_path, mode):
     # bridge, which books what still waits in its socket (frames.after_last_cycle)
     assert c["commands_sent"] == fr["commands_in"]
     assert c["tick_gaps"] == 0 and c["kernel_drops"] == 0
-    assert d["events"][0]["kind"] == "ecu_connected"
+    # the controller's hello on the ECU link (its targets), then its first command
+    kinds = [e["kind"] for e in d["events"]]
+    assert kinds[:2] == ["ecu_link", "ecu_connected"], kinds[:5]
+    assert d["events"][0]["targets"]["target_height"] == load_profile("forklift").controller.target_height
     # the cycle, against the profile's own controller settings: the move ends within the
     # tolerance of the target; the fork then sags a few mm in the settle time before the
     # poppet closes (4 mm seen: SAG allows 10); the poppet holds it; the lowering ends within
