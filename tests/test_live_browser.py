@@ -3,7 +3,7 @@ Selenium, against ``hil demo --live`` (the bridge and the reference controller i
 
 The page loads, the plot of p_cyl moves while the demo lifts, and a click on p_cyl's "open
 wire" makes the bench's summary show the fault (applied by the bench, read back from
-/bench/state) and then the reference controller's stop (its report on the ECU link). A screenshot of the page is kept as a test artifact (``out/live/``) and is
+/bench/state). A screenshot of the page is kept as a test artifact (``out/live/``) and is
 the one in docs/live.md.
 
 Chromium missing is a failure with a clear message, not a skip: .ci/run installs it.
@@ -113,10 +113,6 @@ def test_page_plots_the_lift_and_a_click_opens_the_wire(tmp_path):
                  "the bench summary showing p_cyl's open wire")
         wait_for(lambda: "fault-on" in (button.get_attribute("class") or ""), 10,
                  "the button showing the fault on")
-        # and the reference controller's reaction, reported on the bench's ECU link: its
-        # input fault detection stopped the machine (hil.runtime.ecu_link, event ecu_fault)
-        wait_for(lambda: "ECU stopped: p_cyl (open_wire)" in drv.find_element(By.ID, "st-faults").text,
-                 30, "the bench summary showing the ECU's stop")
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         drv.save_screenshot(str(ARTIFACTS / "live-page.png"))
     finally:

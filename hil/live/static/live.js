@@ -91,9 +91,6 @@ function onState(st) {
   const f = [];
   for (const [ch, kinds] of Object.entries(st.faults || {}))
     for (const [k, v] of Object.entries(kinds)) f.push(`${ch}: ${k.replace("_", " ")}${v === null ? "" : " " + v}`);
-  // what the reference controller reported over the bench's ECU link (its latched stop)
-  for (const e of ((st.ecu || {}).faults || []))
-    f.push(`ECU stopped: ${e.channel} (${e.code}) at ${Number(e.t).toFixed(3)} s`);
   document.getElementById("st-faults").textContent = f.length ? f.join(", ") : "none";
   document.getElementById("st-faults").className = f.length ? "safe" : "";
 }
