@@ -31,12 +31,21 @@ safe inputs), the cycle ends in the phase ``fault``, and the controller reports 
 the fault code and the time on stderr and in its summary (``fault``). The stop latches, as an
 ECU's would until a service reset. ``--no-fault-detection`` turns this off: a deliberately
 broken ECU for the bench's own tests (it must fail the open-wire test).
+
+With ``--ecu-link PATH`` (hil.runtime.ecu_link; the bench's ``hil run --ecu-link PATH``) the
+controller offers its cycle's targets (``TARGETS`` of each cycle: the ``bridge.controller:``
+keys, with the schema's unit and bounds) as parameters the bench may change while it runs,
+applies each change at the tick the bench names, before that tick's command, and reports
+the change and a latched input fault back to the bench, which books them as events of its
+run and in its summary.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -44,14 +53,17 @@ from collections import deque
 from pathlib import Path
 
 import can
+import numpy as np
 
 from hil.config.profile import load_profile
 from hil.config.schema import ControllerSection
 from hil.contract.dbc import Contract, contract_for, profile_channels
 from hil.contract.endpoint import Endpoint
 from hil.errors import HilError
+from hil.io.sessions import load_session
 from hil.runtime.bridge import BridgeConfig
 from hil.runtime.bus import ManagedBus, bus_config
+from hil.runtime.ecu_link import EcuEnd
 from hil.runtime.loop import realtime_setup
 
 
@@ -65,10 +77,46 @@ def _si(section: ControllerSection, key: str, default=None, source="profile"):
     return float(v)
 
 
+_SCHEMA = {f.metadata["key"]: f.metadata for f in dataclasses.fields(ControllerSection)}
+
+
+def cycle_targets(cycle) -> dict[str, dict]:
+    """The cycle's targets a bench may set while it runs: ``{key: {value, unit, lo, hi,
+    positive, description}}``, the key, unit, bounds and description those of the
+    ``bridge.controller:`` schema (hil.config.schema.ControllerSection), the value the
+    cycle's current one (SI)."""
+    out = {}
+    for key, attr in cycle.TARGETS.items():
+        m = _SCHEMA[key]
+        out[key] = {"value": float(getattr(cycle, attr)), "unit": m["dim"],
+                    "lo": None if m["lo"] == -math.inf else m["lo"],
+                    "hi": None if m["hi"] == math.inf else m["hi"],
+                    "positive": bool(m["positive"]), "description": m["doc"]}
+    return out
+
+
+def check_target(spec: dict, value) -> str | None:
+    """Why ``value`` is not a valid value of target ``spec`` (cycle_targets), or None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return f"{value!r} is not a finite number"
+    if spec.get("positive") and value <= 0:
+        return f"{value:g} {spec['unit']}: must be > 0"
+    if spec.get("lo") is not None and value < spec["lo"]:
+        return f"{value:g} {spec['unit']}: below {spec['lo']:g}"
+    if spec.get("hi") is not None and value > spec["hi"]:
+        return f"{value:g} {spec['unit']}: above {spec['hi']:g}"
+    return None
+
+
 class ForkliftCycle:
     """Lift, hold and lower to a target height on the decoded fork position."""
 
     name = "lift_hold_lower"
+    # the targets a bench may set while it runs (hil.runtime.ecu_link): schema key ->
+    # attribute; each is read where the cycle uses it, so a new target height counts from
+    # the next tick of a lift, a new hold time in the hold under way
+    TARGETS = {"target_height": "target", "bottom_height": "bottom", "hold": "hold_s",
+               "speed_max": "w_max", "tolerance": "tol"}
 
     def __init__(self, c: ControllerSection, source="profile", target=None, hold=None,
                  period=1e-3):
@@ -182,6 +230,8 @@ class WheelLoaderCycle:
     main pump lifts it to the top.
     """
 
+    TARGETS = {"top": "top", "bottom": "bottom", "hold": "hold_s"}
+
     def __init__(self, c: ControllerSection, name: str, source="profile", target=None,
                  hold=None, period=1e-3, inputs=()):
         self.name = name
@@ -266,6 +316,79 @@ class WheelLoaderCycle:
                 "phases": self.phases, "reached": self.reached}
 
 
+class PlaybackCycle:
+    """The commands of a recorded session, played as this ECU's commands (``--play``).
+
+    Until ``at`` (simulated s) the wrapped cycle runs; from then on the command that answers
+    the tick of time t is the session's command at ``from_s + (t + period - at)`` (sample
+    and hold: the last sample at or before that time; the session's time starts at 0): a
+    session's commands at t are those applied from t on (docs/io.md), and the answer to
+    tick k is applied from cycle k + 1 on, so a recording of a bench run plays back on the
+    same cycles. To ``to_s`` (default its end); after that the last sample is held and the
+    cycle is done. The commands go out as the ECU's own
+    frames (its counter and CRC), so the bench takes them as it takes any ECU's: E2E,
+    clamping, the watchdog. The input fault detection stays on: a latched stop ends the
+    playback as it ends the cycle. ``session`` is a :class:`hil.io.session.Session`
+    (hil.io.sessions.load_session: a session CSV or our own MCAP log, whose commands are the
+    inputs applied to the plant)."""
+
+    TARGETS: dict = {}
+
+    def __init__(self, inner, session, at: float = 0.0, from_s: float = 0.0,
+                 to_s: float | None = None, inputs=(), period: float = 1e-3,
+                 source: str = "--play"):
+        # time from the recording's start; an MCAP log of a bench run keeps the bench's own
+        # time (its first plant sample is cycle 1's: hil.io.session_mcap's t0_ns)
+        t = (np.asarray(session.t, dtype=float) - float(session.t[0])
+             + float(session.meta.get("t0_ns", 0)) * 1e-9)
+        end = float(t[-1]) if to_s is None else float(to_s)
+        if not 0.0 <= from_s < end <= float(t[-1]) + 1e-9:
+            raise HilError(f"{source}: {session.source or session.name}: -: from {from_s:g} s "
+                           f"to {end:g} s is not inside the recording (0 to {t[-1]:g} s)")
+        missing = [n for n in inputs if n not in session.commands]
+        if missing:
+            raise HilError(f"{source}: {session.source or session.name}: -: no command "
+                           f"{', '.join(missing)} in the recording")
+        self.inner = inner
+        self.period = float(period)
+        self.name = f"play({inner.name})"
+        self.at, self.from_s, self.to_s = float(at), float(from_s), end
+        self.t = t
+        self.cmd = {n: np.asarray(session.commands[n], dtype=float) for n in inputs}
+        self.source = session.source or session.name
+        self.playing = False
+        self.ticks = 0
+        self.done = False
+        self.position = getattr(inner, "position", None)
+
+    @property
+    def phase(self):
+        if self.done:
+            return "done"
+        return "play" if self.playing else self.inner.phase
+
+    @phase.setter
+    def phase(self, value):             # the fault stop: "fault" ends the playback too
+        self.inner.phase = value
+        self.playing = False
+
+    def step(self, t: float, meas: dict) -> dict:
+        if t < self.at - 1e-9:
+            return self.inner.step(t, meas)
+        self.playing = not self.done
+        tr = self.from_s + (t + self.period - self.at)     # applied from the next cycle on
+        i = max(0, int(np.searchsorted(self.t, min(tr, self.to_s) + 1e-9, side="right")) - 1)
+        self.ticks += 1
+        if tr >= self.to_s - 1e-9:
+            self.done = True
+        return {n: float(v[i]) for n, v in self.cmd.items()}
+
+    def report(self) -> dict:
+        return {**self.inner.report(), "cycle": self.name,
+                "play": {"session": str(self.source), "at": self.at, "from": self.from_s,
+                         "to": self.to_s, "ticks": self.ticks, "done": self.done}}
+
+
 def make_cycle(profile, name=None, target=None, hold=None, period=1e-3):
     """The cycle for a Profile (forklift or wheel loader)."""
     c = profile.bridge.controller
@@ -341,6 +464,10 @@ class Controller:
         self.fault_detection = True
         self.fault_debounce_cycles = 5
         self.fault = None
+        # the bench's side channel (hil.runtime.ecu_link), with --ecu-link
+        self.link: EcuEnd | None = None
+        self._link_pending: list[dict] = []
+        self.link_applied: list[dict] = []
         self._bad: dict[str, int] = {}
         self._codes: dict[str, str | None] = {}
         self._dec = {}
@@ -411,6 +538,50 @@ class Controller:
             else:
                 self.send_failed += 1
 
+    def _link_hello(self) -> None:
+        self.link.hello({"cycle": self.cycle.name, "targets": cycle_targets(self.cycle)})
+
+    def _link_service(self) -> None:
+        """At a new tick, before its command: apply the bench's target changes meant for
+        this tick or an earlier one (``for_k``), and report each back."""
+        link = self.link
+        self._link_pending += link.poll()
+        if not self._link_pending:
+            return
+        k = self.k
+        keep = []
+        for msg in self._link_pending:
+            for_k = msg.get("k")
+            # a controller whose tick count differs from the bench's by more than a tick
+            # wrap (it joined late) applies at once
+            if isinstance(for_k, int) and k < for_k <= k + self.tick_mod:
+                keep.append(msg)
+                continue
+            self._link_apply(msg, k, for_k)
+        self._link_pending = keep
+
+    def _link_apply(self, msg: dict, k: int, for_k) -> None:
+        t = round((k - self.k0) * self.period_s, 6)
+        name, value = msg.get("name"), msg.get("value")
+        targets = cycle_targets(self.cycle)
+        if msg.get("op") != "set" or name not in targets:
+            self.link.send({"op": "refused", "name": name, "value": value, "k": k, "t": t,
+                            "error": f"{name!r}: not a target of the cycle {self.cycle.name} "
+                                     f"(targets: {', '.join(targets)})"})
+            return
+        why = check_target(targets[name], value)
+        if why:
+            self.link.send({"op": "refused", "name": name, "value": value, "k": k, "t": t,
+                            "error": f"{name}: {why}"})
+            return
+        attr = self.cycle.TARGETS[name]
+        old = float(getattr(self.cycle, attr))
+        setattr(self.cycle, attr, float(value))
+        rec = {"name": name, "value": float(value), "old": old, "k": k, "for_k": for_k, "t": t,
+               "phase": getattr(self.cycle, "phase", None)}
+        self.link_applied.append(rec)
+        self.link.send({"op": "applied", **rec})
+
     def _filter(self, frame_id) -> None:
         """Receive only ``frame_id`` (None: everything); in the kernel on socketcan."""
         if self.bus.bus is None:
@@ -429,7 +600,11 @@ class Controller:
         t_done = None
         wall0 = time.monotonic()
         last_rx = time.monotonic()
+        cpu0 = time.process_time()
+        link = self.link
         while not self.stop_requested:
+            if link is not None and not link.connected:
+                self._link_hello()          # until the bench's socket is there
             self.bus.poll()
             msg = self.bus.recv(0.2)
             now = time.monotonic()
@@ -468,6 +643,8 @@ class Controller:
             if not self._on_sensor(f, ep.values):
                 continue
             t = (self.k - self.k0) * self.period_s
+            if link is not None:
+                self._link_service()
             if self.bench_state == 1:
                 self.safe_cycles += 1
             if self.fault is None and self.fault_detection and self._bad:
@@ -478,6 +655,8 @@ class Controller:
                     print(f"controller: input fault on {ch} ({self.fault['code']}) at t={t:.3f} s "
                           f"in phase {self.fault['phase']}: machine stopped", file=sys.stderr,
                           flush=True)
+                    if link is not None:        # the bench books it (event ecu_fault)
+                        link.send({"op": "fault", **self.fault})
             if self.fault is not None:
                 # stopped: every command 0 (speed 0, valves closed); the cycle stays stopped
                 cmd = {ref: 0.0 for ref in self._cmd_names()}
@@ -494,6 +673,9 @@ class Controller:
                 break
             if duration_s is not None and t >= duration_s:
                 break
+        # what it cost: this process's CPU per bench tick answered (a real ECU's task has
+        # its own core; this one shares the machine: docs/ecu_tests.md, real time)
+        self.cpu_s = time.process_time() - cpu0
         return self.summary()
 
     def summary(self) -> dict:
@@ -501,11 +683,17 @@ class Controller:
                 "sensor_frames_counted": self.counted, "sensor_frames_expected": self.expected,
                 "commands_sent": self.commands_sent, "send_failed": self.send_failed,
                 "tick_gaps": self.gaps, "first_k": self.k0, "last_k": self.k,
+                "cpu_s": round(getattr(self, "cpu_s", 0.0), 3),
+                "cpu_per_tick_us": (round(getattr(self, "cpu_s", 0.0) / (self.k - self.k0 + 1) * 1e6, 1)
+                                    if self.k is not None else None),
                 "other_frames": self.other_frames, "rejected": dict(self.rejected),
                 "clamped": {n: c for ep in self.rx.values() for n, c in ep.clamped.items()},
                 "safe_cycles_seen": self.safe_cycles,
                 "kernel_drops": self.bus.drops(), "bus": self.bus.report,
                 "done": bool(self.cycle.done), "fault": self.fault,
+                "link": None if self.link is None else {
+                    "path": self.link.path, "connected": self.link.connected,
+                    "applied": self.link_applied},
                 "fault_detection": self.fault_detection, **self.cycle.report(),
                 "position_channel": (self.channels[self.cycle.position].describe()
                                      if getattr(self.cycle, "position", None) in self.channels
@@ -516,6 +704,25 @@ class Controller:
 
     def _cmd_names(self):
         return [s.ref for f in self.cmd_frames for s in f.by_kind("input")]
+
+
+def off_the_bridge_cpu() -> dict:
+    """Keep this process off the CPU a real-time bridge on this machine pins its loop to
+    (hil.runtime.loop.realtime_setup: the last CPU of the affinity set). There the bridge
+    runs SCHED_FIFO above this controller: after a stall it catches up cycle after cycle
+    without sleeping, and a controller on its CPU answers none of those ticks, so the
+    bench's watchdog fires although the controller lost nothing; and the two together on
+    one CPU reach the kernel's RT throttling (95 % of each second), which stops both for
+    50 ms. Measured: docs/ecu_tests.md, real time."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) < 2:
+            return {"applied": False, "why": "one CPU"}
+        rest = set(cpus[:-1])
+        os.sched_setaffinity(0, rest)
+        return {"applied": True, "cpus": sorted(rest), "avoid": cpus[-1]}
+    except (AttributeError, OSError) as e:
+        return {"applied": False, "why": getattr(e, "strerror", None) or str(e)}
 
 
 def cmd_controller(args) -> int:
@@ -530,15 +737,25 @@ def cmd_controller(args) -> int:
     step_s = max(ticks[0] if ticks else 0.0, cfg.period_ns * 1e-9)
     cycle = make_cycle(prof, args.cycle, target=getattr(args, "target_height", None),
                        hold=getattr(args, "hold", None), period=step_s)
+    if getattr(args, "play", None):
+        # a recorded session's commands as this ECU's, from --play-at on (loaded before
+        # the bus opens: the loop never waits for a file)
+        cycle = PlaybackCycle(cycle, load_session(args.play, prof), at=args.play_at,
+                              from_s=args.play_from, to_s=args.play_to,
+                              inputs=prof.model.inputs, period=step_s)
     bcfg = bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None), str(prof.path))
     bus = ManagedBus(bcfg)
     # from here on every exit, a HilError included, closes the bus (an open python-can bus
     # left to the garbage collector says it "was not properly shut down")
+    ctl = None
     try:
         bus.open()
         ctl = Controller(contract, channels, cycle, bus, cfg.period_ns * 1e-9)
         ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
+        if getattr(args, "ecu_link", None):
+            ctl.link = EcuEnd(args.ecu_link)
+            ctl._link_hello()
         ctl.fault_debounce_cycles = max(1, int(round(
             _si(prof.controller, "fault_debounce", 5e-3, str(prof.path)) / (cfg.period_ns * 1e-9))))
 
@@ -546,16 +763,17 @@ def cmd_controller(args) -> int:
             ctl.stop_requested = True
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
             signal.signal(sig, stop)
-        # on the first CPU: the bridge's loop takes the last one (realtime_setup's default), and
-        # two real-time processes on one CPU add up towards the kernel's throttling limit
         rt = ({"sched_fifo": {"applied": False, "why": "--no-rt"}} if getattr(args, "no_rt", False)
-              else realtime_setup(priority=40, cpu=0, mlock=False))
+              else {"sched_fifo": realtime_setup(priority=40, cpu=None, mlock=False)["sched_fifo"],
+                    "affinity": off_the_bridge_cpu()})
         print(f"hil controller: {prof.name} cycle {cycle.name} on {bcfg.describe()}; SCHED_FIFO "
               f"{'applied' if rt['sched_fifo']['applied'] else 'not applied'}", file=sys.stderr, flush=True)
         s = ctl.run(duration_s=args.duration, linger_s=getattr(args, "linger", 0.5),
                     wait_first_s=getattr(args, "wait", 60.0))
     finally:
         bus.close()
+        if ctl is not None and ctl.link is not None:
+            ctl.link.close()
     print(f"controller: {s['sensor_frames']} sensor frames, {s['commands_sent']} commands, "
           f"{s['tick_gaps']} missed ticks, kernel drops {s['kernel_drops']}, "
           f"rejected {s['rejected']}, done {s['done']}; "

@@ -8,7 +8,8 @@ protocol of hil.io.mcap_writer: length-prefixed pickled batches) and serves them
   with the same JSON schemas, plus ``/log`` (each event as Foxglove's well-known
   ``foxglove.Log``) and ``/bench/state`` (hil.live.feed.bench_state); and the parameters
   (faults, tunable plant parameters, controller targets; hil.live.params) with Foxglove's
-  parameter capability;
+  parameter capability; the reference controller's targets (``ecu.<NAME>``) join them
+  once it has connected to the bench (hil.runtime.ecu_link);
 - over HTTP on ``--http-port`` (default: the WebSocket port + 1): the page
   (hil/live/static/index.html, with uPlot) and ``/live.json`` (where the WebSocket is, the
   profile, the channels and parameters).
@@ -47,10 +48,11 @@ from foxglove.channels import LogChannel
 from foxglove.messages import Log, LogLevel, Timestamp
 from foxglove.websocket import Capability, Parameter
 
-from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, frame_json, infer_schema,
+from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, LOG_LEVELS, LOG_NAME, LOG_TOPIC,
+                                 event_level, event_message, frame_json, infer_schema,
                                  record_encoder, take_batches)
 from hil.io.mcap_writer import _writer_priority
-from hil.live.params import values_from_state
+from hil.live.params import ecu_parameters, values_from_state
 
 STATIC = Path(__file__).resolve().parent / "static"
 BACKLOG = 1024           # messages queued per client before its oldest are dropped
@@ -58,8 +60,8 @@ BACKLOG = 1024           # messages queued per client before its oldest are drop
 # browser on a busy machine can decode in time (1 kHz of JSON puts a page seconds behind)
 PAGE_TOPIC = "/plant/state/plot"
 PAGE_RATE_HZ = 50.0
-WARN_EVENTS = {"watchdog", "second_bench", "log_failed", "fault_inserted", "bus_down",
-               "pause_link", "rejected_frame"}
+# foxglove.LogLevel by its number (hil.io.mcap_records.event_level), the SDK's enum
+_LEVEL = {v: getattr(LogLevel, n.capitalize()) for n, v in LOG_LEVELS.items()}
 
 
 class Out:
@@ -104,7 +106,7 @@ class Live:
         self.channels: dict[str, foxglove.Channel] = {}
         self.schemas: dict[str, dict] = {"/can/rx": FRAME_SCHEMA, "/can/tx": FRAME_SCHEMA,
                                          "/events": EVENT_SCHEMA}
-        self.log_channel = LogChannel("/log")
+        self.log_channel = LogChannel(LOG_TOPIC)
         self.encode = record_encoder()
         self.base_ns = time.time_ns()        # the loop clock's 0 in wall time
         self.meta: dict = {}
@@ -166,6 +168,10 @@ class Live:
         self.last_t_ns = t_ns
         if topic == "/bench/state":
             self.state = rec
+            # the reference controller's targets, once it has connected to the bench
+            params = self.params.setdefault("parameters", {})
+            for n, spec in ecu_parameters(rec.get("ecu")).items():
+                params.setdefault(n, spec)
             if self.params.get("from_state"):
                 self._update_params(values_from_state(self.params, rec))
         ch = self.channels.get(topic) or self.channel(topic, rec)
@@ -186,13 +192,11 @@ class Live:
 
     def event_log(self, t_ns: int, rec: dict) -> None:
         """An event as ``foxglove.Log`` on ``/log`` (Foxglove's Log panel shows it)."""
-        kind = str(rec.get("kind", ""))
-        rest = " ".join(f"{k}={v}" for k, v in rec.items() if k not in ("t", "kind"))
         ts = self.base_ns + t_ns
-        level = LogLevel.Warning if kind in WARN_EVENTS else LogLevel.Info
+        level = _LEVEL[event_level(str(rec.get("kind", "")))]
         self.log_channel.log(Log(timestamp=Timestamp(sec=ts // 1_000_000_000, nsec=ts % 1_000_000_000),
-                                 level=level, message=f"{kind} {rest}".strip(),
-                                 name="hil.bridge"), log_time=ts)
+                                 level=level, message=event_message(rec), name=LOG_NAME),
+                             log_time=ts)
         self.published += 1
 
     def batch(self, batch: list) -> None:
