@@ -15,9 +15,12 @@ Steps (issue 8):
 4. Fit the best-ranked plant effects and every per-channel sensor effect (they cost no new
    simulation) on the first 60 % (hil.analysis.fit); score each on the last 40 %. Select
    the largest held-out gain if it is at least ``GAIN_MIN`` and it brings at least one
-   channel's held-out systematic residual down by half a tolerance.
-5. Repeat once for a second effect, on top of the first, while a significant, structured
-   residual remains (it follows an input or signature, or has a spectral peak).
+   channel's held-out systematic residual down by half a tolerance. A friction is fitted as
+   its parts (Coulomb, Stribeck, viscous: fit_shape), each kept where the data support it.
+5. Repeat for a second and a third effect, on top of the earlier ones, while a significant,
+   structured residual remains (it follows an input or signature, or has a spectral peak);
+   then re-fit the selected effects together and keep each only while it improves the
+   held-out error against the others without it (joint_refit).
 6. Verdict: ``effect_found`` when effects were selected and what remains is within
    tolerance or shows no structure; ``unexplained_residual`` otherwise, with each remaining
    channel's signature (what it correlates with, its spectral peak).
@@ -61,7 +64,8 @@ from plant.effects import CATALOGUE
 
 GAIN_MIN = 0.2          # held-out robust-cost reduction needed to accept an effect
 N_PLANT_FITS = 3        # best-ranked plant candidates fitted per round
-MAX_EFFECTS = 2
+MAX_EFFECTS = 3         # effects selected in rounds, then re-fitted together (joint_refit)
+JOINT_REFIT = True
 MAX_NFEV = 10
 
 DISPLAY = {"Pa": ("bar", 1e-5), "m": ("mm", 1e3), "rad/s": ("rpm", 60 / (2 * math.pi)),
@@ -283,6 +287,294 @@ def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
     return note, w
 
 
+# --------------------------------------------------------------------------------------------
+# one rule for effects, the parts of an effect's law, and the joint refit
+
+KEEP_RULE = (f"held-out robust cost at least {GAIN_MIN:.0%} lower with it than without it "
+             "(the rest re-fitted), and one channel's held-out systematic residual at least "
+             "half a tolerance lower")
+
+
+def _kept_by_rule(gain: float, improvement: float) -> bool:
+    """The rule an effect is selected by in a round, and kept by in the joint refit:
+    KEEP_RULE."""
+    return gain >= GAIN_MIN and improvement >= 0.5
+
+
+def _with_without(prob, Y_with, cost_with, Y_without, cost_without):
+    """(held-out gain, improvement in tolerances) of a model over the same model without a
+    part or an effect."""
+    gain = 1.0 - cost_with / cost_without if cost_without > 0 else 0.0
+    imp = float(np.max((_channel_sys(prob, Y_without, prob.val_rows)
+                        - _channel_sys(prob, Y_with, prob.val_rows)) / prob.tol))
+    return gain, imp
+
+
+def _add_counts(prob, outs):
+    res = []
+    for r, n, t in outs:
+        prob.n_sims += n
+        prob.sim_time += t
+        res.append(r)
+    return res
+
+
+PART_GAIN_MIN = 0.1     # held-out gain a part of an effect's law must bring over the other parts
+
+SHAPE_RULE = ("each part of the law (Coulomb, Stribeck, viscous) is fitted together with the "
+              f"others and kept while the data support it: held-out robust cost at least "
+              f"{PART_GAIN_MIN:.0%} lower with it than without it (the other parts re-fitted), "
+              "and its size (force or viscous coefficient) with a 95 % interval above zero; "
+              "the weakest part that fails is left out at its catalogue default (absent) and "
+              "the others are re-fitted, until every remaining part passes; the last part "
+              "stands or falls with the effect")
+
+
+def _part_kept(effect, part, fit, gain) -> bool:
+    """SHAPE_RULE for one part, in ``fit`` (the fit with it). No channel-improvement test
+    as for an effect: whether the effect exists is settled; a part within every channel's
+    tolerance can still be identified, and leaving it out biases the others (a Coulomb
+    force absorbing a viscous part's mean)."""
+    pname = next(sp.params[0][0] for sp in ft.SHAPES[effect] if sp.name == part)
+    lo, _ = fit.ci95.get(f"effects.{effect}.{pname}", (math.nan, math.nan))
+    return gain >= PART_GAIN_MIN and math.isfinite(lo) and lo > 0.0
+
+
+def fit_shape(prob, res, base: dict, base_val: float, Y_base, extra, progress=_progress):
+    """The effect of ``res`` (one with a shape, fit.SHAPES) fitted as its parts.
+
+    All parts are fitted together from ``res``'s values (fit.shape_start), then parts are
+    left out one at a time, weakest first, while one fails SHAPE_RULE against the others
+    re-fitted without it. Returns the FitResult of the supported parts, with ``shape``:
+    each part's status (``supported`` / ``not_supported``), its held-out gain and
+    improvement, and for a part left out the reason, with its size in the fit it was left
+    out of (or that that fit drove it to 0)."""
+    e = res.candidate.effect
+    start = ft.shape_start(e, res.values)
+    start.update({fp.name: res.values[fp.name] for fp in extra if fp.name in res.values})
+    names = [p.name for p in ft.SHAPES[e]]
+    cur = _add_counts(prob, [_fit_job(prob, ft.shape_candidate(prob.model, e, names, start),
+                                      base, base_val, start, 2 * MAX_NFEV, extra)])[0]
+    progress(f"    {e} shape ({', '.join(names)}): held-out gain {cur.validation_gain:+.1%}")
+    kept = list(names)
+    parts: dict = {}
+    while len(kept) > 1:
+        rests = [[q for q in kept if q != p] for p in kept]
+        outs = _add_counts(prob, pmap(_fit_job, [
+            (prob, ft.shape_candidate(prob.model, e, rest, cur.values), base, base_val,
+             cur.values, MAX_NFEV, extra) for rest in rests]))
+        trials = []
+        for p, r in zip(kept, outs):
+            gain, imp = _with_without(prob, cur.Y, cur.val_cost, r.Y, r.val_cost)
+            parts[p] = {"status": "supported", "held_out_gain": gain, "improvement_tol": imp}
+            trials.append((p, gain, imp, r))
+        p, gain, imp, r = min(trials, key=lambda t: (_part_kept(e, t[0], cur, t[1]), t[1]))
+        if _part_kept(e, p, cur, gain):
+            break
+        parts[p].update(status="not_supported", reason=_left_out_reason(prob, e, p, cur, gain, imp))
+        progress(f"    {e}: {p} part not supported (held-out gain {gain:+.1%}, "
+                 f"{imp:.2f} tolerance); left out")
+        kept.remove(p)
+        cur = r
+    if len(kept) == 1:
+        gain, imp = _with_without(prob, cur.Y, cur.val_cost, Y_base, base_val)
+        parts[kept[0]] = {"status": "supported", "held_out_gain": gain, "improvement_tol": imp,
+                          "note": "the last part: it stands or falls with the effect"}
+    cur.shape = {"parts": {p: parts[p] for p in names}, "supported": kept, "rule": SHAPE_RULE}
+    cur.warnings = _shape_warnings(cur)
+    progress(f"    {e}: supported parts {', '.join(kept)}; held-out gain {cur.validation_gain:+.1%}")
+    return cur
+
+
+def _left_out_reason(prob, effect, part, fit, gain, imp) -> str:
+    """Why a part is left out, with its force parameter's value and 95 % interval in the
+    fit it was left out of (or that that fit drove it to 0, where the Jacobian gives no
+    interval)."""
+    pname = next(sp.params[0][0] for sp in ft.SHAPES[effect] if sp.name == part)
+    full = f"effects.{effect}.{pname}"
+    fp = next(f for f in fit.candidate.params if f.name == full)
+    val = fit.values[full]
+    lo, hi = fit.ci95.get(full, (math.nan, math.nan))
+    unit = _param_unit(prob, full)
+    txt = (f"{part} part not supported by the data (held-out gain with it {gain:+.1%}, needs "
+           f"{PART_GAIN_MIN:+.0%} and a 95 % interval of {pname} above zero): left out, ")
+    if val - fp.lo <= 1e-6 * (fp.hi - fp.lo):
+        # at the bound the Jacobian says nothing (trf's column there is not a sensitivity)
+        return txt + f"the fit with it drove {pname} to {fp.lo:g} {unit}"
+    if math.isfinite(lo) and math.isfinite(hi) and hi > 0:
+        return txt + f"in the fit with it {pname} = {val:.3g} {unit}, 95 % {lo:.3g} .. {hi:.3g}"
+    return txt + f"the data put no bound on {pname}"
+
+
+def _shape_warnings(r) -> list:
+    """fit_candidate's warnings of a shape fit, without the bound warning of a linear part
+    parameter that is not at a bound (its range starts at 0, the part absent, and spans
+    decades: the generic "within 1e-3 of the span" test would flag any ordinary value)."""
+    out = []
+    for w in r.warnings:
+        fp = next((f for f in r.candidate.params if w.startswith(f"{f.name}: at the bound")), None)
+        if fp is not None and not fp.log:
+            v = r.values[fp.name]
+            if fp.lo + 1e-6 * (fp.hi - fp.lo) < v < fp.hi - 1e-3 * (fp.hi - fp.lo):
+                continue
+        out.append(w)
+    return out
+
+
+def shape_params(prob, r) -> dict:
+    """report.json ``params`` entries of an effect fitted as its parts: the supported parts'
+    parameters with their ci95 (a force or viscous coefficient of a supported part has an
+    interval above 0 by the rule, so its lower fit bound, 0, is not a reason; its interval
+    and upper bound are checked as for any parameter); the parts left out as not supported,
+    with the reason and no number."""
+    e = r.candidate.effect
+    fitted = {fp.name: fp for fp in r.candidate.params}
+    out = {}
+    for part in ft.SHAPES[e]:
+        st = r.shape["parts"][part.name]
+        for pname, *_ in part.params:
+            full = f"effects.{e}.{pname}"
+            key = full.removeprefix("effects.")
+            unit = _param_unit(prob, full)
+            if st["status"] != "supported" or full not in fitted:
+                out[key] = {"value": None, "unit": unit, "ci95": [None, None],
+                            "identifiable": False, "part": part.name, "supported": False,
+                            "not_identifiable": st.get("reason", f"{part.name} part left out")}
+                continue
+            fp, val = fitted[full], r.values[full]
+            lo, hi = r.ci95.get(full, (math.nan, math.nan))
+            if fp.log:
+                why = not_identifiable(fp, val, lo, hi)
+            elif not (math.isfinite(lo) and math.isfinite(hi)):
+                why = "no finite 95 % interval (the data carry no sensitivity to it)"
+            elif hi - lo > 2.0 * abs(val):
+                why = f"95 % interval {lo:.3g} .. {hi:.3g} wider than twice the value"
+            elif fp.hi - val <= 0.01 * (fp.hi - fp.lo):
+                why = f"at the upper bound of its fit range ({val:.3g})"
+            else:
+                why = None
+            out[key] = {"value": val, "unit": unit,
+                        "ci95": [lo, hi] if why is None else [None, None],
+                        "identifiable": why is None, "part": part.name, "supported": True,
+                        **({"not_identifiable": why} if why else {})}
+    return out
+
+
+JOINT_RULE = ("after the rounds, the selected effects are re-fitted together on the training "
+              "part; each is then kept only while it improves the held-out error: "
+              + KEEP_RULE + " (the other effects re-fitted without it; for the last one, the "
+              "nominal model); the weakest that fails is dropped and the rest re-fitted, until "
+              "every remaining effect passes")
+
+
+def _joint_candidate(results) -> ft.Candidate:
+    params, fixed = [], {}
+    for r in results:
+        c = r.candidate
+        fixed[f"effects.{c.effect}.on"] = 1.0
+        fixed.update(c.fixed)
+        params += [fp for fp in c.params if fp.name not in {p.name for p in params}]
+    return ft.Candidate("+".join(_cand_key(r.candidate) for r in results), params,
+                        fixed=fixed, kind="joint")
+
+
+def _fit_set(prob, results, base, base_val, x0, max_nfev, extra):
+    """The effects of ``results`` fitted together (as _fit_job: result, runs, their time);
+    channels with a sensor_offset among them get no within-accuracy nuisance re-fit."""
+    saved = prob.no_nuisance
+    prob.no_nuisance = {r.candidate.channel for r in results if r.candidate.effect == "sensor_offset"}
+    try:
+        return _fit_job(prob, _joint_candidate(results), base, base_val, x0, max_nfev, extra)
+    finally:
+        prob.no_nuisance = saved
+
+
+def _effect_part(prob, joint, r, extra, with_tunables):
+    """The FitResult of one effect ``r`` inside a joint fit: its parameters, intervals and
+    warnings from the joint fit (tunables on the first effect only)."""
+    names = [fp.name for fp in r.candidate.params]
+    if with_tunables:
+        names += [fp.name for fp in extra if fp.name in joint.values]
+    vals = {f"effects.{r.candidate.effect}.on": 1.0, **r.candidate.fixed,
+            **{k: joint.values[k] for k in names}}
+    ci = {k: joint.ci95[k] for k in names if k in joint.ci95}
+    warns = [w for w in joint.warnings if any(n in w for n in names)]
+    out = ft.FitResult(r.candidate, vals, ci, joint.train_cost, joint.val_cost, joint.base_val_cost,
+                       joint.validation_gain, joint.nfev, joint.wall_s, warns, None, joint.Y)
+    out.signature_r2 = getattr(r, "signature_r2", None)
+    out.shape = getattr(r, "shape", None)
+    if out.shape:
+        out.warnings = _shape_warnings(out)
+    return out
+
+
+def joint_refit(prob, selected, base: dict, base_val: float, Y0, extra, progress=_progress):
+    """JOINT_RULE on the effects the rounds selected (two or more). Returns (kept effects as
+    FitResults with their joint values, ``validation_gain`` and ``sys_before`` / ``sys_after``
+    against the model without them; the joint model's channel series; its held-out cost; the
+    report's ``joint_refit`` entry)."""
+    x0 = {}
+    for r in selected:
+        x0.update(r.values)
+    chain_val = selected[-1].val_cost
+    joint = _add_counts(prob, [_fit_set(prob, selected, base, base_val, x0, 2 * MAX_NFEV, extra)])[0]
+    progress(f"  joint refit of {', '.join(_cand_key(r.candidate) for r in selected)}: held-out "
+             f"cost {joint.val_cost:.4g} (rounds: {chain_val:.4g})")
+    used = "joint"
+    if joint.val_cost > chain_val:
+        # the rounds' values predict the held-out part better: keep them, check each effect
+        used = "rounds"
+        ci = {k: v for r in selected for k, v in r.ci95.items()}
+        warns = [w for r in selected for w in r.warnings]
+        joint = ft.FitResult(_joint_candidate(selected), x0, ci, math.nan, chain_val, base_val,
+                             1.0 - chain_val / base_val, 0, 0.0, warns, None, selected[-1].Y)
+    kept = list(selected)
+    checks, dropped = [], []
+    while kept:
+        rests = [[q for q in kept if q is not r] for r in kept]
+        outs = iter(_add_counts(prob, pmap(_fit_set, [
+            (prob, rest, base, base_val, joint.values, MAX_NFEV, extra) for rest in rests if rest])))
+        trials = []
+        for r, rest in zip(kept, rests):
+            fr = next(outs) if rest else None
+            Yw, cw = (fr.Y, fr.val_cost) if fr is not None else (Y0, base_val)
+            gain, imp = _with_without(prob, joint.Y, joint.val_cost, Yw, cw)
+            part = _effect_part(prob, joint, r, extra, r is kept[0])
+            ok = _kept_by_rule(gain, imp) and _plausible(prob, part)
+            trials.append((r, gain, imp, ok, fr, Yw))
+        r, gain, imp, ok, fr, Yw = min(trials, key=lambda t: (t[3], t[1]))
+        if ok:
+            break
+        key = _cand_key(r.candidate)
+        progress(f"  joint refit: {key} dropped (held-out gain {gain:+.1%} over the others, "
+                 f"{imp:.2f} tolerance)")
+        dropped.append({"effect": key, "held_out_gain": gain, "improvement_tol": imp})
+        kept.remove(r)
+        if fr is None:
+            joint = None
+            break
+        joint = fr
+    out = []
+    for r, gain, imp, ok, fr, Yw in (trials if kept else []):
+        if r not in kept:
+            continue
+        part = _effect_part(prob, joint, r, extra, r is kept[0])
+        part.validation_gain, part.base_val_cost = gain, (fr.val_cost if fr else base_val)
+        part.improvement = imp
+        part.sys_before = _channel_sys(prob, Yw, prob.val_rows)
+        part.sys_after = _channel_sys(prob, joint.Y, prob.val_rows)
+        checks.append({"effect": _cand_key(r.candidate), "held_out_gain": gain,
+                       "improvement_tol": imp, "kept": True})
+        out.append(part)
+    rep = {"effects": [_cand_key(r.candidate) for r in selected], "rule": JOINT_RULE,
+           "held_out_cost_rounds": chain_val,
+           "held_out_cost_joint": joint.val_cost if joint is not None else base_val,
+           "values_from": used, "kept": checks, "dropped": dropped}
+    if joint is None:
+        return [], Y0, base_val, rep
+    return out, joint.Y, joint.val_cost, rep
+
+
 def run_calibration(session, profile, progress=_progress) -> dict:
     t_start = time.perf_counter()
     profile = read_sensor_effects(profile)
@@ -345,6 +637,9 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             res.signature_r2 = r2
             progress(f"    {c.effect}: held-out gain {res.validation_gain:+.1%} "
                      f"({res.nfev} evaluations, {res.wall_s:.1f} s)")
+            if c.effect in ft.SHAPES:
+                res = fit_shape(prob, res, current, cur_val, Ycur, tun, progress)
+                res.signature_r2 = r2
             results.append(res)
         for c in scands:
             res = ft.fit_candidate(prob, c, current, cur_val, max_nfev=MAX_NFEV)
@@ -377,6 +672,9 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                 pol.signature_r2 = best.signature_r2
                 pol.improvement, pol.sys_after = best.improvement, best.sys_after
                 pol.sys_before = best.sys_before
+                pol.shape = getattr(best, "shape", None)
+                if pol.shape:
+                    pol.warnings = _shape_warnings(pol)
                 best = pol
         progress(f"  selected {_cand_key(best.candidate)} (held-out gain {best.validation_gain:+.1%})")
         selected.append(best)
@@ -391,6 +689,22 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             if cj["effect"] == best.candidate.effect and cj.get("channel") == best.candidate.channel \
                     and cj["round"] == rnd + 1:
                 cj["selected"] = True
+
+    joint_rep = None
+    if JOINT_REFIT and len(selected) >= 2:
+        selected, Ycur, cur_val, joint_rep = joint_refit(prob, selected, base, base_val, Y0,
+                                                         tun, progress)
+        for d in joint_rep["dropped"]:
+            for cj in candidates_report:
+                if cj["selected"] and _cand_key_json(cj) == d["effect"]:
+                    cj["selected"] = False
+                    cj["dropped_in_joint_refit"] = True
+        warnings = [w for w in warnings if not any(w.startswith(f"{k}: ") for k in joint_rep["effects"])]
+        warnings += [f"{_cand_key(r.candidate)}: {w}" for r in selected for w in r.warnings]
+        prob.no_nuisance = {r.candidate.channel for r in selected if r.candidate.effect == "sensor_offset"}
+        current = dict(base)
+        for r in selected:
+            current.update(r.values)
 
     # verdict, per channel and overall
     sys_f = _channel_sys(prob, Ycur, prob.val_rows)
@@ -418,7 +732,9 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         after[c] = _ind(prob.meas[v, j], Ycur[v, j], s)
     params = {}
     for r in selected:
-        fps = {fp.name: fp for fp in r.candidate.params}
+        if getattr(r, "shape", None):
+            params.update(shape_params(prob, r))
+        fps = {fp.name: fp for fp in r.candidate.params if not getattr(r, "shape", None)}
         for name, val in r.values.items():
             if name.endswith(".on") or name not in fps:
                 continue
@@ -442,6 +758,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                            key=[r.candidate.effect for r in selected].index),
         "candidates": candidates_report,
         "params": params,
+        "shapes": {r.candidate.effect: r.shape for r in selected if getattr(r, "shape", None)},
+        "joint_refit": joint_rep,
         "before": before, "after": after,
         "channels": channels,
         "unexplained": unexplained,
@@ -460,6 +778,9 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                               "set_by": tolerance_rule(prob.specs[j])}
                           for j, c in enumerate(prob.channels)},
             "leftover_rule": LEFTOVER_RULE,
+            "shape_rule": SHAPE_RULE,
+            "joint_rule": JOINT_RULE if JOINT_REFIT else None,
+            "max_effects": MAX_EFFECTS,
             "initial_state": start_note,
             "commands": {u: prob.command_notes.get(u, "logged at the session's rate")
                          for u in prob.model.inputs},
@@ -481,6 +802,10 @@ def _ind(y, m, spec):
     return d
 
 
+def _cand_key_json(d):
+    return d["effect"] if not d.get("channel") else f"{d['effect']}.{d['channel']}"
+
+
 def _cand_json(prob, r, rnd):
     c = r.candidate
     d = {"effect": c.effect, "round": rnd + 1,
@@ -493,6 +818,8 @@ def _cand_json(prob, r, rnd):
          "warnings": r.warnings, "evaluations": r.nfev, "wall_s": r.wall_s, "selected": False}
     if c.channel:
         d["channel"] = c.channel
+    if getattr(r, "shape", None):
+        d["supported_parts"] = list(r.shape["supported"])
     return d
 
 
@@ -548,9 +875,15 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
                     entry[p.name] = {"value": float(r.values[full]), "unit": model.params.get(full).unit,
                                      "source": f"{src}, ci95 [{lo:.4g}, {hi:.4g}]"}
                 else:
+                    left_out = [st for part, st in (getattr(r, "shape", None) or {"parts": {}})["parts"].items()
+                                if st["status"] != "supported"
+                                and any(pn == p.name for sp in ft.SHAPES[e] if sp.name == part
+                                        for pn, *_ in sp.params)]
                     entry[p.name] = {"value": float(r.values.get(full, p.default)),
                                      "unit": model.params.get(full).unit,
-                                     "source": "catalogue default, not fitted (hil calibrate)"}
+                                     "source": (f"catalogue default (part absent): {left_out[0]['reason']} "
+                                                "(hil calibrate)" if left_out else
+                                                "catalogue default, not fitted (hil calibrate)")}
         sec[e] = entry
         for fp in tunables_in(r, prob):
             _set_leaf(raw, fp.name, float(r.values[fp.name]), src)
@@ -608,9 +941,29 @@ def write_markdown(report: dict, out: Path) -> Path:
             ci = v["ci95"]
             ci_txt = (f"{fmt_num(ci[0])} .. {fmt_num(ci[1])}" if v.get("identifiable", True)
                       else f"not identifiable: {v['not_identifiable']}")
-            lines.append(f"| {k} | {v['value']:.4g} | {v['unit']} | {ci_txt} |")
+            lines.append(f"| {k} | {fmt_num(v['value'])} | {v['unit']} | {ci_txt} |")
     else:
         lines.append("none")
+    for e, sh in (report.get("shapes") or {}).items():
+        lines += ["", f"## Shape of {e}", "", f"Supported parts: {', '.join(sh['supported'])}.", "",
+                  "| part | status | held-out gain with it | improvement (tolerances) | note |",
+                  "|---|---|---|---|---|"]
+        for part, st in sh["parts"].items():
+            lines.append(f"| {part} | {st['status']} | {st['held_out_gain']:+.1%} | "
+                         f"{st['improvement_tol']:.2f} | {st.get('reason', st.get('note', ''))} |")
+        lines += ["", sh["rule"] + "."]
+    jr = report.get("joint_refit")
+    if jr:
+        lines += ["", "## Joint refit", "", f"Effects from the rounds: {', '.join(jr['effects'])}; "
+                  f"held-out cost {jr['held_out_cost_rounds']:.4g} after the rounds, "
+                  f"{jr['held_out_cost_joint']:.4g} after the joint refit (values from the "
+                  f"{jr['values_from']}).", "",
+                  "| effect | held-out gain over the others | improvement (tolerances) | kept |",
+                  "|---|---|---|---|"]
+        for d in jr["kept"] + jr["dropped"]:
+            lines.append(f"| {d['effect']} | {d['held_out_gain']:+.1%} | {d['improvement_tol']:.2f} | "
+                         f"{'yes' if d in jr['kept'] else 'no: dropped'} |")
+        lines += ["", jr["rule"] + "."]
     lines += ["", "## Candidates", "", "| round | effect | channel | held-out gain | signature r2 | "
               "selected | warnings |", "|---|---|---|---|---|---|---|"]
     for c in sorted(report["candidates"], key=lambda c: (c["round"], -c["validation_gain"])):

@@ -42,6 +42,7 @@ from hil.analysis.replay import effective_conditions
 from hil.config.channels import build_channels
 from hil.errors import HilError
 from plant import sensor_effects as se
+from plant.effects import CATALOGUE
 from plant import sensor_kernels as sk
 
 TRAIN_FRAC = 0.6
@@ -602,4 +603,67 @@ def sensor_candidates(prob: Problem, Y_base: np.ndarray) -> list[Candidate]:
             out.append(Candidate("sensor_lag", [
                 FitParam(f"effects.sensor_lag.{c}.tau", max(prob.dt_s / 20, 1e-5), 2.0, True,
                          max(3 * prob.dt_s, 0.01), "s")], channel=c, kind="sensor"))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# effect shapes: a friction fitted as its parts, each part kept only where the data support it
+
+@dataclass(frozen=True)
+class ShapePart:
+    """One part of an effect's law. ``params``: (name, lo, hi, log) of the effect's
+    parameters that make the part; the part is absent when they take the catalogue's
+    defaults (for a force, 0), so a part the data do not support is left out at its
+    default, not fitted to a bound."""
+    name: str
+    params: tuple
+    seed: tuple = ()        # (param, from param, factor): start of the full fit where the
+                            # effect's usual fit has no value for it
+
+
+# The parts of cylinder_friction's law F = b*v + tanh(v/v_eps)*(Fc + Fs*exp(-(v/vs)^2)).
+# Forces and the viscous coefficient are fitted linearly from 0 (0 is the part absent and a
+# reachable value, which a log10 parameter never reaches); the Stribeck velocity in log10
+# over [3 mm/s, 0.5 m/s]: below a few v_eps (1 mm/s) the hump merges with the sign's own
+# ramp, above 0.5 m/s (beyond the rigs' piston speeds) it is a second Coulomb term.
+SHAPES = {
+    "cylinder_friction": (
+        ShapePart("coulomb", (("Fc", 0.0, 1e6, False),)),
+        ShapePart("stribeck", (("Fs", 0.0, 1e6, False), ("vs", 3e-3, 0.5, True)),
+                  seed=(("Fs", "Fc", 0.2),)),
+        ShapePart("viscous", (("b", 0.0, 1e7, False),)),
+    ),
+}
+
+
+def shape_candidate(model, effect: str, parts, start: dict) -> Candidate:
+    """A candidate of ``effect`` with only the named ``parts`` fitted (starting at
+    ``start``, full parameter names, SI); the other parts fixed at the catalogue's defaults
+    (absent)."""
+    defaults = {f"effects.{effect}.{p.name}": p.default for p in CATALOGUE[effect].params}
+    params, fixed = [], {}
+    for part in SHAPES[effect]:
+        for pname, lo, hi, log in part.params:
+            full = f"effects.{effect}.{pname}"
+            if part.name in parts:
+                unit = model.params.get(full).unit if full in model.params else ""
+                v = start.get(full, defaults[full])
+                params.append(FitParam(full, lo, hi, log, min(max(v, lo), hi), unit))
+            else:
+                fixed[full] = defaults[full]
+    spec = PLANT_SPECS.get(effect, {})
+    return Candidate(effect, params, fixed=fixed, strength_exp=spec.get("strength_exp"),
+                     grid_step=spec.get("grid_step", 1.0))
+
+
+def shape_start(effect: str, values: dict) -> dict:
+    """Start of the full shape fit from a fit of the effect's usual parameters (``values``,
+    full names, SI): those it fitted, each part's ``seed`` (a share of a fitted value: a
+    part started at 0 would start on its bound), the catalogue's defaults for the rest."""
+    out = {f"effects.{effect}.{p.name}": p.default for p in CATALOGUE[effect].params}
+    out.update({k: v for k, v in values.items() if k in out})
+    for part in SHAPES[effect]:
+        for pname, src, factor in part.seed:
+            if f"effects.{effect}.{pname}" not in values:
+                out[f"effects.{effect}.{pname}"] = factor * out[f"effects.{effect}.{src}"]
     return out

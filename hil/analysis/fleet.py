@@ -94,7 +94,9 @@ def calibrate_one(session_path: str, profile_name: str, out_dir: str) -> dict:
 def summary_row(rep: dict, session_path, wall_s: float) -> dict:
     """The summary of one report: verdicts, effects, parameters with ci95, fit % per channel."""
     params = {k: {"value": v["value"], "unit": v["unit"], "ci95": v["ci95"],
-                  "identifiable": v.get("identifiable", True)} for k, v in rep["params"].items()}
+                  "identifiable": v.get("identifiable", True),
+                  **({"supported": False} if v.get("supported") is False else {})}
+              for k, v in rep["params"].items()}
     return {
         "session": rep["session"], "file": str(session_path), "verdict": rep["verdict"],
         "channels": {c: d["verdict"] + (f" ({', '.join(d['effects'])})" if d["effects"] else "")
@@ -193,6 +195,8 @@ def _params_text(row) -> str:
     for k, v in row["params"].items():
         if v["identifiable"]:
             parts.append(f"{k} = {_fmt(v['value'])} {v['unit']} [{_fmt(v['ci95'][0])}, {_fmt(v['ci95'][1])}]")
+        elif v.get("supported") is False:
+            parts.append(f"{k}: part not supported")
         else:
             parts.append(f"{k}: not identifiable")
     return "; ".join(parts) or "-"

@@ -29,6 +29,8 @@ def cmd_calibrate(args) -> int:
         ci = v["ci95"]
         if v.get("identifiable", True):
             print(f"  {k} = {v['value']:.4g} {v['unit']}  (ci95 {fmt_num(ci[0])} .. {fmt_num(ci[1])})")
+        elif v.get("supported") is False:
+            print(f"  {k}: {v['not_identifiable']}")
         else:
             print(f"  {k}: not identifiable ({v['not_identifiable']})")
     for c, d in rep["channels"].items():
