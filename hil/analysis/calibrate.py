@@ -637,7 +637,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             res.signature_r2 = r2
             progress(f"    {c.effect}: held-out gain {res.validation_gain:+.1%} "
                      f"({res.nfev} evaluations, {res.wall_s:.1f} s)")
-            if c.effect in ft.SHAPES:
+            if c.effect in ft.SHAPES and res.validation_gain >= 0.5 * GAIN_MIN:
+                # a contender (its usual fit wins half the selection's gain): fit its parts
                 res = fit_shape(prob, res, current, cur_val, Ycur, tun, progress)
                 res.signature_r2 = r2
             results.append(res)
