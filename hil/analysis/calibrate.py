@@ -426,10 +426,11 @@ def fit_shape(prob, res, base: dict, base_val: float, Y_base, extra, progress=_p
     improvement, and for a part left out the reason, with its size in the fit it was left
     out of (or that that fit drove it to 0)."""
     e = res.candidate.effect
+    kind = res.candidate.kind            # a re-fit of the profile's own effect stays one
     start = ft.shape_start(e, res.values)
     start.update({fp.name: res.values[fp.name] for fp in extra if fp.name in res.values})
     names = [p.name for p in ft.SHAPES[e]]
-    cur = _add_counts(prob, [_fit_job(prob, ft.shape_candidate(prob.model, e, names, start),
+    cur = _add_counts(prob, [_fit_job(prob, ft.shape_candidate(prob.model, e, names, start, kind),
                                       base, base_val, start, 2 * MAX_NFEV, extra)])[0]
     progress(f"    {e} shape ({', '.join(names)}): held-out gain {cur.validation_gain:+.1%}")
     kept = list(names)
@@ -437,7 +438,7 @@ def fit_shape(prob, res, base: dict, base_val: float, Y_base, extra, progress=_p
     while len(kept) > 1:
         rests = [[q for q in kept if q != p] for p in kept]
         outs = _add_counts(prob, pmap(_fit_job, [
-            (prob, ft.shape_candidate(prob.model, e, rest, cur.values), base, base_val,
+            (prob, ft.shape_candidate(prob.model, e, rest, cur.values, kind), base, base_val,
              cur.values, MAX_NFEV, extra) for rest in rests]))
         trials = []
         for p, r in zip(kept, outs):
@@ -830,7 +831,12 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     params = {}
     for r in selected:
         if getattr(r, "shape", None):
-            params.update(shape_params(prob, r))
+            sp = shape_params(prob, r)
+            if r.candidate.kind == kn.KIND:      # a re-fit: each supported part's change
+                for short, d in sp.items():
+                    if d.get("value") is not None:
+                        d.update(_refit_change(profile, "effects." + short, d["value"]))
+            params.update(sp)
         fps = {fp.name: fp for fp in r.candidate.params if not getattr(r, "shape", None)}
         for name, val in r.values.items():
             if name.endswith(".on") or name not in fps:

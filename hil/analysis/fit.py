@@ -636,10 +636,11 @@ SHAPES = {
 }
 
 
-def shape_candidate(model, effect: str, parts, start: dict) -> Candidate:
+def shape_candidate(model, effect: str, parts, start: dict, kind: str = "plant") -> Candidate:
     """A candidate of ``effect`` with only the named ``parts`` fitted (starting at
     ``start``, full parameter names, SI); the other parts fixed at the catalogue's defaults
-    (absent)."""
+    (absent). ``kind`` is the candidate's it shapes (a re-fit of the profile's own effect
+    stays one)."""
     defaults = {f"effects.{effect}.{p.name}": p.default for p in CATALOGUE[effect].params}
     params, fixed = [], {}
     for part in SHAPES[effect]:
@@ -653,7 +654,7 @@ def shape_candidate(model, effect: str, parts, start: dict) -> Candidate:
                 fixed[full] = defaults[full]
     spec = PLANT_SPECS.get(effect, {})
     return Candidate(effect, params, fixed=fixed, strength_exp=spec.get("strength_exp"),
-                     grid_step=spec.get("grid_step", 1.0))
+                     grid_step=spec.get("grid_step", 1.0), kind=kind)
 
 
 def shape_start(effect: str, values: dict) -> dict:
