@@ -271,3 +271,25 @@ def test_hold_in_real_time_starts_the_loop_at_the_first_advance(tmp_path):
         if run.poll() is None:
             run.kill()
             run.wait()
+
+
+def test_the_socket_path_appears_only_once_it_listens(rig, tmp_path, monkeypatch):
+    """A client that sees the path is never refused: the socket listens before the path
+    exists (bind and listen are two calls; bound at the final path, a loaded machine that
+    stops the process between them made HilBench's connect fail with ECONNREFUSED)."""
+    import hil.runtime.control as control
+    _br, ctl, _ecu = rig
+    path = tmp_path / "control.sock"
+    seen = {}
+    activate = control._Server.server_activate
+
+    def server_activate(self):
+        seen["path_existed_before_listen"] = path.exists()
+        activate(self)
+    monkeypatch.setattr(control._Server, "server_activate", server_activate)
+    srv = ControlServer(ctl, path).start()
+    try:
+        assert seen == {"path_existed_before_listen": False}
+        assert path.is_socket() and sorted(p.name for p in tmp_path.iterdir()) == ["control.sock"]
+    finally:
+        srv.close()

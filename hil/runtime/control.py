@@ -526,9 +526,24 @@ class ControlServer:
             if not self.path.is_socket():
                 raise HilError(f"--control: {path}: exists and is not a socket")
             self.path.unlink()          # a socket left by a run that died
+        # bound and listening under a private name, then renamed: the path appears only
+        # once it accepts, so a client that sees it is never refused (bind and listen are
+        # two calls, and a loaded machine can stop a process between them)
+        tmp = self.path.with_name(f".{os.getpid()}.sock")
+        if len(os.fsencode(tmp)) > len(os.fsencode(self.path)):
+            tmp = self.path     # a Unix socket's path has at most 107 bytes: no longer name
         try:
-            self.server = _Server(str(self.path), _Handler)
+            if tmp.is_socket():
+                tmp.unlink()
+            self.server = _Server(str(tmp), _Handler)
         except OSError as e:
+            raise HilError(f"--control: {path}: {e.strerror or e}") from None
+        try:
+            if tmp != self.path:
+                os.replace(tmp, self.path)
+        except OSError as e:
+            self.server.server_close()
+            tmp.unlink(missing_ok=True)
             raise HilError(f"--control: {path}: {e.strerror or e}") from None
         self.server.control = control
         self.thread = threading.Thread(target=self.server.serve_forever, name="hil-control",
