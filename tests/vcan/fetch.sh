@@ -5,13 +5,15 @@
 #
 # 1. qemu-system-x86_64: apt-installed (as root, `apt-get update` first) when missing.
 # 2. Debian's stock kernel (the package behind linux-image-amd64, resolved with
-#    `apt-cache depends`) and busybox-static: downloaded with `apt-get download` and
-#    unpacked with `dpkg -x` into CACHE_DIR, never installed on the host.
+#    `apt-cache depends`), busybox-static and can-utils (candump, cansend, cangen for the C
+#    ECU's test in the guest; linked against libc only, so they run from the unpack in the
+#    guest's chroot into the host root): downloaded with `apt-get download` and unpacked
+#    with `dpkg -x` into CACHE_DIR, never installed on the host.
 #
 # Idempotent: a finished unpack leaves a stamp file and is not repeated; a half-finished one is
 # redone. Everything lands inside CACHE_DIR (in the checkout's .ci/cache/, which git ignores).
 # On the last line it prints the variables run_guest.sh needs:
-#   VCAN_KERNEL_PKG=...  VCAN_KERNEL_DIR=...  VCAN_BUSYBOX=...
+#   VCAN_KERNEL_PKG=...  VCAN_KERNEL_DIR=...  VCAN_BUSYBOX=...  VCAN_CAN_UTILS=...(bin folder)
 # Anything missing or failing ends with a non-zero exit and one line "vcan-fetch: MISSING: ...".
 set -euo pipefail
 
@@ -89,11 +91,16 @@ fetch_unpack() {
 fetch_unpack "$kernel_pkg"
 echo "$kernel_pkg" >"$cache/kernel.pkg"
 fetch_unpack busybox-static
+fetch_unpack can-utils
 
 kdir="$cache/$kernel_pkg"
 vmlinuz=$(ls "$kdir"/boot/vmlinuz-* 2>/dev/null | head -n1 || true)
 [ -n "$vmlinuz" ] || die "$kernel_pkg: no boot/vmlinuz-* in the unpacked package"
 busybox="$cache/busybox-static/bin/busybox"
 [ -x "$busybox" ] || die "busybox-static: no executable bin/busybox in the unpacked package"
+canutils="$cache/can-utils/usr/bin"
+for tool in candump cansend cangen; do
+    [ -x "$canutils/$tool" ] || die "can-utils: no executable usr/bin/$tool in the unpacked package"
+done
 
-echo "VCAN_KERNEL_PKG=$kernel_pkg VCAN_KERNEL_DIR=$kdir VCAN_BUSYBOX=$busybox"
+echo "VCAN_KERNEL_PKG=$kernel_pkg VCAN_KERNEL_DIR=$kdir VCAN_BUSYBOX=$busybox VCAN_CAN_UTILS=$canutils"

@@ -29,6 +29,8 @@
 #   VCAN_KEEP     1 = keep the run folder (.ci/cache/vcan/share/run.XXXXXX) even if it passed
 #   VCAN_JOB_ARGS extra words put in the job's environment as $VCAN_JOB_ARGS
 #   VCAN_TIMEOUT_SCALE  HIL_TEST_TIMEOUT_SCALE for the closed-loop test in the guest (4)
+#   VCAN_C_ECU_LOOP_SCALE  HIL_C_ECU_LOOP_SCALE for test_c_ecu.py's paced runs in the guest
+#                 (0.1: simulated seconds per wall second)
 #   VCAN_WARM     0 = do not compile the guest's numba cache on the host first (default 1)
 #   VCAN_WARM_RIGS  rigs warm_numba.py compiles (default: forklift, the closed-loop test's rig)
 #
@@ -65,7 +67,7 @@ mkdir -p "$cache"
 exec 9>"$cache/prepare.lock"
 flock 9
 fetch_out=$("$here/fetch.sh" "$cache")        # exits non-zero naming what is missing
-eval "$(tail -n1 <<<"$fetch_out")"            # VCAN_KERNEL_PKG, VCAN_KERNEL_DIR, VCAN_BUSYBOX
+eval "$(tail -n1 <<<"$fetch_out")"            # VCAN_KERNEL_PKG, _KERNEL_DIR, _BUSYBOX, _CAN_UTILS
 vmlinuz=$(ls "$VCAN_KERNEL_DIR"/boot/vmlinuz-* | head -n1)
 initrd=$cache/initramfs.cpio
 "$here/build_initramfs.sh" "$VCAN_KERNEL_DIR" "$VCAN_BUSYBOX" "$initrd"
@@ -90,8 +92,10 @@ cp "$job" "$run/job.sh"
     printf 'VCAN_REPO=%q\n' "$repo"
     printf 'VCAN_PYTHON=%q\n' "$py"
     printf 'VCAN_SHARE=%q\n' "$share"
+    printf 'VCAN_CAN_UTILS=%q\n' "$VCAN_CAN_UTILS"
     printf 'VCAN_JOB_ARGS=%q\n' "${VCAN_JOB_ARGS:-}"
     printf 'VCAN_TIMEOUT_SCALE=%q\n' "${VCAN_TIMEOUT_SCALE:-4}"
+    printf 'VCAN_C_ECU_LOOP_SCALE=%q\n' "${VCAN_C_ECU_LOOP_SCALE:-0.1}"
     printf 'VCAN_TIMEOUT=%q\n' "$timeout_s"
 } >"$run/env.sh"
 
