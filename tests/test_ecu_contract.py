@@ -7,12 +7,16 @@ Checked: the mapping's problems, one line each; the bytes on the wire are cantoo
 of the ECU's own message (the bench's SI view changes only the units); the AUTOSAR E2E
 profiles against cantools' functions; each command frame's watchdog from its cycle time;
 ``hil contract check``; and the lift-hold-lower cycle closed through it, lockstep, over
-udp_multicast between two processes."""
+udp_multicast between two processes, and for the CAN FD and J1939 contracts the same over
+SocketCAN's vcan0 (MTU 72: FD frames), which exists only where the kernel has CAN: on this
+project's machines in the qemu guest, by hand (tests/vcan/guest_job_contracts.sh; not in
+CI's guest run). Without vcan0 those skip; HIL_REQUIRE_VCAN=1 makes that a failure."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import random
 import shutil
 import signal
@@ -39,6 +43,7 @@ from hil.errors import HilError
 
 ROOT = Path(__file__).resolve().parent.parent
 DBC = PROFILE_DIR / "forklift_ecu.dbc"
+SCALE = float(os.environ.get("HIL_TEST_TIMEOUT_SCALE", "1") or 1)
 
 
 def _profile(tmp_path, edit=None, dbc_edit=None):
@@ -359,11 +364,11 @@ def _finish(p, timeout):
     return out, err
 
 
-def _closed_loop(tmp_path, profile, target, hold):
-    """Two processes, lockstep over udp_multicast: ``hil run`` and ``hil controller`` on the
-    same external contract; (bridge summary, controller record)."""
-    port = free_udp_port()
-    bus_args = ["--bus", "udp_multicast", "--bus-opt", f"port={port}"]
+def _closed_loop(tmp_path, profile, target, hold, bus_args=None):
+    """Two processes, lockstep over udp_multicast (or ``bus_args``): ``hil run`` and
+    ``hil controller`` on the same external contract; (bridge summary, controller record)."""
+    if bus_args is None:
+        bus_args = ["--bus", "udp_multicast", "--bus-opt", f"port={free_udp_port()}"]
     summary, ready, rec = tmp_path / "b.json", tmp_path / "ready", tmp_path / "c.json"
     bridge = subprocess.Popen(hil_command("run", "--profile", profile, *bus_args, "--fast",
                                           "--summary", str(summary), "--trace-every", "10",
@@ -373,9 +378,10 @@ def _closed_loop(tmp_path, profile, target, hold):
     try:
         ctl = subprocess.Popen(hil_command("controller", "--profile", profile, *bus_args,
                                            "--target", str(target), "--hold", str(hold),
-                                           "--linger", "0.1", "--wait", "60", "--record", str(rec)),
+                                           "--linger", "0.1", "--wait", str(60 * SCALE),
+                                           "--record", str(rec)),
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        _out, cerr = _finish(ctl, 300)
+        _out, cerr = _finish(ctl, 300 * SCALE)
         assert ctl.returncode == 0, cerr
         time.sleep(0.2)
     finally:
@@ -383,7 +389,7 @@ def _closed_loop(tmp_path, profile, target, hold):
             ctl.kill()
             ctl.communicate()
         bridge.send_signal(signal.SIGINT)
-        _out, err = _finish(bridge, 60)
+        _out, err = _finish(bridge, 60 * SCALE)
     assert bridge.returncode == 0, err
     return json.loads(summary.read_text()), json.loads(rec.read_text())
 
@@ -418,6 +424,10 @@ def test_closed_loop_lift_hold_lower_through_the_ecu_dbc(tmp_path, profile, reso
     profile 5 on the command."""
     target, hold = 0.30, 0.5
     s, c = _closed_loop(tmp_path, profile, target, hold)
+    _check_lift_hold_lower(s, c, profile, target, resolution)
+
+
+def _check_lift_hold_lower(s, c, profile, target, resolution):
     assert c["done"], c["phases"]
     assert [p["phase"] for p in c["phases"]] == ["lift", "stop_top", "hold", "lower",
                                                   "stop_bottom", "done"]
@@ -442,6 +452,10 @@ def test_closed_loop_wheel_loader_over_j1939(tmp_path):
     S4 cycle lifts, holds and lowers."""
     target, hold = 0.30, 0.3
     s, c = _closed_loop(tmp_path, "wheel_loader_j1939", target, hold)
+    _check_s4_cycle_over_j1939(s, c, target)
+
+
+def _check_s4_cycle_over_j1939(s, c, target):
     assert c["done"], c["phases"]
     assert [p["phase"] for p in c["phases"]] == ["lift", "hold", "lower", "done"]
     tol = 0.005                                   # the profile's controller tolerance
@@ -452,6 +466,39 @@ def test_closed_loop_wheel_loader_over_j1939(tmp_path):
     assert s["frames"]["j1939"]["source_address"] == 0x80
     assert s["frames"]["j1939"]["claims_sent"] == 1 and not s["frames"]["j1939"]["address_lost"]
     _position_follows_the_plant(s, c, "dl", 0.5e-4)
+
+
+@pytest.mark.parametrize("profile", ["forklift_fd", "wheel_loader_j1939"])
+def test_closed_loop_over_vcan(tmp_path, profile, capsys):
+    """The same closed loops over SocketCAN: forklift_fd's CAN FD frames (12 and 64 bytes,
+    bit-rate switch) on vcan0 with its MTU of 72 (python-can's socketcan bus opened with
+    ``fd=True``, on both ends, as on a real FD adapter), and wheel_loader_j1939's 29-bit
+    J1939 ids. The checks are the udp_multicast tests' above."""
+    if not Path("/sys/class/net/vcan0").exists():
+        if os.environ.get("HIL_REQUIRE_VCAN") == "1":
+            pytest.fail("HIL_REQUIRE_VCAN=1 but /sys/class/net/vcan0 does not exist")
+        pytest.skip("no vcan0 on this kernel (CONFIG_CAN unset); not in CI's guest run: by "
+                    "hand in the qemu guest, tests/vcan/run_guest.sh tests/vcan/guest_job_contracts.sh")
+    bus_args = ["--bus", "socketcan", "--channel", "vcan0"]
+    fd = profile == "forklift_fd"
+    if fd:
+        mtu = int(Path("/sys/class/net/vcan0/mtu").read_text())
+        assert mtu == 72, f"vcan0 has MTU {mtu}: CAN FD frames need 72"
+        bus_args += ["--bus-opt", "fd=True"]
+    target, hold = (0.30, 0.5) if fd else (0.30, 0.3)
+    s, c = _closed_loop(tmp_path, profile, target, hold, bus_args)
+    fr = s["frames"]
+    res = {"profile": profile, "sim_time_s": s["sim_time_s"], "wall_s": s["wall_s"],
+           "commands_in": fr["commands_in"], "commands_sent": c["commands_sent"],
+           "rejected": fr["rejected"], "out_by_id": fr["out_by_id"],
+           "kernel_drops": s["bus"]["kernel_drops"], "done": c["done"]}
+    with capsys.disabled():
+        print(f"VCAN_CONTRACT_RESULT {json.dumps(res)}", flush=True)
+    if fd:
+        _check_lift_hold_lower(s, c, profile, target, 1e-6)
+    else:
+        _check_s4_cycle_over_j1939(s, c, target)
+    assert s["bus"]["kernel_drops"] == 0
 
 
 def test_j1939_address_claim_request_and_nack():
