@@ -6,8 +6,9 @@ alive counter, a raw SocketCAN socket, compiled with the system's C compiler.
   to the values sent (the generated encoder truncates where cantools rounds: one step at
   most), byte for byte those of cantools and hil.contract.e2e on the scaling grid;
 - over vcan0, which exists only where the kernel has CAN: on this project's machines in the
-  qemu guest of tests/test_vcan_guest.py, which runs this file there and fails unless both
-  vcan tests passed (here they skip; HIL_REQUIRE_VCAN=1 turns the skip into a failure):
+  qemu guest, by hand (tests/vcan/run_guest.sh tests/vcan/guest_job_c_ecu.sh; not in CI's
+  guest run, whose budget it would not fit: docs/ci.md). Here they skip, saying so;
+  HIL_REQUIRE_VCAN=1 (set by every guest job) turns the skip into a failure:
   - lockstep (``hil run --fast``): the C controller lifts the fork to its target and holds
     it; the bridge's command count equals the C side's, no tick is missed; can-utils beside
     it: ``candump -l`` records the run and ``hil replay --to-bus`` reads that log;
@@ -62,8 +63,9 @@ FLOOD_EVERY_MS = 1.0     # cangen's gap between its bursts
 # the host's speed; the guest's TCG is 10-80 times slower, and its job sets less
 # (HIL_C_ECU_LOOP_SCALE), so that a quiet bus there gives a loop that keeps its deadlines
 LOOP_SCALE = float(os.environ.get("HIL_C_ECU_LOOP_SCALE", "1") or 1)
-SKIP_REASON = ("no vcan0 on this kernel (CONFIG_CAN unset): this test runs in the qemu guest "
-               "of tests/test_vcan_guest.py, which fails unless it passed there")
+SKIP_REASON = ("no vcan0 on this kernel (CONFIG_CAN unset); not in CI's guest run (its budget, "
+               "docs/ci.md): by hand in the qemu guest, tests/vcan/run_guest.sh "
+               "tests/vcan/guest_job_c_ecu.sh")
 
 
 def _cc():
@@ -404,7 +406,7 @@ def _paced(lift_ecu, tmp: Path, n_flood: int) -> dict:
             "flood_s": seen.get("flood_s")}
 
 
-def test_the_loop_keeps_its_deadlines_while_cangen_floods_the_bus(lift_ecu, tmp_path, capsys):
+def test_a_cangen_flood_is_counted_and_the_lift_still_completes(lift_ecu, tmp_path, capsys):
     _need_vcan()
     quiet = _paced(lift_ecu, tmp_path / "quiet", 0)
     # the flood lasts as long as the quiet run did, at the gap asked (cangen may not keep

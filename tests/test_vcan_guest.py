@@ -1,23 +1,17 @@
 """The closed loop over a real SocketCAN vcan0, on this host or in a qemu guest (issue 6).
 
 Where the host has vcan0, or can create it (root, a kernel with CAN), the checks run here:
-the two-process python-can smoke test (tests/vcan/smoke_vcan.py), then one pytest run of
-the socketcan variant of the closed-loop test (tests/test_closed_loop.py -k socketcan) and of
-the C ECU's tests (tests/test_c_ecu.py: the C lift controller, candump, cansend, cangen),
-with HIL_REQUIRE_VCAN=1.
+the two-process python-can smoke test (tests/vcan/smoke_vcan.py) and the socketcan variant
+of the closed-loop test (tests/test_closed_loop.py -k socketcan, HIL_REQUIRE_VCAN=1).
 
 Otherwise (this project's machines: the kernel has no CAN) tests/vcan/run_guest.sh boots
-Debian's stock kernel under qemu, creates vcan0 in the guest and runs the same checks there
-(tests/vcan/guest_job.sh), with this python (sys.executable) over the host's root shared
-read-only, and can-utils unpacked from Debian's package. A missing qemu, kernel or can-utils
-package fails this test, naming what is missing; it never skips.
+Debian's stock kernel under qemu, creates vcan0 in the guest and runs the same two checks
+there, with this python (sys.executable) over the host's root shared read-only. A missing qemu
+or kernel package fails this test, naming what is missing; it never skips.
 
-The vcan tests of test_c_ecu.py skip on a host without CAN; this test is what proves they
-ran: it fails unless the guest's pytest says PASSED for each of them.
-
-The result lines (VCAN_GUEST_RUN, VCAN_SMOKE_RESULT, CLOSED_LOOP_RESULT, C_ECU_*, the guest's
-pytest summary) and the measured duration are written straight to the terminal, so they
-show in CI's output without -s.
+The result lines (VCAN_GUEST_RUN, VCAN_SMOKE_RESULT, CLOSED_LOOP_RESULT, the guest's pytest
+summary) and the measured duration are written straight to the terminal, so they show in
+CI's output without -s.
 """
 
 from __future__ import annotations
@@ -36,11 +30,6 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 VCAN_DIR = REPO / "tests" / "vcan"
 CLOSED_LOOP = REPO / "tests" / "test_closed_loop.py"
-C_ECU = REPO / "tests" / "test_c_ecu.py"
-# the tests of test_c_ecu.py that need vcan0: they skip on a host without CAN, so this test
-# is where CI proves they ran (in the guest) and passed
-C_ECU_VCAN_TESTS = ("test_the_c_ecu_lifts_the_fork_over_vcan",
-                    "test_the_loop_keeps_its_deadlines_while_cangen_floods_the_bus")
 SMOKE_FRAMES = 1000
 # Budget of the whole guest step (fetch, warm-up, boot, job, power-off): issue 6 asks for
 # < 10 min. run_guest.sh gets 580 s (VCAN_BUDGET), the guest what is left after fetching.
@@ -128,19 +117,6 @@ def check_closed_loop(output: str, res: list[dict]) -> dict:
     return r
 
 
-def check_c_ecu(output: str) -> None:
-    """test_c_ecu.py ran over vcan0 and passed: each of its vcan tests says PASSED, none was
-    skipped, and their result lines are there (the C side's counts, cansend's frames in the
-    bridge's summary, candump's log and its replay, the lateness with and without cangen)."""
-    import re
-    for name in C_ECU_VCAN_TESTS:
-        assert re.search(rf"^PASSED \S*test_c_ecu\.py::{name}\b", output, re.M), \
-            f"test_c_ecu.py::{name} did not pass over vcan0"
-    assert not re.search(r"^SKIPPED .*test_c_ecu", output, re.M), "a test of test_c_ecu.py was skipped"
-    for tag in ("C_ECU_RESULT", "C_ECU_CANSEND", "C_ECU_CANDUMP", "C_ECU_FLOOD"):
-        assert result_lines(output, tag), f"no {tag} line from test_c_ecu.py"
-
-
 def summary_lines(text: str) -> list[str]:
     """The lines of a run's output that CI should show: result lines, step times, the fetch and
     boot progress, and the inner pytest's short summary and closing line."""
@@ -151,7 +127,7 @@ def summary_lines(text: str) -> list[str]:
             continue
         if (ln.startswith(("VCAN_", "vcan-fetch:", "vcan-guest-host:", "vcan-initramfs:",
                            "PASSED ", "FAILED ", "SKIPPED ", "ERROR "))
-                or "CLOSED_LOOP_RESULT" in ln or "C_ECU_" in ln
+                or "CLOSED_LOOP_RESULT" in ln
                 or re.match(r"^=+ .*\b(passed|failed|skipped|error|errors|deselected)\b.* =+$", ln)):
             keep.append(ln)
     return keep
@@ -187,9 +163,8 @@ def test_closed_loop_over_vcan(request, capsys):
                              "--frames", str(SMOKE_FRAMES)], env, 300)
             out = out1
             rc2 = 0
-            files = [str(f) for f in (CLOSED_LOOP, C_ECU) if f.exists()]
-            if files:
-                rc2, out2 = run([sys.executable, "-m", "pytest", *files, "-k", "socketcan or c_ecu",
+            if CLOSED_LOOP.exists():
+                rc2, out2 = run([sys.executable, "-m", "pytest", str(CLOSED_LOOP), "-k", "socketcan",
                                  "-rA", "-p", "no:cacheprovider"], env, 600)
                 out += "\n" + out2
             rc = rc1 or rc2
@@ -219,5 +194,3 @@ def test_closed_loop_over_vcan(request, capsys):
     check_smoke(result_lines(out, "VCAN_SMOKE_RESULT"))
     if CLOSED_LOOP.exists():
         check_closed_loop(out, result_lines(out, "CLOSED_LOOP_RESULT"))
-    if C_ECU.exists():
-        check_c_ecu(out)

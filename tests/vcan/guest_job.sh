@@ -4,12 +4,9 @@
 # run_guest.sh copies it to $VCAN_RUN/job.sh and writes $VCAN_RUN/env.sh beside it (the
 # checkout, the python, the share). Steps, each announced as "VCAN_GUEST_STEP NAME rc=.. s=..":
 #   smoke        tests/vcan/smoke_vcan.py: 1000 frames between two python-can processes
-#   closed_loop  one pytest run (one python start: each costs tens of seconds under TCG),
-#                with HIL_REQUIRE_VCAN=1 so a missing vcan0 fails instead of skipping:
-#                tests/test_closed_loop.py -k socketcan (bridge + two controllers), and
-#                tests/test_c_ecu.py (the C lift controller, candump, cansend, cangen; the
-#                can-utils come from the unpack fetch.sh made, $VCAN_CAN_UTILS); each file
-#                only if it exists in the checkout
+#   closed_loop  python -m pytest tests/test_closed_loop.py -k socketcan -rA, with
+#                HIL_REQUIRE_VCAN=1 so a missing vcan0 fails instead of skipping (only if that
+#                file exists in the checkout)
 # The exit status is 0 only if every step passed.
 . "$VCAN_RUN/env.sh"
 cd "$VCAN_REPO" || exit 2
@@ -22,11 +19,6 @@ export HIL_TEST_TIMEOUT_SCALE=${VCAN_TIMEOUT_SCALE:-4}
 # the writable share. tests/vcan/warm_numba.sh fills that cache on the host beforehand, with
 # the same settings, so the guest finds the code compiled.
 export NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR="$VCAN_SHARE/numba"
-# can-utils (candump, cansend, cangen) from the package unpacked on the host
-[ -n "${VCAN_CAN_UTILS:-}" ] && export PATH="$VCAN_CAN_UTILS:$PATH"
-# test_c_ecu.py's paced runs: simulated seconds per wall second (python under TCG cannot
-# keep a 1 ms cycle; at this scale the cycle has 10 ms of wall time)
-export HIL_C_ECU_LOOP_SCALE=${VCAN_C_ECU_LOOP_SCALE:-0.1}
 
 now() { cut -d' ' -f1 /proc/uptime; }
 # Each step runs under timeout(1), so a step that hangs fails with its name and the job still
@@ -51,12 +43,9 @@ step() {
 }
 
 step smoke 180 "$PY" tests/vcan/smoke_vcan.py --channel vcan0 --frames 1000
-files=""
-for f in tests/test_closed_loop.py tests/test_c_ecu.py; do
-    if [ -f "$f" ]; then files="$files $f"; else echo "VCAN_GUEST_STEP closed_loop: no $f in the checkout"; fi
-done
-if [ -n "$files" ]; then
-    # -k: the socketcan variant of the closed loop, and every test of test_c_ecu.py
-    step closed_loop 100000 "$PY" -m pytest $files -k "socketcan or c_ecu" -rA -p no:cacheprovider $VCAN_JOB_ARGS
+if [ -f tests/test_closed_loop.py ]; then
+    step closed_loop 100000 "$PY" -m pytest tests/test_closed_loop.py -k socketcan -rA -p no:cacheprovider $VCAN_JOB_ARGS
+else
+    echo "VCAN_GUEST_STEP closed_loop absent (no tests/test_closed_loop.py in the checkout)"
 fi
 exit $rc_all
