@@ -5,7 +5,9 @@ never in CI and never in a plain ``hil bench``.
 What it shows:
 - memory flat: the bridge's resident set (``VmRSS``) sampled every 10 s; the figure is its
   growth from the end of the first minute (after start-up, numba and the first log chunks)
-  to the end (``soak_rss_growth_mb``), beside ``soak_rss_mb_start`` / ``_end``;
+  to the loop's last 10 s (``soak_rss_growth_mb``), beside ``soak_rss_mb_start`` / ``_end``,
+  the straight line's slope and the curve by minute; the last sample, taken while the summary
+  is built, apart (``soak_rss_mb_after_loop``);
 - no drift of lateness: the bridge's lateness per 60 s window (``timing.lateness_windows``
   in its summary; the ring holds the whole run when ``--duration`` is given), the first and
   last windows' p99 and the slope of a straight line through every window's p99
@@ -20,7 +22,8 @@ What it shows:
 - the log complete: the MCAP read back, its ``/can/rx`` and ``/can/tx`` messages against
   the bridge's frame counts, and the logger's dropped count.
 
-The ECU process answers every ``FL_Sensors`` frame with one ``FL_Cmd``: lift the fork to
+The ECU process (off the bridge's CPU, SCHED_FIFO 40: an ECU has its own CPU) answers
+every ``FL_Sensors`` frame with one ``FL_Cmd``: lift the fork to
 0.75 m, then hold it there with a slow +-20 rad/s sine on the speed reference (period 4 s),
 so that the pump, the converter and the valves keep working for the whole hour.
 """
@@ -41,6 +44,8 @@ import can
 import numpy as np
 
 from hil.contract import e2e
+from hil.ecu.controller import off_the_bridge_cpu
+from hil.runtime.loop import realtime_setup
 from hil.io.mcap_read import read_mcap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # bench/: its shared peer module
@@ -138,10 +143,23 @@ def run() -> dict:
                     "soak_lateness_p99_last_window_us": round(float(p99[-1]), 2),
                     "soak_lateness_p99_slope_us_per_h": round(slope, 2),
                     "soak_lateness_p999_worst_window_us": max(w["lateness_p999_us"] for w in wins)})
-    after_1min = [r for (tt, r) in rss if tt >= 60.0] or [r for _, r in rss]
-    if after_1min:
-        fig.update({"soak_rss_mb_start": round(after_1min[0], 1), "soak_rss_mb_end": round(after_1min[-1], 1),
-                    "soak_rss_growth_mb": round(after_1min[-1] - after_1min[0], 1)})
+    # the loop's own samples: from the end of the first minute to 10 s before its end (the
+    # bridge is ready, so its loop runs, when start_bridge returns). The samples after that
+    # are the summary being built: the percentiles of the whole run's ring (3 x 8 bytes a
+    # cycle) sort copies of it, tens of MB an hour held by a process under mlockall until it
+    # exits; that peak is reported apart, not as growth.
+    in_loop = [(tt, r) for (tt, r) in rss if 60.0 <= tt <= DURATION_S - 10.0] or rss
+    if in_loop:
+        fig.update({"soak_rss_mb_start": round(in_loop[0][1], 1),
+                    "soak_rss_mb_end": round(in_loop[-1][1], 1),
+                    "soak_rss_growth_mb": round(in_loop[-1][1] - in_loop[0][1], 1),
+                    "soak_rss_mb_after_loop": round(rss[-1][1], 1),
+                    # one sample a minute: growth that levels off is the allocator settling,
+                    # a straight line a leak (its slope, per hour)
+                    "soak_rss_mb_by_minute": [round(r, 1) for (_tt, r) in rss[::6]]})
+        if len(in_loop) > 2:
+            fig["soak_rss_slope_mb_per_h"] = round(float(np.polyfit(
+                [tt / 3600.0 for tt, _ in in_loop], [r for _, r in in_loop], 1)[0]), 1)
     stop_ns = fr.get("last_read_monotonic_ns")
     after = sum(1 for t_s in e["recent_send_ns"] if stop_ns is None or t_s > stop_ns)
     fig.update({"soak_commands_sent": e["sent"], "soak_commands_received": fr["commands_in"],
@@ -172,6 +190,11 @@ def run() -> dict:
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--ecu":
+        # an ECU has its own CPU: the peer runs off the bridge's CPU under SCHED_FIFO 40
+        # (below the bridge's 50), as `hil controller` in real time does, so that a normal
+        # process's load on the machine is not counted as frames the bench lost
+        off_the_bridge_cpu()
+        realtime_setup(priority=40, cpu=None, mlock=False)
         ecu(int(sys.argv[2]), float(sys.argv[3]), sys.argv[4])
     else:
         print(json.dumps(run(), indent=2))
