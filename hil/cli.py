@@ -351,6 +351,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Dask scheduler of a fleet run (default: a local cluster; 'serial': in this process)")
     p.add_argument("--workers", type=positive_int, default=None,
                    help="workers of the local cluster (default: cores)")
+    p.add_argument("--no-plots", action="store_true",
+                   help="no fit.png and residual.png (a few CPU seconds a session)")
     p.set_defaults(target="hil.commands.calibrate:cmd_calibrate")
 
     p = sub.add_parser("bench", help="benchmarks: print figures and write one flat JSON")

@@ -9,7 +9,10 @@ that is, by the issue's own definition, "within the sensors' accuracy" and must 
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import time
 
 import numpy as np
 
@@ -134,9 +137,11 @@ def profile_without(rig: str, effect: str | None, tmp_dir) -> "Path":
 
 
 def run_case(rig, tmp_path, cid, effect, overrides, *, disturb=None, seed=11, commands=None,
-             fs=500.0):
+             fs=500.0, plots=False):
     """Generate a session (secret: overrides/disturb) and calibrate it against the profile
-    without ``effect``. Returns (report, secret)."""
+    without ``effect``. Returns (report, secret). Without the plots (``hil calibrate
+    --no-plots``) unless asked: the report's figures are checked once
+    (test_calibrate_forklift.py), and they cost a few CPU seconds a case."""
     from hil.analysis.calibrate import calibrate
     from hil.config.profile import load_profile
     from hil.analysis.synthetic import generate
@@ -147,8 +152,27 @@ def run_case(rig, tmp_path, cid, effect, overrides, *, disturb=None, seed=11, co
         commands = forklift_commands() if rig == "forklift" else wheel_loader_commands(fs)
     path = tmp_path / f"{cid}.csv"
     secret = generate(prof, commands, fs, path, overrides=overrides, disturb=disturb, seed=seed)
-    rep = calibrate(path, str(pp), tmp_path / f"out_{cid}", progress=lambda m: None)
+    t0 = time.perf_counter()
+    rep = calibrate(path, str(pp), tmp_path / f"out_{cid}", progress=lambda m: None, plots=plots)
+    record(rig, cid, effect, rep, time.perf_counter() - t0)
     return rep, secret
+
+
+def record(rig, cid, effect, rep, wall_s):
+    """With HIL_CALIB_RECORD=FILE, one JSON line per calibrated case (its verdict, what was
+    selected, the parameters, the fit before and after), so that a test run also gives the
+    confusion table: ``python -m tests.calib_confusion --from FILE``."""
+    path = os.environ.get("HIL_CALIB_RECORD")
+    if not path:
+        return
+    row = {"rig": rig, "case": cid, "effect": effect, "verdict": rep["verdict"],
+           "selected": rep["selected"], "unexplained": sorted(rep["unexplained"]),
+           "params": {k: v["value"] for k, v in rep["params"].items() if v.get("value") is not None},
+           "before": {c: v["fit_pct"] for c, v in rep["before"].items()},
+           "after": {c: v["fit_pct"] for c, v in rep["after"].items()},
+           "simulations": rep["method"]["simulations"], "wall_s": round(wall_s, 1)}
+    with open(path, "a") as fh:
+        fh.write(json.dumps(row) + "\n")
 
 
 def check_found(rep, effect, truth, tol=0.15):

@@ -10,6 +10,8 @@ generator: 25 %.
 
 from __future__ import annotations
 
+import time
+
 from tests import calib_cases as cc
 from tests.calib_cases import _on
 
@@ -48,5 +50,8 @@ def run_ivp_case(tmp_path, cid, effect, secret, *, seed=None, commands=None, fs=
     path = tmp_path / f"{cid}.csv"
     gen = generate(prof, commands, fs, path, secret=secret,
                    seed=SEEDS.get(cid, 11) if seed is None else seed)
-    rep = calibrate(path, str(pp), tmp_path / f"out_{cid}", progress=lambda m: None)
+    t0 = time.perf_counter()
+    rep = calibrate(path, str(pp), tmp_path / f"out_{cid}", progress=lambda m: None,
+                    plots=False)
+    cc.record("ivp", cid, effect, rep, time.perf_counter() - t0)
     return rep, gen

@@ -45,7 +45,7 @@ def test_forklift_stick_slip_is_unexplained(tmp_path):
 
 def test_forklift_report_contract_and_profile(tmp_path):
     effect, ov, truth = "pump_leakage", dict(cc.FORKLIFT_CASES[3][2]), cc.FORKLIFT_CASES[3][3]
-    rep, _ = cc.run_case("forklift", tmp_path, "contract", effect, ov)
+    rep, _ = cc.run_case("forklift", tmp_path, "contract", effect, ov, plots=True)
     out = tmp_path / "out_contract"
     data = json.loads((out / "report.json").read_text())
     for k in ("session", "profile", "verdict", "selected", "candidates", "params", "before",

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from hil.analysis import fit as ft
+from hil.analysis.calibrate import PLOT_BINS, envelope
 from tests import calib_cases as cc
 
 
@@ -102,3 +103,25 @@ def test_a_parameter_the_data_cannot_identify_is_said_so():
     assert not_identifiable(d, 0.1, 0.095, 0.105) is None
     assert "twice the value" in not_identifiable(d, 0.1, -0.05, 0.3)
     assert "lower bound" in not_identifiable(d, 0.002, -0.1, 0.1)
+
+
+def test_the_plots_envelope_keeps_every_extreme_in_time_order():
+    """fit.png and residual.png draw each trace's envelope (its first, smallest and largest
+    sample per column): a spike, the last sample and the range stay; a short trace is kept
+    whole."""
+    rng = np.random.default_rng(3)
+    t = np.arange(30000) * 2e-3
+    y = np.sin(t) + 0.01 * rng.standard_normal(len(t))
+    y[12345], y[20001] = 7.0, -6.0                 # one-sample spikes
+    te, ye = envelope(t, y)
+    assert len(te) <= 3 * PLOT_BINS + 1 and np.all(np.diff(te) > 0)
+    assert set(zip(te, ye)) <= set(zip(t, y))       # samples of the trace, none made up
+    assert ye.max() == 7.0 and ye.min() == -6.0 and t[12345] in te and t[20001] in te
+    assert te[0] == t[0] and te[-1] == t[-1]
+    # every column's own range is there, not only the trace's
+    edges = np.linspace(0, len(t), PLOT_BINS + 1).astype(int)
+    for a, b in zip(edges[:-1:97], edges[1::97]):
+        sel = (te >= t[a]) & (te <= t[b - 1])
+        assert ye[sel].max() == y[a:b].max() and ye[sel].min() == y[a:b].min()
+    ts, ys = envelope(t[:1000], y[:1000])
+    assert np.array_equal(ts, t[:1000]) and np.array_equal(ys, y[:1000])

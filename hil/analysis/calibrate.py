@@ -1155,6 +1155,31 @@ def _markdown_drift_known(report: dict) -> list[str]:
     return lines
 
 
+PLOT_BINS = 1600        # columns of a plot's envelope: twice the 800 pixels of fit.png's width
+
+
+def envelope(t: np.ndarray, y: np.ndarray, bins: int = PLOT_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """A trace reduced to what a plot of ``bins`` columns can show: in each column its first,
+    smallest and largest sample, in time order, and the trace's last, so a spike or a step stays where it is.
+    Traces of that length or shorter are returned as they are. (Drawing every one of a
+    session's tens of thousands of samples cost seconds a report and showed nothing more.)"""
+    n = len(t)
+    if n <= 3 * bins:
+        return t, y
+    edges = np.linspace(0, n, bins + 1).astype(np.int64)
+    keep = [edges[:-1], np.array([n - 1])]
+    for fn in (np.fmin.reduceat, np.fmax.reduceat):
+        v = fn(y, edges[:-1])
+        # the index of that value in its column (the first one, where it occurs twice)
+        col = np.repeat(np.arange(bins), np.diff(edges))
+        hit = np.flatnonzero(y == v[col])
+        first = np.full(bins, -1, dtype=np.int64)
+        first[col[hit][::-1]] = hit[::-1]
+        keep.append(first[first >= 0])
+    idx = np.unique(np.concatenate(keep))
+    return t[idx], y[idx]
+
+
 def write_plots(report: dict, out: Path) -> list[Path]:
     import matplotlib          # heavy: imported only when the report is written
     matplotlib.use("Agg")
@@ -1171,12 +1196,14 @@ def write_plots(report: dict, out: Path) -> list[Path]:
             ax = axes[j, 0]
             u, f = DISPLAY.get(prob.specs[j].unit, (prob.specs[j].unit, 1.0))
             if kind == "fit":
-                ax.plot(t, prob.meas[:, j] * f, "k", lw=0.8, label="measured")
-                ax.plot(t, Y0[:, j] * f, "C3", lw=0.8, label="model before")
-                ax.plot(t, Y1[:, j] * f, "C0", lw=0.8, ls="--", label="model after")
+                ax.plot(*envelope(t, prob.meas[:, j] * f), "k", lw=0.8, label="measured")
+                ax.plot(*envelope(t, Y0[:, j] * f), "C3", lw=0.8, label="model before")
+                ax.plot(*envelope(t, Y1[:, j] * f), "C0", lw=0.8, ls="--", label="model after")
             else:
-                ax.plot(t, (prob.meas[:, j] - Y0[:, j]) * f, "C3", lw=0.6, label="residual before")
-                ax.plot(t, (prob.meas[:, j] - Y1[:, j]) * f, "C0", lw=0.6, label="residual after")
+                ax.plot(*envelope(t, (prob.meas[:, j] - Y0[:, j]) * f), "C3", lw=0.6,
+                        label="residual before")
+                ax.plot(*envelope(t, (prob.meas[:, j] - Y1[:, j]) * f), "C0", lw=0.6,
+                        label="residual after")
                 tl = prob.specs[j].tol * f
                 ax.axhspan(-tl, tl, color="0.85", zorder=0)
             ax.axvline(t_split, color="0.4", lw=0.8, ls=":")
@@ -1194,24 +1221,29 @@ def write_plots(report: dict, out: Path) -> list[Path]:
     return paths
 
 
-def write_outputs(report: dict, profile_path: Path, out: Path) -> dict:
+def write_outputs(report: dict, profile_path: Path, out: Path, plots: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     public = {k: v for k, v in report.items() if k != "_internal"}
     (out / "report.json").write_text(json.dumps(_clean(public), indent=2))
     write_markdown(public, out)
-    write_plots(report, out)
+    if plots:
+        write_plots(report, out)
     write_profile(profile_path, report, report["session"], out)
     return public
 
 
-def calibrate(session_path, profile_name, out_dir, progress=_progress) -> dict:
+def calibrate(session_path, profile_name, out_dir, progress=_progress, plots: bool = True) -> dict:
     """Load the profile and the session, run the calibration, write DIR's files; returns
-    the public report (report.json's content)."""
+    the public report (report.json's content). ``plots`` False (``--no-plots``): no fit.png
+    and residual.png, the rest the same (matplotlib's two figures cost a few CPU seconds a
+    session, a fifth to a third of a short session's calibration: worth it for a fleet of
+    hundreds, and for the test cases, of which one checks the plots)."""
     profile = load_profile(profile_name)
     session = load_session(session_path, profile)
     check_session(session, profile)
     report = run_calibration(session, profile, progress)
     out = Path(out_dir)
-    public = write_outputs(report, profile.path, out)
-    progress(f"wrote {out / 'report.json'}, report.md, fit.png, residual.png, profile.yaml")
+    public = write_outputs(report, profile.path, out, plots=plots)
+    progress(f"wrote {out / 'report.json'}, report.md, "
+             + ("fit.png, residual.png, " if plots else "") + "profile.yaml")
     return public

@@ -78,7 +78,7 @@ def warm_cache(profile_name) -> None:
     m.simulate(m.init(p), np.zeros((1, len(m.inputs))) + np.array(m.safe_inputs), p, prof.dt, 1, Y)
 
 
-def calibrate_one(session_path: str, profile_name: str, out_dir: str) -> dict:
+def calibrate_one(session_path: str, profile_name: str, out_dir: str, plots: bool = True) -> dict:
     """One session, as ``hil calibrate`` does it, serial inside and with one BLAS thread
     (a multi-threaded BLAS sums in another order: the last bits of a fit would depend on
     the worker's thread count); returns its summary row."""
@@ -87,7 +87,8 @@ def calibrate_one(session_path: str, profile_name: str, out_dir: str) -> dict:
     cal.PARALLEL = False
     t0 = time.perf_counter()
     with threadpool_limits(limits=1):
-        rep = cal.calibrate(session_path, profile_name, out_dir, progress=lambda m: None)
+        rep = cal.calibrate(session_path, profile_name, out_dir, progress=lambda m: None,
+                            plots=plots)
     return summary_row(rep, session_path, time.perf_counter() - t0)
 
 
@@ -154,7 +155,7 @@ def dask_map(fn, args_list, *, scheduler: str | None = None, workers: int | None
 
 
 def calibrate_many(paths, profile_name, out_dir, *, scheduler: str | None = None,
-                   workers: int | None = None, progress=print) -> list[dict]:
+                   workers: int | None = None, progress=print, plots: bool = True) -> list[dict]:
     """Calibrate every session of ``paths`` (files or folders) against ``profile_name``;
     write OUT/<session>/ and OUT/summary.{csv,md}; return the summary rows in the order of
     the sessions. ``scheduler``: None (a LocalCluster of ``workers`` processes), an address
@@ -163,7 +164,7 @@ def calibrate_many(paths, profile_name, out_dir, *, scheduler: str | None = None
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     warm_cache(profile_name)
-    jobs = [(str(f), str(profile_name), str(out / f.stem)) for f in files]
+    jobs = [(str(f), str(profile_name), str(out / f.stem), plots) for f in files]
     t0 = time.perf_counter()
     rows: dict[str, dict] = {}
     if scheduler == "serial":

@@ -18,12 +18,12 @@ def cmd_calibrate(args) -> int:
     sessions = list(args.session) if isinstance(args.session, (list, tuple)) else [args.session]
     if len(sessions) > 1 or Path(sessions[0]).is_dir():
         rows = calibrate_many(sessions, args.profile, args.out, scheduler=args.scheduler,
-                              workers=args.workers,
+                              workers=args.workers, plots=not args.no_plots,
                               progress=lambda m: print(f"calibrate: {m}", file=sys.stderr, flush=True))
         for r in rows:
             print(f"{r['session']}: {r['verdict']}" + (f": {', '.join(r['effects'])}" if r["effects"] else ""))
         return 0
-    rep = calibrate(sessions[0], args.profile, args.out)
+    rep = calibrate(sessions[0], args.profile, args.out, plots=not args.no_plots)
     print(f"{rep['verdict']}" + (f": {', '.join(rep['selected'])}" if rep["selected"] else ""))
     for k, v in rep["params"].items():
         ci = v["ci95"]
