@@ -1160,18 +1160,19 @@ PLOT_BINS = 1600        # columns of a plot's envelope: twice the 800 pixels of 
 
 def envelope(t: np.ndarray, y: np.ndarray, bins: int = PLOT_BINS) -> tuple[np.ndarray, np.ndarray]:
     """A trace reduced to what a plot of ``bins`` columns can show: in each column its first,
-    smallest and largest sample, in time order, and the trace's last, so a spike or a step stays where it is.
-    Traces of that length or shorter are returned as they are. (Drawing every one of a
-    session's tens of thousands of samples cost seconds a report and showed nothing more.)"""
+    smallest and largest sample, in time order, and the trace's last sample, so that a spike
+    or a step stays where it is. A trace of at most three samples a column is returned as it
+    is. (Drawing every one of a session's tens of thousands of samples cost seconds a report
+    and showed nothing more.)"""
     n = len(t)
     if n <= 3 * bins:
         return t, y
     edges = np.linspace(0, n, bins + 1).astype(np.int64)
+    col = np.repeat(np.arange(bins), np.diff(edges))      # each sample's column
     keep = [edges[:-1], np.array([n - 1])]
     for fn in (np.fmin.reduceat, np.fmax.reduceat):
         v = fn(y, edges[:-1])
         # the index of that value in its column (the first one, where it occurs twice)
-        col = np.repeat(np.arange(bins), np.diff(edges))
         hit = np.flatnonzero(y == v[col])
         first = np.full(bins, -1, dtype=np.int64)
         first[col[hit][::-1]] = hit[::-1]

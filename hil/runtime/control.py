@@ -531,7 +531,7 @@ class ControlServer:
         # two calls, and a loaded machine can stop a process between them)
         tmp = self.path.with_name(f".{os.getpid()}.sock")
         if len(os.fsencode(tmp)) > len(os.fsencode(self.path)):
-            tmp = self.path     # a Unix socket's path has at most 107 bytes: no longer name
+            tmp = self.path     # never a longer path than the one asked for (107 bytes at most)
         try:
             if tmp.is_socket():
                 tmp.unlink()
