@@ -16,9 +16,12 @@ import can
 import cantools
 import pytest
 
+from hil.config.profile import load_profile
 from hil.contract import e2e
+from hil.contract.dbc import contract_for, profile_channels
 from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
-from hil.runtime.bus import BusConfig, ManagedBus, kernel_drops, open_bus, underlying_socket
+from hil.runtime.bus import (BusConfig, ManagedBus, bus_config, kernel_drops, open_bus,
+                             underlying_socket, with_fd)
 from hil.commands.demo import free_udp_port
 
 import bridge_tiny
@@ -193,3 +196,22 @@ def test_bus_config_from_profile_and_command_line():
         bus_config(prof, options=["port"])
     with pytest.raises(HilError, match="cannot open"):
         open_bus(bus_config(prof, "nosuchinterface", "x"))
+
+
+def test_a_contract_with_fd_frames_opens_its_bus_in_fd_mode():
+    """socketcan opens a classic socket unless fd=True, and the kernel then refuses every FD
+    frame: a contract with FD frames asks for FD, unless the profile or the command line said
+    fd (kept), or the interface is known to have no such option (virtual)."""
+    sc = bus_config(None, "socketcan", "vcan0")
+    assert with_fd(sc, True).options == {"fd": True}
+    assert with_fd(sc, False).options == {}
+    told = bus_config(None, "socketcan", "vcan0", ["fd=false"])
+    assert with_fd(told, True).options == {"fd": False}
+    assert with_fd(bus_config(None, "udp_multicast", None, ["port=5000"]), True).options == \
+        {"port": 5000, "fd": True}
+    assert with_fd(bus_config(None, "virtual", "x"), True).options == {}
+    # forklift_fd's contract has FD frames, the forklift's none
+    for name, fd in (("forklift_fd", True), ("forklift", False)):
+        prof = load_profile(name)
+        assert any(f.is_fd for f in contract_for(prof, channels=profile_channels(prof),
+                                                 warn=None).frames) is fd

@@ -62,7 +62,7 @@ from hil.contract.endpoint import Endpoint
 from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.runtime.bridge import BridgeConfig
-from hil.runtime.bus import ManagedBus, bus_config
+from hil.runtime.bus import ManagedBus, bus_config, with_fd
 from hil.runtime.ecu_link import EcuEnd
 from hil.runtime.loop import realtime_setup
 
@@ -743,7 +743,8 @@ def cmd_controller(args) -> int:
         cycle = PlaybackCycle(cycle, load_session(args.play, prof), at=args.play_at,
                               from_s=args.play_from, to_s=args.play_to,
                               inputs=prof.model.inputs, period=step_s)
-    bcfg = bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None), str(prof.path))
+    bcfg = with_fd(bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None),
+                              str(prof.path)), any(f.is_fd for f in contract.frames))
     bus = ManagedBus(bcfg)
     # from here on every exit, a HilError included, closes the bus (an open python-can bus
     # left to the garbage collector says it "was not properly shut down")

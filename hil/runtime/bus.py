@@ -28,7 +28,7 @@ import socket
 import struct
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import can
 
@@ -114,6 +114,19 @@ def bus_config(bridge: BridgeSection | dict | None, interface: str | None = None
                                f"'{iface}' interface ({', '.join(sorted(known))})")
             spec[k.strip()] = _parse_value(v.strip())
     return BusConfig(str(iface), None if ch is None else str(ch), spec, b.receive_buffer)
+
+
+def with_fd(cfg: BusConfig, any_fd: bool) -> BusConfig:
+    """A contract with CAN FD frames (``any_fd``) opens its bus with ``fd=True`` unless the
+    profile or the command line set ``fd`` (kept as given) or the interface is known to take
+    no such option: python-can's socketcan opens a classic socket otherwise, and the kernel
+    refuses every FD frame on it ("Invalid argument") while vcan0's MTU is 72."""
+    if not any_fd or "fd" in cfg.options:
+        return cfg
+    known = interface_options(cfg.interface)
+    if known is not None and "fd" not in known:
+        return cfg
+    return replace(cfg, options={**cfg.options, "fd": True})
 
 
 def underlying_socket(bus) -> socket.socket | None:

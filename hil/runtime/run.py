@@ -40,7 +40,7 @@ from hil.io.mcap_log import McapLogger
 from hil.live.feed import LiveFeed, Tee, parse_live
 from hil.live.params import describe as describe_params, to_request
 from hil.runtime.bridge import Bridge, BridgeConfig
-from hil.runtime.bus import ManagedBus, bus_config
+from hil.runtime.bus import ManagedBus, bus_config, with_fd
 from hil.runtime.control import DEFAULT_HISTORY_S, Control, ControlServer
 from hil.runtime.ecu_link import BenchLink
 from hil.runtime.report import print_summary
@@ -115,7 +115,8 @@ def cmd_run(args) -> int:
         if args.watchdog_cycles < 1:
             raise HilError(f"--watchdog-cycles: {args.watchdog_cycles}: must be >= 1")
         cfg.watchdog_cycles = int(args.watchdog_cycles)
-    bcfg = bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None), str(prof.path))
+    bcfg = with_fd(bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None),
+                              str(prof.path)), any(f.is_fd for f in contract.frames))
     fault_events = apply_faults(channels or {}, args.fault)
     plant = prof.make_plant()
     mode, scale = mode_of(args)
