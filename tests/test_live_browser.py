@@ -11,6 +11,7 @@ Chromium missing is a failure with a clear message, not a skip: .ci/run installs
 
 from __future__ import annotations
 
+import os
 import shutil
 import socket
 import signal
@@ -79,7 +80,8 @@ def test_page_plots_the_lift_and_a_click_opens_the_wire(tmp_path):
     port = free_tcp_pair()
     demo = subprocess.Popen([sys.executable, "-m", "hil.cli", "demo", "--live", f"127.0.0.1:{port}",
                              "--out", str(tmp_path / "demo"), "--hold", "15"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)   # its own process group, as in a terminal
     drv = None
     try:
         drv = chromium(tmp_path)
@@ -120,12 +122,16 @@ def test_page_plots_the_lift_and_a_click_opens_the_wire(tmp_path):
             drv.quit()
         # the open wire stops the reference controller (it detects the fault and latches its
         # commands at 0, hil.ecu.controller), so the lift never ends: stop the demo as a
-        # user would, with Ctrl-C; it ends its bridge and controller and says so in one line
-        demo.send_signal(signal.SIGINT)
+        # user would, with Ctrl-C (a terminal sends it to the foreground process group: the
+        # demo, its bridge and its controller); it ends them and says so in one line. If it
+        # does not, the whole group is killed: the bridge and the controller hold the
+        # demo's output pipe, and killing the demo alone left communicate() waiting forever
+        os.killpg(demo.pid, signal.SIGINT)
         try:
             out, _ = demo.communicate(timeout=120)
         except subprocess.TimeoutExpired:
-            demo.kill()
+            os.killpg(demo.pid, signal.SIGKILL)
             out, _ = demo.communicate()
+            out += "\n(the demo did not end within 120 s of Ctrl-C: its process group was killed)"
     assert demo.returncode == 130 and "Traceback" not in out, out
     assert (ARTIFACTS / "live-page.png").stat().st_size > 10_000
