@@ -176,9 +176,10 @@ def record(rig, cid, effect, rep, wall_s):
 
 
 def check_found(rep, effect, truth, tol=0.15):
-    """The assertions of an effect case: named, parameters within tol, held-out improved."""
+    """The assertions of an effect case: named alone (a spurious second effect fails it),
+    parameters within tol, held-out improved."""
     assert rep["verdict"] == "effect_found", (rep["verdict"], rep["selected"], rep["unexplained"])
-    assert effect in rep["selected"], rep["selected"]
+    assert rep["selected"] == [effect], rep["selected"]
     for k, v in truth.items():
         got = rep["params"][f"{effect}.{k}"]["value"]
         assert abs(got / v - 1.0) <= tol, (k, got, v)
