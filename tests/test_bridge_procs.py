@@ -213,5 +213,4 @@ def test_a_contract_with_fd_frames_opens_its_bus_in_fd_mode():
     # forklift_fd's contract has FD frames, the forklift's none
     for name, fd in (("forklift_fd", True), ("forklift", False)):
         prof = load_profile(name)
-        assert any(f.is_fd for f in contract_for(prof, channels=profile_channels(prof),
-                                                 warn=None).frames) is fd
+        assert contract_for(prof, channels=profile_channels(prof), warn=None).has_fd is fd

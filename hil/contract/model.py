@@ -121,6 +121,11 @@ class Contract:
             self.by_id[f.frame_id] = f
 
     @property
+    def has_fd(self) -> bool:
+        """A CAN FD frame in the set: the bus must be opened in FD mode (hil.runtime.bus)."""
+        return any(f.is_fd for f in self.frames)
+
+    @property
     def commands(self) -> list[FrameDef]:
         return [f for f in self.frames if f.direction == "command"]
 

@@ -744,7 +744,7 @@ def cmd_controller(args) -> int:
                               from_s=args.play_from, to_s=args.play_to,
                               inputs=prof.model.inputs, period=step_s)
     bcfg = with_fd(bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None),
-                              str(prof.path)), any(f.is_fd for f in contract.frames))
+                              str(prof.path)), contract.has_fd)
     bus = ManagedBus(bcfg)
     # from here on every exit, a HilError included, closes the bus (an open python-can bus
     # left to the garbage collector says it "was not properly shut down")

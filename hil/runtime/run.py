@@ -116,7 +116,7 @@ def cmd_run(args) -> int:
             raise HilError(f"--watchdog-cycles: {args.watchdog_cycles}: must be >= 1")
         cfg.watchdog_cycles = int(args.watchdog_cycles)
     bcfg = with_fd(bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None),
-                              str(prof.path)), any(f.is_fd for f in contract.frames))
+                              str(prof.path)), contract.has_fd)
     fault_events = apply_faults(channels or {}, args.fault)
     plant = prof.make_plant()
     mode, scale = mode_of(args)
