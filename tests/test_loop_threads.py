@@ -85,7 +85,10 @@ def test_the_spin_gives_way_before_the_kernel_throttles_the_loop():
     assert spins[2] == pytest.approx(250, abs=0.01)           # at the target: left alone
     assert spins[3] == pytest.approx(250 + 150, abs=0.01)     # (0.80 - 0.5) / 2 of 1 ms
     assert spins[4] == spins[5] == 500.0                      # never beyond the configured
-    assert b.report()["spin_us_min"] == pytest.approx(250, abs=0.01)
+    rep = b.report()
+    assert rep["spin_us_min"] == pytest.approx(250, abs=0.01)
+    # the windows' shares in the summary: the largest and the mean of the six
+    assert rep["share_max"] == 0.95 and rep["share_mean"] == pytest.approx(4.15 / 6, abs=1e-3)
     # never below zero
     _, spins = _budget_run([1.0] * 5)
     assert spins[-1] == 0.0

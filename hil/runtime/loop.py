@@ -289,7 +289,10 @@ class SpinBudget:
             except (OSError, AttributeError, TypeError):
                 pass
         self._cpu_fn = cpu or self._cpu       # CPU time used so far [ns] (a test gives its own)
-        self.shares: list[float] = []        # the share of each window (for the summary)
+        # the windows' shares, for the summary: their largest, sum and count (no list that
+        # grows in the cycle)
+        self.share_max: float | None = None
+        self._share_sum, self._windows = 0.0, 0
         self.min_spin_ns = self.spin_ns
         self._t0 = self._cpu0 = None
 
@@ -314,7 +317,9 @@ class SpinBudget:
         if wall <= 0:
             return self.spin_ns
         share = used / wall
-        self.shares.append(share)
+        self.share_max = share if self.share_max is None else max(self.share_max, share)
+        self._share_sum += share
+        self._windows += 1
         if share > self.target:
             cut = int((share - self.target) * wall / self.every) + 1     # ns a cycle
             self.spin_ns = max(0, self.spin_ns - cut)
@@ -325,12 +330,12 @@ class SpinBudget:
         return self.spin_ns
 
     def report(self) -> dict:
-        sh = self.shares
+        n = self._windows
         return {"rt_limit": self.limit, "target": self.target,
                 "spin_us_configured": self.max_spin_ns / 1e3, "spin_us_end": self.spin_ns / 1e3,
                 "spin_us_min": self.min_spin_ns / 1e3,
-                "share_max": round(max(sh), 3) if sh else None,
-                "share_mean": round(sum(sh) / len(sh), 3) if sh else None}
+                "share_max": round(self.share_max, 3) if n else None,
+                "share_mean": round(self._share_sum / n, 3) if n else None}
 
 
 WINDOW_CYCLES = 60_000        # the lateness by window, in the summary: 60 s at 1 kHz
