@@ -81,7 +81,12 @@ def test_page_plots_the_lift_and_a_click_opens_the_wire(tmp_path):
     demo = subprocess.Popen([sys.executable, "-m", "hil.cli", "demo", "--live", f"127.0.0.1:{port}",
                              "--out", str(tmp_path / "demo"), "--hold", "15"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)   # its own process group, as in a terminal
+                            # its own process group, as in a terminal, and Ctrl-C as there: a
+                            # pytest started in the background (`cmd &` in a script) has SIGINT
+                            # ignored, a child inherits that, and python then never raises
+                            # KeyboardInterrupt (the demo ran on after Ctrl-C, CI's failure)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     drv = None
     try:
         drv = chromium(tmp_path)
