@@ -43,6 +43,9 @@ FORKLIFT_CASES = [
     ("sl_hi", "sensor_lag", _on("sensor_lag", **{"x_fork.tau": 0.1}), {"x_fork.tau": 0.1}),
     ("vdr_lo", "viscosity_drift", _on("viscosity_drift", r=0.6, tau=6.0), {"r": 0.6}),
     ("vdr_hi", "viscosity_drift", _on("viscosity_drift", r=0.3, tau=6.0), {"r": 0.3}),
+    # the drive's no-load losses (iron and windage: n between 1 and 2), seen on p_el alone
+    ("nl_lo", "no_load_loss", _on("no_load_loss", P_ref=150.0, n=1.0), {"P_ref": 150.0, "n": 1.0}),
+    ("nl_hi", "no_load_loss", _on("no_load_loss", P_ref=400.0, n=2.0), {"P_ref": 400.0, "n": 2.0}),
 ]
 
 

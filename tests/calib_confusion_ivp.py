@@ -2,7 +2,9 @@
 ``python -m tests.calib_confusion_ivp [CASE ...] > table.md`` (all eleven cases by default).
 
 Columns as tests/calib_confusion.py's (the table on our own generator), plus the channels
-left unexplained, so the two tables read side by side."""
+left unexplained, so the two tables read side by side; an effect the session does not tell
+from the selected one (report.json's ``indistinguishable``) is named beside it, with its
+parameter error when it is the true effect."""
 
 from __future__ import annotations
 
@@ -25,16 +27,25 @@ def main(ids):
             t0 = time.time()
             rep, _ = ci.run_ivp_case(Path(d), cid, eff, secret)
             wall = time.time() - t0
+        # rivals the session does not tell from a selected effect (report "indistinguishable")
+        rivals = {r["effect"]: r for rs in rep.get("indistinguishable", {}).values() for r in rs}
         errs = []
         for k, v in truth.items():
             key = f"{eff}.{k}"
-            errs.append(f"{k} {100 * (rep['params'][key]['value'] / v - 1):+.1f} %"
-                        if key in rep["params"] else f"{k} -")
+            if key in rep["params"]:
+                errs.append(f"{k} {100 * (rep['params'][key]['value'] / v - 1):+.1f} %")
+            elif eff in rivals and key in rivals[eff]["params"]:
+                errs.append(f"{k} {100 * (rivals[eff]['params'][key] / v - 1):+.1f} % (as the rival)")
+            else:
+                errs.append(f"{k} -")
+        found = ", ".join(rep["selected"]) or "-"
+        for sel, rs in rep.get("indistinguishable", {}).items():
+            found += f" (not told from {', '.join(r['effect'] for r in rs)})"
         best = max(rep["before"], key=lambda c: (rep["after"][c]["fit_pct"] or 0)
                    - (rep["before"][c]["fit_pct"] or 0))
         fb, fa = rep["before"][best]["fit_pct"], rep["after"][best]["fit_pct"]
         print(f"| ivp | {cid} | {eff or 'none'} | {rep['verdict']} | "
-              f"{', '.join(rep['selected']) or '-'} | {'; '.join(errs) or '-'} | "
+              f"{found} | {'; '.join(errs) or '-'} | "
               f"{', '.join(rep['unexplained']) or '-'} | {best}: {fb:.1f} -> {fa:.1f} | "
               f"{rep['method']['simulations']} | {wall:.0f} |", flush=True)
 

@@ -105,6 +105,49 @@ def test_a_parameter_the_data_cannot_identify_is_said_so():
     assert "lower bound" in not_identifiable(d, 0.002, -0.1, 0.1)
 
 
+def test_a_shape_part_is_kept_only_while_its_size_is_above_zero():
+    """The part rule (calibrate.SHAPE_RULE) on its own: a force part needs its 95 % lower
+    limit above 0; pressure_friction's viscous part, whose size is 1/v_ref, needs v_ref's
+    upper limit finite and inside the fit range (1e6 m/s), since v_ref's lower limit is
+    above 0 whatever the data. Kills: the inverse part tested as a force (kept whenever its
+    gain passes), and the gain test dropped."""
+    from types import SimpleNamespace
+    from hil.analysis.calibrate import PART_GAIN_MIN, _part_kept
+    fit = lambda **ci: SimpleNamespace(ci95={f"effects.{k}": v for k, v in ci.items()})  # noqa: E731
+    ok = PART_GAIN_MIN + 0.05
+    vref = "pressure_friction.v_ref"
+    assert _part_kept("pressure_friction", "viscous", fit(**{vref: (0.5, 2.0)}), ok)
+    assert not _part_kept("pressure_friction", "viscous", fit(**{vref: (0.5, float("inf"))}), ok)
+    assert not _part_kept("pressure_friction", "viscous", fit(**{vref: (3e3, 2e6)}), ok)
+    assert not _part_kept("pressure_friction", "viscous", fit(**{vref: (0.5, 2.0)}), PART_GAIN_MIN - 0.05)
+    fc = "pressure_friction.f_c"
+    assert _part_kept("pressure_friction", "coulomb", fit(**{fc: (0.008, 0.012)}), ok)
+    assert not _part_kept("pressure_friction", "coulomb", fit(**{fc: (-0.001, 0.012)}), ok)
+    b = "cylinder_friction.b"
+    assert _part_kept("cylinder_friction", "viscous", fit(**{b: (100.0, 900.0)}), ok)
+    assert not _part_kept("cylinder_friction", "viscous", fit(**{b: (-100.0, 900.0)}), ok)
+
+
+def test_an_effect_the_session_cannot_tell_from_another_is_named_with_it():
+    """calibrate.tied_with: on the independent generator's pump-leakage session (i_pl) a
+    cylinder leakage explains the held-out part as well (held-out gains 87.02 % and 87.01 %:
+    with the valve open the two drain one volume); the report names the rival beside the
+    selected effect. A rival 2 % worse, a sensor effect or the same effect re-fitted is not
+    a tie. Kills: the tie test dropped (the choice reads as the data's), the threshold
+    inverted or widened (a 2 % rival is told apart)."""
+    from types import SimpleNamespace as NS
+    from hil.analysis.calibrate import tied_with
+    def res(effect, cost, kind="plant"):
+        return NS(candidate=NS(effect=effect, kind=kind), val_cost=cost)
+    best = res("cylinder_leakage", 0.12980)
+    pump = res("pump_leakage", 0.12991)
+    far = res("viscosity_drift", 0.12980 * 1.02)     # the rule's 1 %: this is told apart
+    sensor = res("sensor_offset", 0.12980, kind="sensor")
+    again = res("cylinder_leakage", 0.12980, kind="refit")
+    assert tied_with(best, [best, pump, far, sensor, again]) == [pump]
+    assert tied_with(sensor, [sensor, best, pump]) == []
+
+
 def test_the_plots_envelope_keeps_every_extreme_in_time_order():
     """fit.png and residual.png draw each trace's envelope (its first, smallest and largest
     sample per column): a spike, the last sample and the range stay; a short trace is kept

@@ -25,6 +25,16 @@ def _marks(case):
 def test_wheel_loader_effect_found(tmp_path, cid, effect, overrides, truth, _):
     rep, _s = cc.run_case("wheel_loader", tmp_path, cid, effect, overrides)
     cc.check_found(rep, effect, truth)
+    if effect == "pressure_friction":
+        # fitted as its parts (fit.SHAPES): the session's friction is Coulomb alone (v_ref at
+        # the catalogue's 1e9 m/s), so the viscous part is said to be unsupported, with no
+        # number. Kills: pressure_friction's shape removed (v_ref comes back as a number at
+        # a bound), the viscous part's size tested as a force (kept whatever v_ref's limit)
+        sh = rep["shapes"]["pressure_friction"]
+        assert sh["supported"] == ["coulomb"], sh
+        v = rep["params"]["pressure_friction.v_ref"]
+        assert v["value"] is None and v["supported"] is False, v
+        assert "not supported by the data" in v["not_identifiable"], v
 
 
 def test_wheel_loader_control_invents_nothing(tmp_path):

@@ -34,8 +34,9 @@ Declared tunables: a profile parameter leaf may carry ``tunable: true`` (optiona
 together with each candidate effect.
 
 Output: DIR/report.json (verdict, selected effects, fitted ``params`` with their 95 %
-intervals, the error ``before`` and ``after`` per channel, ``unexplained``, ``warnings``,
-``method``), DIR/report.md, DIR/fit.png,
+intervals, the error ``before`` and ``after`` per channel, ``unexplained``,
+``indistinguishable`` (rivals the session does not tell from a selected effect),
+``warnings``, ``method``), DIR/report.md, DIR/fit.png,
 DIR/residual.png, DIR/profile.yaml (the input profile with the selected effects under
 ``effects:``, labelled ``calibrated: hil calibrate on SESSION, ...``).
 """
@@ -86,6 +87,7 @@ def _run_job(i):
     return fn(*a)
 
 
+TIE_FRAC = 0.01         # a rival within 1 % of the selected effect's held-out cost: not told apart
 PARALLEL = True         # False: pmap runs serially (a Dask worker, hil.analysis.fleet, may not fork)
 
 
@@ -400,7 +402,8 @@ PART_GAIN_MIN = 0.1     # held-out gain a part of an effect's law must bring ove
 SHAPE_RULE = ("each part of the law (Coulomb, Stribeck, viscous) is fitted together with the "
               f"others and kept while the data support it: held-out robust cost at least "
               f"{PART_GAIN_MIN:.0%} lower with it than without it (the other parts re-fitted), "
-              "and its size (force or viscous coefficient) with a 95 % interval above zero; "
+              "and its size (a force, a force fraction or a viscous coefficient, for "
+              "pressure_friction's viscous part 1/v_ref) with a 95 % interval above zero; "
               "the weakest part that fails is left out at its catalogue default (absent) and "
               "the others are re-fitted, until every remaining part passes; the last part "
               "stands or falls with the effect")
@@ -411,8 +414,11 @@ def _part_kept(effect, part, fit, gain) -> bool:
     as for an effect: whether the effect exists is settled; a part within every channel's
     tolerance can still be identified, and leaving it out biases the others (a Coulomb
     force absorbing a viscous part's mean)."""
-    pname = next(sp.params[0][0] for sp in ft.SHAPES[effect] if sp.name == part)
-    lo, _ = fit.ci95.get(f"effects.{effect}.{pname}", (math.nan, math.nan))
+    sp = next(sp for sp in ft.SHAPES[effect] if sp.name == part)
+    pname, _, p_hi, _ = sp.params[0]
+    lo, hi = fit.ci95.get(f"effects.{effect}.{pname}", (math.nan, math.nan))
+    if sp.inverse:      # size 1/param: above zero while the parameter's upper limit is bounded
+        return gain >= PART_GAIN_MIN and math.isfinite(hi) and hi < p_hi
     return gain >= PART_GAIN_MIN and math.isfinite(lo) and lo > 0.0
 
 
@@ -467,17 +473,21 @@ def _left_out_reason(prob, effect, part, fit, gain, imp) -> str:
     """Why a part is left out, with its force parameter's value and 95 % interval in the
     fit it was left out of (or that that fit drove it to 0, where the Jacobian gives no
     interval)."""
-    pname = next(sp.params[0][0] for sp in ft.SHAPES[effect] if sp.name == part)
+    sp = next(sp for sp in ft.SHAPES[effect] if sp.name == part)
+    pname = sp.params[0][0]
     full = f"effects.{effect}.{pname}"
     fp = next(f for f in fit.candidate.params if f.name == full)
     val = fit.values[full]
     lo, hi = fit.ci95.get(full, (math.nan, math.nan))
     unit = _param_unit(prob, full)
+    need = (f"a 95 % interval of 1/{pname} above zero" if sp.inverse
+            else f"a 95 % interval of {pname} above zero")
     txt = (f"{part} part not supported by the data (held-out gain with it {gain:+.1%}, needs "
-           f"{PART_GAIN_MIN:+.0%} and a 95 % interval of {pname} above zero): left out, ")
-    if val - fp.lo <= 1e-6 * (fp.hi - fp.lo):
+           f"{PART_GAIN_MIN:+.0%} and {need}): left out, ")
+    x, x_lo, x_hi = (ft._to_x(fp, v) for v in (val, fp.lo, fp.hi))
+    if (x_hi - x if sp.inverse else x - x_lo) <= 1e-6 * (x_hi - x_lo):
         # at the bound the Jacobian says nothing (trf's column there is not a sensitivity)
-        return txt + f"the fit with it drove {pname} to {fp.lo:g} {unit}"
+        return txt + f"the fit with it drove {pname} to {fp.hi if sp.inverse else fp.lo:g} {unit}"
     if math.isfinite(lo) and math.isfinite(hi) and hi > 0:
         return txt + f"in the fit with it {pname} = {val:.3g} {unit}, 95 % {lo:.3g} .. {hi:.3g}"
     return txt + f"the data put no bound on {pname}"
@@ -652,6 +662,19 @@ def joint_refit(prob, selected, base: dict, base_val: float, Y0, extra, progress
     return out, joint.Y, joint.val_cost, rep
 
 
+def tied_with(best, ok) -> list:
+    """The plant candidates among ``ok`` (those that pass the selection) that explain the
+    held-out part as well as ``best`` does, to within TIE_FRAC of its held-out cost: the
+    session cannot tell them apart (on a lift-lower cycle with the valve open, a pump and a
+    cylinder leakage drain the same connected volume), so the report names them beside the
+    selected effect instead of implying the choice was made by the data."""
+    if best.candidate.kind == "sensor":
+        return []
+    return [r for r in ok if r is not best and r.candidate.kind != "sensor"
+            and r.candidate.effect != best.candidate.effect
+            and r.val_cost <= best.val_cost * (1.0 + TIE_FRAC)]
+
+
 def run_calibration(session, profile, progress=_progress) -> dict:
     t_start = time.perf_counter()
     profile = read_sensor_effects(profile)
@@ -684,6 +707,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     done_keys: set[str] = set()
     drift_report: dict = {}
     refused_sensor: dict = {}      # channel -> why its (otherwise winning) sensor effect was refused
+    indistinct: dict = {}          # selected effect -> the rivals the session does not tell from it
+    tie_warnings: list[str] = []
 
     for rnd in range(MAX_EFFECTS):
         sys_c = _channel_sys(prob, Ycur, prob.val_rows)
@@ -770,6 +795,20 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                     pol.warnings = _shape_warnings(pol)
                 best = pol
         progress(f"  selected {_cand_key(best.candidate)} (held-out gain {best.validation_gain:+.1%})")
+        rivals = tied_with(best, ok)
+        if rivals:
+            key = _cand_key(best.candidate)
+            indistinct[key] = [{"effect": _cand_key(r.candidate), "held_out_gain": r.validation_gain,
+                                "params": {k.removeprefix("effects."): v for k, v in r.values.items()
+                                           if not k.endswith(".on")}} for r in rivals]
+            w = (f"{key}: the session does not tell it from "
+                 + ", ".join(f"{_cand_key(r.candidate)} (held-out gain {r.validation_gain:+.2%} "
+                             f"against {best.validation_gain:+.2%})" for r in rivals)
+                 + f", a held-out cost within {TIE_FRAC:.0%}: the larger gain is kept; a session "
+                 "that separates them decides (for the two leakages, a hold with the valve "
+                 "closed, where only the cylinder's lowers the load)")
+            progress(f"  {w}")
+            tie_warnings.append(w)
         selected.append(best)
         done_keys.add(_cand_key(best.candidate))
         if best.candidate.effect in drift_report and (
@@ -873,7 +912,10 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         "imperfections": {c: {"residual_rms": d["residual_rms"], "unit": d["unit"],
                               "signature": d["signature"]}
                           for c, d in channels.items() if d["verdict"] == "imperfection"},
-        "warnings": warnings,
+        "indistinguishable": {k: v for k, v in indistinct.items()
+                              if k in {_cand_key(r.candidate) for r in selected}},
+        "warnings": warnings + [w for w in tie_warnings
+                                if w.split(":")[0] in {_cand_key(r.candidate) for r in selected}],
         "method": {
             "split": f"train: first {ft.TRAIN_FRAC:.0%} (t < {prob.t[prob.n_train]:.3f} s), "
                      f"held out: last {1 - ft.TRAIN_FRAC:.0%}; before/after on the held-out part",

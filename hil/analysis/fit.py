@@ -402,6 +402,10 @@ PLANT_SPECS = {
                              grid_step=0.33),
     "pressure_friction": dict(params=[("f_c", 1e-4, 0.5, True, 0.02), ("v_ref", 1e-2, 1e6, True, 10.0)],
                               strength_exp=1.0),
+    # the drive's speed-dependent losses, seen on p_el alone: P_ref at the effect's w_ref
+    # (kept at the catalogue's 3000 rpm, so P_ref and n are not two names for one number)
+    "no_load_loss": dict(params=[("P_ref", 1.0, 1e5, True, 100.0), ("n", 0.0, 3.0, False, 1.0)],
+                         strength_exp=1.0),
 }
 
 
@@ -619,6 +623,10 @@ class ShapePart:
     params: tuple
     seed: tuple = ()        # (param, from param, factor): start of the full fit where the
                             # effect's usual fit has no value for it
+    inverse: bool = False   # the part's size is 1/(its first parameter), absent as that
+                            # parameter grows (pressure_friction's v_ref): its size is above
+                            # zero where the parameter's 95 % upper limit is finite and
+                            # inside the fit range
 
 
 # The parts of cylinder_friction's law F = b*v + tanh(v/v_eps)*(Fc + Fs*exp(-(v/vs)^2)).
@@ -632,6 +640,15 @@ SHAPES = {
         ShapePart("stribeck", (("Fs", 0.0, 1e6, False), ("vs", 3e-3, 0.5, True)),
                   seed=(("Fs", "Fc", 0.2),)),
         ShapePart("viscous", (("b", 0.0, 1e7, False),)),
+    ),
+    # pressure_friction's F = F_p*(v/v_ref + f_c*tanh(v/v_eps)), F_p the seals' pressure
+    # force: a Coulomb part (f_c, linear from 0, absent) and a viscous part 1/v_ref, absent at
+    # the catalogue's v_ref = 1e9 m/s and fitted in log10 over [1 cm/s, 1000 km/s] (the
+    # upper end a viscous force below 1e-6 of the pressure force at the rigs' speeds). The
+    # law has no Stribeck term.
+    "pressure_friction": (
+        ShapePart("coulomb", (("f_c", 0.0, 0.5, False),)),
+        ShapePart("viscous", (("v_ref", 1e-2, 1e6, True),), inverse=True),
     ),
 }
 
