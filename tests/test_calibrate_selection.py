@@ -5,7 +5,8 @@ hil.analysis.calibrate.calibrate as the command does):
 - the error "after" is the held-out part's: a disturbance that exists only in the held-out
   part must show in the report's after error (computed on the training part it would not);
 - the selection's gain threshold: an outside-catalogue residual (stick-slip) makes a
-  candidate win a little on the held-out part; below the threshold it must not be selected;
+  candidate win a little on the held-out part; below the threshold it must not be selected
+  (and the rule on its own, calibrate.selectable);
 - no spurious extra effect: a session with one effect gets exactly that effect, not that
   effect and another one.
 """
@@ -59,6 +60,23 @@ def test_a_small_held_out_gain_selects_nothing(tmp_path):
     assert rep["selected"] == [] and rep["params"] == {}, rep["selected"]
     assert all(not c["selected"] for c in rep["candidates"])
     assert rep["verdict"] == "unexplained_residual"
+
+
+def test_the_selection_needs_a_fifth_of_the_held_out_cost_and_half_a_tolerance():
+    """The rule a round selects by (calibrate.selectable, KEEP_RULE), on its own: since the
+    sensor-accuracy rule refuses the stick-slip session's p_pump offset (17 times the
+    Kobold's 3 bar), no session of this file has an unrefused candidate between 0 and 20 %
+    any longer, so the threshold is tested here. Kills: GAIN_MIN set to 0 (the 15 % candidate
+    selected), the improvement test dropped, a refused candidate selected."""
+    from types import SimpleNamespace as NS
+    from hil.analysis.calibrate import selectable
+    def res(gain, imp, **kw):
+        return NS(candidate=NS(effect="pump_leakage", kind="plant"), validation_gain=gain,
+                  improvement=imp, **kw)
+    good, small, flat = res(0.25, 1.0), res(0.15, 3.0), res(0.9, 0.4)
+    refused = res(0.9, 3.0, blocked="not a drift")
+    assert selectable(None, [good, small, flat, refused]) == [good]
+    assert selectable(None, [res(0.2, 0.5)]) != []        # both limits are inclusive
 
 
 @pytest.mark.parametrize("case", ["pl_hi", "so_lo"])

@@ -379,6 +379,14 @@ def _kept_by_rule(gain: float, improvement: float) -> bool:
     return gain >= GAIN_MIN and improvement >= 0.5
 
 
+def selectable(prob, results) -> list:
+    """The round's candidates that may be selected: KEEP_RULE (held-out gain and a channel's
+    improvement), a plausible sensor effect (_plausible), and not refused (``blocked``: a
+    sensor effect beyond its accuracy, a drift that is none)."""
+    return [r for r in results if _kept_by_rule(r.validation_gain, r.improvement)
+            and _plausible(prob, r) and not getattr(r, "blocked", None)]
+
+
 def _with_without(prob, Y_with, cost_with, Y_without, cost_without):
     """(held-out gain, improvement in tolerances) of a model over the same model without a
     part or an effect."""
@@ -766,13 +774,12 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             why = sensor_beyond_accuracy(prob, r)
             if why:
                 r.blocked = why
-                if r.validation_gain >= GAIN_MIN and r.improvement >= 0.5:
+                if _kept_by_rule(r.validation_gain, r.improvement):
                     refused_sensor.setdefault(r.candidate.channel, why)
         for cj, r in zip(candidates_report[-len(results):], results):
             if getattr(r, "blocked", None):
                 cj["blocked"] = r.blocked
-        ok = [r for r in results if r.validation_gain >= GAIN_MIN and r.improvement >= 0.5
-              and _plausible(prob, r) and not getattr(r, "blocked", None)]
+        ok = selectable(prob, results)
         for e, tr in trends.items():     # the first round's test, or the one that selects
             if e not in drift_report or tr["significant"]:
                 drift_report[e] = {"round": rnd + 1, **tr, "selected": False}
