@@ -51,7 +51,8 @@ def test_after_error_is_measured_on_the_held_out_part(tmp_path):
 
 def test_a_small_held_out_gain_selects_nothing(tmp_path):
     # stick-slip on a scored rod: a p_pump sensor offset wins about 7 % on the held-out part
-    # and would lower its systematic residual by almost one tolerance; it is no effect
+    # and would lower its systematic residual by almost one tolerance; it is no effect (below
+    # the threshold, and refused as 17 times the transducer's accuracy)
     rep, _ = cc.run_case("forklift", tmp_path, "stickslip", None, {},
                          disturb=cc.stick_slip_forklift())
     gains = [c["validation_gain"] for c in rep["candidates"]]
@@ -63,11 +64,12 @@ def test_a_small_held_out_gain_selects_nothing(tmp_path):
 
 
 def test_the_selection_needs_a_fifth_of_the_held_out_cost_and_half_a_tolerance():
-    """The rule a round selects by (calibrate.selectable, KEEP_RULE), on its own: since the
-    sensor-accuracy rule refuses the stick-slip session's p_pump offset (17 times the
-    Kobold's 3 bar), no session of this file has an unrefused candidate between 0 and 20 %
-    any longer, so the threshold is tested here. Kills: GAIN_MIN set to 0 (the 15 % candidate
-    selected), the improvement test dropped, a refused candidate selected."""
+    """The rule a round selects by (calibrate.selectable, KEEP_RULE), on its own: the
+    stick-slip session's small winner (a p_pump offset, 7 % held-out gain) reads 52 bar off,
+    17 times the Kobold's 3 bar, and the sensor-accuracy rule refuses it whatever the
+    threshold, so that session alone does not test the threshold. Kills: GAIN_MIN set to 0
+    (the 15 % candidate selected), the improvement test dropped, a refused candidate
+    selected."""
     from types import SimpleNamespace as NS
     from hil.analysis.calibrate import selectable
     def res(gain, imp, **kw):

@@ -716,7 +716,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     drift_report: dict = {}
     refused_sensor: dict = {}      # channel -> why its (otherwise winning) sensor effect was refused
     indistinct: dict = {}          # selected effect -> the rivals the session does not tell from it
-    tie_warnings: list[str] = []
+    tie_warnings: dict = {}        # selected effect -> its warning that names them
 
     for rnd in range(MAX_EFFECTS):
         sys_c = _channel_sys(prob, Ycur, prob.val_rows)
@@ -815,7 +815,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                  "that separates them decides (for the two leakages, a hold with the valve "
                  "closed, where only the cylinder's lowers the load)")
             progress(f"  {w}")
-            tie_warnings.append(w)
+            tie_warnings[key] = w
         selected.append(best)
         done_keys.add(_cand_key(best.candidate))
         if best.candidate.effect in drift_report and (
@@ -921,8 +921,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                           for c, d in channels.items() if d["verdict"] == "imperfection"},
         "indistinguishable": {k: v for k, v in indistinct.items()
                               if k in {_cand_key(r.candidate) for r in selected}},
-        "warnings": warnings + [w for w in tie_warnings
-                                if w.split(":")[0] in {_cand_key(r.candidate) for r in selected}],
+        "warnings": warnings + [w for k, w in tie_warnings.items()
+                                if k in {_cand_key(r.candidate) for r in selected}],
         "method": {
             "split": f"train: first {ft.TRAIN_FRAC:.0%} (t < {prob.t[prob.n_train]:.3f} s), "
                      f"held out: last {1 - ft.TRAIN_FRAC:.0%}; before/after on the held-out part",
