@@ -65,6 +65,27 @@ def test_independent_effect_found(tmp_path, cid):
     assert len(sel) == 1 and sel[0]["validation_gain"] > 0.2
 
 
+def test_independent_pump_leakage_is_named_beside_the_cylinder_leakage_it_is_not_told_from(tmp_path):
+    """The generator's power-law pump leakage (i_pl): on a lift-lower cycle with the valve
+    open a pump and a cylinder leakage drain one volume, and their held-out gains come within
+    0.01 % (87.01 and 87.02 %). Whichever is selected, the other is named beside it in
+    ``indistinguishable`` and in a warning, with the true K within 25 % (observed +1 %).
+    Kills: the tie left out of the report (the choice reads as the data's), the rival's
+    parameters not carried."""
+    cid, effect, secret, truth = next(c for c in ci.IVP_CASES if c[0] == "i_pl")
+    rep, _ = ci.run_ivp_case(tmp_path, cid, effect, secret)
+    leaks = {"pump_leakage", "cylinder_leakage"}
+    assert len(rep["selected"]) == 1 and rep["selected"][0] in leaks, rep["selected"]
+    sel = rep["selected"][0]
+    rivals = rep["indistinguishable"][sel]
+    assert [r["effect"] for r in rivals] == list(leaks - {sel}), rivals
+    other = rivals[0]["effect"]
+    K = {sel: rep["params"][f"{sel}.K"]["value"], other: rivals[0]["params"][f"{other}.K"]}
+    assert abs(K["pump_leakage"] / truth["K"] - 1.0) <= 0.25, K
+    assert any(w.startswith(f"{sel}: the session does not tell it from {other}")
+               for w in rep["warnings"]), rep["warnings"]
+
+
 def test_independent_drift_is_named_with_its_rate(tmp_path):
     """The generator's pump leakage grows as x(1 + (1 - exp(-t/6 s))), its own law (ours:
     nu0/nu(t) with nu/nu0 = 1 + (r - 1)(1 - exp(-t/tau))). The windows find the trend and

@@ -492,7 +492,7 @@ def _left_out_reason(prob, effect, part, fit, gain, imp) -> str:
             else f"a 95 % interval of {pname} above zero")
     txt = (f"{part} part not supported by the data (held-out gain with it {gain:+.1%}, needs "
            f"{PART_GAIN_MIN:+.0%} and {need}): left out, ")
-    x, x_lo, x_hi = (ft._to_x(fp, v) for v in (val, fp.lo, fp.hi))
+    x, x_lo, x_hi = (ft.to_x(fp, v) for v in (val, fp.lo, fp.hi))
     if (x_hi - x if sp.inverse else x - x_lo) <= 1e-6 * (x_hi - x_lo):
         # at the bound the Jacobian says nothing (trf's column there is not a sensitivity)
         return txt + f"the fit with it drove {pname} to {fp.hi if sp.inverse else fp.lo:g} {unit}"
@@ -715,8 +715,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     done_keys: set[str] = set()
     drift_report: dict = {}
     refused_sensor: dict = {}      # channel -> why its (otherwise winning) sensor effect was refused
-    indistinct: dict = {}          # selected effect -> the rivals the session does not tell from it
-    tie_warnings: dict = {}        # selected effect -> its warning that names them
+    ties: dict = {}                # selected effect -> (the rivals it is not told from, the warning)
 
     for rnd in range(MAX_EFFECTS):
         sys_c = _channel_sys(prob, Ycur, prob.val_rows)
@@ -805,9 +804,6 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         rivals = tied_with(best, ok)
         if rivals:
             key = _cand_key(best.candidate)
-            indistinct[key] = [{"effect": _cand_key(r.candidate), "held_out_gain": r.validation_gain,
-                                "params": {k.removeprefix("effects."): v for k, v in r.values.items()
-                                           if not k.endswith(".on")}} for r in rivals]
             w = (f"{key}: the session does not tell it from "
                  + ", ".join(f"{_cand_key(r.candidate)} (held-out gain {r.validation_gain:+.2%} "
                              f"against {best.validation_gain:+.2%})" for r in rivals)
@@ -815,7 +811,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                  "that separates them decides (for the two leakages, a hold with the valve "
                  "closed, where only the cylinder's lowers the load)")
             progress(f"  {w}")
-            tie_warnings[key] = w
+            ties[key] = ([{"effect": _cand_key(r.candidate), "held_out_gain": r.validation_gain,
+                           "params": _short_params(r.values)} for r in rivals], w)
         selected.append(best)
         done_keys.add(_cand_key(best.candidate))
         if best.candidate.effect in drift_report and (
@@ -901,6 +898,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                 lo, hi = r.ci95.get(fp.name, (math.nan, math.nan))
                 params[fp.name] = {"value": r.values[fp.name], "unit": fp.unit,
                                    "ci95": [lo, hi], "tunable": True}
+    kept_keys = {_cand_key(r.candidate) for r in selected}   # after the joint refit
     report = {
         "session": session.name, "profile": profile.name,
         "verdict": verdict,
@@ -919,10 +917,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         "imperfections": {c: {"residual_rms": d["residual_rms"], "unit": d["unit"],
                               "signature": d["signature"]}
                           for c, d in channels.items() if d["verdict"] == "imperfection"},
-        "indistinguishable": {k: v for k, v in indistinct.items()
-                              if k in {_cand_key(r.candidate) for r in selected}},
-        "warnings": warnings + [w for k, w in tie_warnings.items()
-                                if k in {_cand_key(r.candidate) for r in selected}],
+        "indistinguishable": {k: t[0] for k, t in ties.items() if k in kept_keys},
+        "warnings": warnings + [t[1] for k, t in ties.items() if k in kept_keys],
         "method": {
             "split": f"train: first {ft.TRAIN_FRAC:.0%} (t < {prob.t[prob.n_train]:.3f} s), "
                      f"held out: last {1 - ft.TRAIN_FRAC:.0%}; before/after on the held-out part",
@@ -969,10 +965,15 @@ def _cand_key_json(d):
     return d["effect"] if not d.get("channel") else f"{d['effect']}.{d['channel']}"
 
 
+def _short_params(values: dict) -> dict:
+    """A fit's values as the report names them (no ``effects.`` prefix, no ``on`` switch)."""
+    return {k.removeprefix("effects."): v for k, v in values.items() if not k.endswith(".on")}
+
+
 def _cand_json(prob, r, rnd):
     c = r.candidate
     d = {"effect": c.effect, "kind": c.kind, "round": rnd + 1,
-         "params": {k.removeprefix("effects."): v for k, v in r.values.items() if not k.endswith(".on")},
+         "params": _short_params(r.values),
          "validation_gain": r.validation_gain,
          "train_cost": r.train_cost, "val_cost": r.val_cost, "base_val_cost": r.base_val_cost,
          "signature_r2": getattr(r, "signature_r2", None),

@@ -457,7 +457,8 @@ class FitResult:
     Y: np.ndarray | None = None     # full-session channel series with the effect
 
 
-def _to_x(fp: FitParam, v: float) -> float:
+def to_x(fp: FitParam, v: float) -> float:
+    """The value in the fit's own coordinate (log10 for a log parameter)."""
     return math.log10(v) if fp.log else v
 
 
@@ -520,8 +521,8 @@ def fit_candidate(prob: Problem, cand: Candidate, base: dict, base_val_cost: flo
     for fp in fps:
         v = (x0 or {}).get(fp.name, fp.probe)
         v = min(max(v, fp.lo if not fp.log else max(fp.lo, 1e-300)), fp.hi)
-        xl, xh = _to_x(fp, fp.lo), _to_x(fp, fp.hi)
-        xi = _to_x(fp, v)
+        xl, xh = to_x(fp, fp.lo), to_x(fp, fp.hi)
+        xi = to_x(fp, v)
         eps = 1e-9 * max(1.0, abs(xh - xl))
         xs.append(min(max(xi, xl + eps), xh - eps))
         lo.append(xl)
