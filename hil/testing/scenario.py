@@ -32,6 +32,18 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       - expect: {signal: state, equals: 1, after: 4.0, within: 0.06}   # an event within a delay
       - expect: {event: watchdog, after: 4.0, within: 0.06}            # a bridge event
 
+An expectation names exactly one check (reach, band, or one of equals/above/below) and only
+that check's keys; its window lies within the run (``by``, ``to``, ``after + within`` at most
+``duration``).
+
+``profile:`` is a file relative to the scenario (like ``play:`` sessions) or the name of a
+shipped profile. Every name and value a scenario holds is checked against that profile (or
+``--hil-profile``) and its contract when it is collected, before any bench starts: the
+signals (the control path's names: plant outputs, ``u.IN``, ``cmd.IN``, ``sensor.CH``,
+``state``), the fault channels and kinds and their values, the inputs, the tunable
+parameters with their units and bounds, the reference controller's targets, the event
+names (:data:`EVENTS`).
+
 A scenario that is not of this form fails at collection with one line ``FILE:
 steps[I].KEY: PROBLEM``.
 """
@@ -46,13 +58,30 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drivers.faults import FAULT_KINDS
+from hil.config.channels import parse_fault
+from hil.config.profile import PROFILE_DIR, load_profile
 from hil.config.yamlfile import read_yaml
+from hil.contract.dbc import contract_for, profile_channels
+from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
+from hil.runtime.control import ECU_PREFIX, _si_value
 from hil.testing.bench import ECUS, MODES, HilAssertion, HilBench
 from hil.testing.report import BENCH_ATTR, spec_for
 
 ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play")
 TOP = ("name", "profile", "mode", "ecu", "ecu_args", "duration", "steps", "description")
+# the kinds of event a bench run books (--events-file, the MCAP's /events): what an
+# ``expect: {event: ...}`` may name (tests/test_scenario_names.py reads the sources for
+# every kind booked, so a new one cannot be missing here)
+EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "control",
+          "fault", "bus_failed", "bus_reopen_failed", "bus_reopened", "ecu_link", "ecu_param",
+          "ecu_refused", "ecu_fault", "live_refused", "j1939_address_defended",
+          "j1939_address_lost")
+# the keys of each kind of expectation (an expectation names exactly one check)
+CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
+          "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
+          "below": ("below", "after", "within")}
 
 
 class ScenarioError(HilError):
@@ -68,6 +97,7 @@ class Scenario:
     expects: list[dict] = field(default_factory=list)
     marker: dict = field(default_factory=dict)
     play: dict | None = None             # the play step: the reference controller's --play
+    places: list[str] = field(default_factory=list)   # each stimulus's place (FILE: steps[I].ACT)
 
 
 def _num(v, where: str, lo: float = -math.inf) -> float:
@@ -88,7 +118,31 @@ def _map(v, where: str, keys: tuple[str, ...], need: tuple[str, ...] = ()) -> di
     return v
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def _profile_path(path: Path, name: str) -> str:
+    """A scenario's ``profile:``: a file relative to the scenario, else a shipped profile's
+    name; its absolute path (the bench's processes run elsewhere)."""
+    for cand in (path.parent / name, path.parent / f"{name}.yaml",
+                 PROFILE_DIR / f"{name}.yaml", PROFILE_DIR / name):
+        if cand.is_file():
+            return str(cand.resolve())
+    shipped = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml") if p.stem != "sensors")
+    raise ScenarioError(f"{path}: profile: {name}: no such profile file (relative to "
+                        f"{path.parent}) nor a shipped profile ({', '.join(shipped)})")
+
+
+def load_scenario(path: str | Path, profile: str | None = None, ecu: str | None = None,
+                  ecu_args=()) -> Scenario:
+    """The scenario of ``path``, its form checked and then every name and value in it
+    against its profile (``profile:``, else ``profile``: the ``--hil-profile`` given) and
+    ECU (``ecu:``, else ``ecu``; ``ecu_args``: the ``--hil-ecu-arg`` given)."""
+    sc = _load_form(path)
+    check_names(sc, sc.marker.get("profile") or profile or "forklift",
+                sc.marker.get("ecu") or ecu or "reference",
+                list(ecu_args) + list(sc.marker.get("ecu_args", [])))
+    return sc
+
+
+def _load_form(path: str | Path) -> Scenario:
     path = Path(path)
     f = str(path)
     raw = read_yaml(path, ScenarioError)
@@ -96,9 +150,11 @@ def load_scenario(path: str | Path) -> Scenario:
     marker = {}
     for k in ("profile", "mode", "ecu"):
         if k in raw:
-            if not isinstance(raw[k], str):
+            if not isinstance(raw[k], str) or not raw[k]:
                 raise ScenarioError(f"{f}: {k}: {raw[k]!r} must be a name")
             marker[k] = raw[k]
+    if "profile" in marker:
+        marker["profile"] = _profile_path(path, marker["profile"])
     if marker.get("mode", "fast") not in MODES:
         raise ScenarioError(f"{f}: mode: {marker['mode']!r} must be {' or '.join(MODES)}")
     if marker.get("ecu", "reference") not in ECUS:
@@ -151,6 +207,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 raise ScenarioError(f"{aw}: {arg!r} must be true")
             args = {}
         sc.stimuli.append((t, act, args))
+        sc.places.append(aw)
     return sc
 
 
@@ -184,40 +241,208 @@ def _play_args(sc: Scenario, marker: dict, arg, aw: str, t: float, f: str) -> No
     marker["ecu_args"] = list(marker.get("ecu_args", [])) + args
 
 
+def _end(x: float, where: str, duration: float) -> float:
+    """A window's end, which must lie within the run."""
+    if x > duration + 1e-9:
+        raise ScenarioError(f"{where}: {x:g} s is after the end (duration {duration:g} s)")
+    return x
+
+
 def _expect(e, w: str, duration: float) -> dict:
     if isinstance(e, dict) and "event" in e:
         e = _map(e, w, ("event", "after", "within"), ("event", "after", "within"))
-        return {"kind": "event", "event": str(e["event"]), "after": _num(e["after"], f"{w}.after", 0),
-                "within": _num(e["within"], f"{w}.within", 0)}
-    e = _map(e, w, ("signal", "reach", "tol", "by", "hold_until", "band", "from", "to",
-                    "equals", "above", "below", "after", "within"), ("signal",))
-    sig = str(e["signal"])
-    if "reach" in e:
+        if not isinstance(e["event"], str) or not e["event"]:
+            raise ScenarioError(f"{w}.event: {e['event']!r} must be an event name")
+        after, within = _num(e["after"], f"{w}.after", 0), _num(e["within"], f"{w}.within", 0)
+        _end(after + within, f"{w}.within: after + within", duration)
+        return {"kind": "event", "event": e["event"], "after": after, "within": within,
+                "where": w}
+    keys = ("signal",) + tuple(dict.fromkeys(k for ks in CHECKS.values() for k in ks))
+    e = _map(e, w, keys, ("signal",))
+    if not isinstance(e["signal"], str) or not e["signal"]:
+        raise ScenarioError(f"{w}.signal: {e['signal']!r} must be a signal name")
+    sig = e["signal"]
+    named = [c for c in CHECKS if c in e]
+    if len(named) != 1:
+        raise ScenarioError(
+            f"{w}: an expectation names exactly one check (reach, band, equals, above or "
+            f"below), got {' and '.join(named) if named else 'none'}")
+    check = named[0]
+    for k in e:
+        if k != "signal" and k not in CHECKS[check]:
+            raise ScenarioError(f"{w}.{k}: not a key of a {check} check (its keys: "
+                                f"{', '.join(CHECKS[check])})")
+    if check == "reach":
         for k in ("tol", "by"):
             if k not in e:
                 raise ScenarioError(f"{w}.{k}: missing (reach needs tol and by)")
+        by = _end(_num(e["by"], f"{w}.by", 0), f"{w}.by", duration)
+        hold = None
+        if "hold_until" in e:
+            hold = _end(_num(e["hold_until"], f"{w}.hold_until", 0), f"{w}.hold_until", duration)
         return {"kind": "reach", "signal": sig, "target": _num(e["reach"], f"{w}.reach"),
-                "tol": _num(e["tol"], f"{w}.tol", 0), "by": _num(e["by"], f"{w}.by", 0),
-                "hold_until": (_num(e["hold_until"], f"{w}.hold_until", 0)
-                               if "hold_until" in e else None)}
-    if "band" in e:
+                "tol": _num(e["tol"], f"{w}.tol", 0), "by": by, "hold_until": hold, "where": w}
+    if check == "band":
         b = e["band"]
         if not isinstance(b, list) or len(b) != 2:
             raise ScenarioError(f"{w}.band: expected [lo, hi]")
         lo, hi = _num(b[0], f"{w}.band[0]"), _num(b[1], f"{w}.band[1]")
         if lo > hi:
             raise ScenarioError(f"{w}.band: {b!r} must be [lo, hi] with lo <= hi")
-        return {"kind": "band", "signal": sig, "lo": lo, "hi": hi,
-                "from": _num(e.get("from", 0.0), f"{w}.from", 0),
-                "to": _num(e.get("to", duration), f"{w}.to", 0)}
-    conds = [k for k in ("equals", "above", "below") if k in e]
-    if len(conds) == 1 and "after" in e and "within" in e:
-        return {"kind": "within", "signal": sig, "cond": conds[0],
-                "value": _num(e[conds[0]], f"{w}.{conds[0]}"),
-                "after": _num(e["after"], f"{w}.after", 0),
-                "within": _num(e["within"], f"{w}.within", 0)}
-    raise ScenarioError(f"{w}: expected reach+tol+by, band, or one of equals/above/below "
-                        f"with after+within")
+        t0 = _num(e.get("from", 0.0), f"{w}.from", 0)
+        t1 = _end(_num(e.get("to", duration), f"{w}.to", 0), f"{w}.to", duration)
+        if t0 > t1:
+            raise ScenarioError(f"{w}.from: {t0:g} s is after to ({t1:g} s)")
+        return {"kind": "band", "signal": sig, "lo": lo, "hi": hi, "from": t0, "to": t1,
+                "where": w}
+    for k in ("after", "within"):
+        if k not in e:
+            raise ScenarioError(f"{w}.{k}: missing ({check} needs after and within)")
+    after, within = _num(e["after"], f"{w}.after", 0), _num(e["within"], f"{w}.within", 0)
+    _end(after + within, f"{w}.within: after + within", duration)
+    return {"kind": "within", "signal": sig, "cond": check,
+            "value": _num(e[check], f"{w}.{check}"), "after": after, "within": within,
+            "where": w}
+
+
+@dataclass
+class Names:
+    """What a scenario may name on a bench of one profile (its contract, its channels) and
+    ECU: the control path's names (hil.runtime.control, ``read``/``history``)."""
+    profile: object
+    signals: tuple[str, ...]
+    channels: dict                       # name -> a transducer channel of its own (a fault is tried on it)
+    targets: dict | None                 # the reference controller's targets; None: no ECU link
+
+
+def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
+    """The names of a bench of ``profile`` (a name or a file) with ``ecu``; the reference
+    controller's targets those of the cycle ``ecu_args`` choose (``--cycle``; none while
+    it plays a recording, ``--play``)."""
+    prof = load_profile(profile)
+    channels = profile_channels(prof)
+    contract = contract_for(prof, channels=channels, warn=None)
+    sensors = dict.fromkeys(s.ref for f in contract.sensors for s in f.by_kind("channel"))
+    m = prof.model
+    signals = (tuple(m.outputs) + tuple(f"u.{n}" for n in m.inputs)
+               + tuple(f"cmd.{n}" for n in m.inputs) + tuple(f"sensor.{n}" for n in sensors)
+               + ("state", "k", "t"))
+    targets = None
+    if ecu == "reference":
+        args = list(ecu_args)
+        cycle = None
+        for i, a in enumerate(args):
+            if a == "--cycle" and i + 1 < len(args):
+                cycle = args[i + 1]
+            elif a.startswith("--cycle="):
+                cycle = a.split("=", 1)[1]
+        playing = any(a == "--play" or a.startswith("--play=") for a in args)
+        targets = {} if playing else cycle_targets(make_cycle(prof, cycle))
+    return Names(prof, signals, channels, targets)
+
+
+def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=()) -> None:
+    """Every name and value of ``sc`` against a bench of ``profile`` with ``ecu`` (see
+    :func:`bench_names`); the first problem as one line ``FILE: steps[I].KEY: PROBLEM``."""
+    nm = bench_names(profile, ecu, ecu_args)
+    prof = nm.profile
+    inputs = tuple(prof.model.inputs)
+    pname = f"profile {prof.name}"
+    for (_t, act, a), w in zip(sc.stimuli, sc.places):
+        if act == "fault":
+            _check_fault(nm.channels, a, w)
+        elif act == "clear":
+            if a["channel"] not in nm.channels:
+                raise ScenarioError(f"{w}.channel: {a['channel']!r}: not a channel of {pname} "
+                                    f"(channels: {', '.join(nm.channels) or 'none'})")
+            if a.get("kind") is not None and a["kind"] not in FAULT_KINDS:
+                raise ScenarioError(f"{w}.kind: {a['kind']!r}: unknown fault kind (kinds: "
+                                    f"{', '.join(FAULT_KINDS)})")
+        elif act == "set":
+            _check_set(nm, a, w, ecu)
+        elif act in ("force", "release"):
+            name = a.get("input")
+            if name is None and act == "release":
+                continue
+            if name not in inputs:
+                raise ScenarioError(f"{w}.input: {name!r}: not an input of {pname} (inputs: "
+                                    f"{', '.join(inputs)})")
+            if act == "force":
+                try:
+                    _si_value(a["value"], None, f"{w}.value")
+                except HilError as e:
+                    raise ScenarioError(str(e)) from None
+    for e in sc.expects:
+        w = e["where"]
+        if e["kind"] == "event":
+            if e["event"] not in EVENTS:
+                raise ScenarioError(f"{w}.event: {e['event']!r}: not an event of the bench "
+                                    f"(events: {', '.join(EVENTS)})")
+        elif e["signal"] not in nm.signals:
+            raise ScenarioError(f"{w}.signal: {e['signal']!r}: not a signal of {pname} "
+                                f"(signals: {', '.join(nm.signals)})")
+
+
+def _check_fault(channels: dict, a: dict, w: str) -> None:
+    """A fault step, parsed as the control path parses it and tried on a channel of its own
+    (a kind that needs a value, a value the channel refuses)."""
+    ch, kind, val = a["channel"], a["kind"], a.get("value")
+    if not isinstance(ch, str) or ch not in channels:
+        raise ScenarioError(f"{w}.channel: {ch!r}: not a channel of the profile (channels: "
+                            f"{', '.join(channels) or 'none'})")
+    if not isinstance(kind, str) or kind not in FAULT_KINDS:
+        raise ScenarioError(f"{w}.kind: {kind!r}: unknown fault kind (kinds: "
+                            f"{', '.join(FAULT_KINDS)})")
+    text = f"{ch}:{kind}" + ("" if val is None else f"={val}")
+    try:
+        name, kind, value, remove = parse_fault(text, channels, where=w)
+    except HilError as e:
+        raise ScenarioError(str(e)) from None
+    chan = channels[name]
+    try:
+        if remove:
+            chan.clear_fault(kind)
+        else:
+            chan.insert_fault(kind, value)
+            chan.clear_fault(kind)
+    except ValueError as e:
+        raise ScenarioError(f"{w}: {text}: {e}") from None
+
+
+def _check_set(nm: Names, a: dict, w: str, ecu: str) -> None:
+    """A set step: a tunable parameter (its unit, its bounds) or a target of the reference
+    controller (``ecu.NAME``), as the control path takes it."""
+    name, v = a["name"], a["value"]
+    prof = nm.profile
+    if not isinstance(name, str):
+        raise ScenarioError(f"{w}.name: {name!r} must be a name")
+    try:
+        if name.startswith(ECU_PREFIX):
+            if nm.targets is None:
+                raise ScenarioError(f"{w}.name: {name}: a target of the reference controller, "
+                                    f"and the ECU is {ecu}")
+            spec = nm.targets.get(name[len(ECU_PREFIX):])
+            if spec is None:
+                have = ", ".join(ECU_PREFIX + n for n in nm.targets) or "none"
+                raise ScenarioError(f"{w}.name: {name}: not a target of the reference "
+                                    f"controller (targets: {have})")
+            why = check_target(spec, _si_value(v, spec["unit"], f"{w}.value"))
+            if why:
+                raise ScenarioError(f"{w}.value: {why}")
+            return
+        tun = prof.bridge.tunable
+        if name not in tun:
+            raise ScenarioError(f"{w}.name: {name}: not tunable (profile {prof.name}'s "
+                                f"bridge.tunable: {', '.join(tun) or 'none'})")
+        decl = prof.model.params.get(name)
+        value = _si_value(v, decl.unit, f"{w}.value")
+    except ScenarioError:
+        raise
+    except HilError as e:
+        raise ScenarioError(str(e)) from None
+    problem = decl.check(value)          # as the control path checks it (hil.runtime.control)
+    if problem:
+        raise ScenarioError(f"{w}.value: {problem}")
 
 
 def run_scenario(sc: Scenario, bench: HilBench) -> None:
@@ -264,7 +489,9 @@ class ScenarioFile(pytest.File):
     """``*.hil.yaml``: one scenario, one test item."""
 
     def collect(self):
-        sc = load_scenario(self.path)
+        opt = self.config.getoption
+        sc = load_scenario(self.path, opt("--hil-profile"), opt("--hil-ecu"),
+                           opt("--hil-ecu-arg"))
         yield ScenarioItem.from_parent(self, name=sc.name, scenario=sc)
 
     def repr_failure(self, excinfo, style=None):
@@ -306,7 +533,34 @@ def cmd_test(args) -> int:
         raise HilError(f"{p}: -: no such scenario file")
     if not p.name.endswith(".hil.yaml"):
         raise HilError(f"{p}: -: a scenario file is named *.hil.yaml")
-    load_scenario(p)                  # a broken scenario is one line here, not a pytest error
+    # a broken scenario is one line here, not a pytest error: checked against the bench the
+    # options give, as the plugin's collection checks it
+    load_scenario(p, **_bench_options(args.pytest_args))
     # pytest loads the plugin by its entry point; with autoloading off, name it
     extra = ["-p", "hil"] if os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD") else []
     return int(pytest.main([str(p), *extra, *args.pytest_args]))
+
+
+def _bench_options(argv) -> dict:
+    """``--hil-profile``, ``--hil-ecu`` and ``--hil-ecu-arg`` among pytest's arguments (as
+    ``--opt VALUE`` or ``--opt=VALUE``), as :func:`load_scenario` takes them."""
+    out = {"profile": None, "ecu": None, "ecu_args": []}
+    keys = {"--hil-profile": "profile", "--hil-ecu": "ecu", "--hil-ecu-arg": "ecu_args"}
+    argv = list(argv)
+    i = 0
+    while i < len(argv):
+        a, val = argv[i], None
+        opt, eq, v = a.partition("=")
+        if opt in keys:
+            if eq:
+                val = v
+            elif i + 1 < len(argv):
+                val = argv[i + 1]
+                i += 1
+        if val is not None:
+            if keys[opt] == "ecu_args":
+                out["ecu_args"].append(val)
+            else:
+                out[keys[opt]] = val
+        i += 1
+    return out
