@@ -274,6 +274,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("pytest_args", nargs=argparse.REMAINDER, metavar="...")
     p.set_defaults(target="hil.testing.scenario:cmd_test")
 
+    p = sub.add_parser("export", help="a run's MCAP log as MF4, BLF or ASC (CANape, CANoe, asammdfgui, Vector viewers)")
+    p.add_argument("mcap", metavar="RUN.mcap")
+    p.add_argument("--to", required=True, choices=("mf4", "blf", "asc"),
+                   help="mf4: frames, decoded signals and plant channels; blf, asc: the frames")
+    _output(p, "-o", "--output", default=None, metavar="OUT",
+            help="the file to write (default: beside RUN.mcap, its suffix changed)")
+    p.set_defaults(target="hil.commands.export:cmd_export")
+
     p = sub.add_parser("controller", help="the reference controller (ECU stand-in), its own process")
     p.add_argument("--profile", required=True)
     _add_bus(p)

@@ -9,7 +9,7 @@ Topics written (the bridge calls the methods named beside them):
 topic                      content                                      method
 =========================  ===========================================  ===================
 ``/can/rx``, ``/can/tx``   raw frame: t, id, extended, dlc, data        ``log_frame``
-                           (base64), dir
+                           (base64), dir, fd
 ``/can/signals/<MSG>``     decoded signals of that frame (DBC units)    ``log_frame(...,
                                                                         name=, signals=)``
 ``/plant/state``           ``{"inputs": {..}, "channels": {..},         ``log_plant``
@@ -71,7 +71,7 @@ import sys
 import time
 from pathlib import Path
 
-from hil.config.schema import LoggingSection
+from hil.config.schema import LoggingSection, frame_input_units
 from hil.errors import HilError
 from hil.io.mcap_records import LEN
 
@@ -209,6 +209,10 @@ class McapLogger:
                 meta["inputs"] = ",".join(model.inputs)
                 meta["channels"] = ",".join(model.channels)
                 meta["channel_units"] = json.dumps(dict(model.channel_units))
+                iu = getattr(model, "input_units", None)
+                if not iu and getattr(prof, "bridge", None) is not None:
+                    iu = frame_input_units(prof.bridge.frames)
+                meta["input_units"] = json.dumps(dict(iu or {}))
         meta.update({str(k): str(v) for k, v in self.extra_metadata.items()})
         if self.dbc_text:
             name = (meta.get("profile") or "profile") + ".dbc"
@@ -280,11 +284,13 @@ class McapLogger:
 
     def log_frame(self, t_ns: int, arbitration_id: int, is_extended: bool, dlc: int,
                   data, direction: str = "rx", name: str | None = None,
-                  signals: dict | None = None) -> None:
-        """A raw CAN frame (``direction`` "rx" from the ECU, "tx" to it); with ``name`` and
-        ``signals`` (the cantools-decoded frame) also its signals on ``/can/signals/<name>``."""
+                  signals: dict | None = None, fd: bool = False) -> None:
+        """A raw CAN frame (``direction`` "rx" from the ECU, "tx" to it; ``fd`` a CAN FD
+        frame); with ``name`` and ``signals`` (the cantools-decoded frame) also its signals on
+        ``/can/signals/<name>``."""
         b = self._batch
-        b.append((t_ns, arbitration_id, is_extended, dlc, bytes(data), direction == "tx"))
+        b.append((t_ns, arbitration_id, is_extended, dlc, bytes(data), direction == "tx",
+                  bool(fd)))
         if signals is not None:
             b.append(("/can/signals/" + (name or hex(arbitration_id)), t_ns, signals))
         if self._batch_t0 is None:

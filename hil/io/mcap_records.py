@@ -52,6 +52,7 @@ FRAME_SCHEMA = {
         "dlc": {"type": "integer"},
         "data": {"type": "string", "contentEncoding": "base64"},
         "dir": {"type": "string", "enum": ["rx", "tx"]},
+        "fd": {"type": "boolean", "description": "a CAN FD frame (absent in older logs: classic)"},
     },
 }
 EVENT_SCHEMA = {
@@ -114,14 +115,15 @@ def event_log(t_ns: int, rec: dict) -> dict:
 
 
 # one raw frame as JSON (``frame_json``), the format of FRAME_SCHEMA
-_FRAME = '{"t":%r,"id":%d,"extended":%s,"dlc":%d,"data":"%s","dir":"%s"}'
+_FRAME = '{"t":%r,"id":%d,"extended":%s,"dlc":%d,"data":"%s","dir":"%s","fd":%s}'
 
 
 def frame_json(t_ns: int, arbitration_id: int, extended: bool, dlc: int, data: bytes,
-               tx: bool, _b64=base64.b64encode) -> bytes:
+               tx: bool, fd: bool = False, _b64=base64.b64encode) -> bytes:
     """The ``/can/rx`` or ``/can/tx`` message of one raw frame."""
     return (_FRAME % (t_ns * 1e-9, arbitration_id, "true" if extended else "false", dlc,
-                      _b64(data).decode(), "tx" if tx else "rx")).encode()
+                      _b64(data).decode(), "tx" if tx else "rx",
+                      "true" if fd else "false")).encode()
 
 
 def record_encoder():

@@ -398,8 +398,8 @@ def _pump(w: JsonMcapWriter, fd: int, chunk_seconds: float) -> bytearray:
         rbuf += chunk
         for batch in take_batches(rbuf):
             for r in batch:
-                if len(r) == 6 and type(r) is tuple:                     # raw frame
-                    t_ns, aid, ext, dlc, data, tx = r
+                if len(r) == 7 and type(r) is tuple:                     # raw frame
+                    t_ns, aid, ext, dlc, data, tx, is_fd = r
                     if tx:
                         if tx_id is None:
                             tx_id = channel("/can/tx", FRAME_SCHEMA)
@@ -408,7 +408,7 @@ def _pump(w: JsonMcapWriter, fd: int, chunk_seconds: float) -> bytearray:
                         if rx_id is None:
                             rx_id = channel("/can/rx", FRAME_SCHEMA)
                         cid = rx_id
-                    message(cid, t_ns, frame_json(t_ns, aid, ext, dlc, data, tx))
+                    message(cid, t_ns, frame_json(t_ns, aid, ext, dlc, data, tx, is_fd))
                 elif type(r) is dict:                                    # control
                     op = r.get("op")
                     if op == "init":

@@ -210,9 +210,9 @@ class Tee:
         self._primary().log(topic, t_ns, record)
 
     def log_frame(self, t_ns, arbitration_id, is_extended, dlc, data, direction="rx",
-                  name=None, signals=None):
+                  name=None, signals=None, fd=False):
         self._primary().log_frame(t_ns, arbitration_id, is_extended, dlc, data, direction,
-                                  name, signals)
+                                  name, signals, fd)
 
     def plant_due(self, t_ns):
         return self._primary().plant_due(t_ns) or t_ns >= self._next_state_ns

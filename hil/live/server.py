@@ -157,11 +157,11 @@ class Live:
         return ch
 
     def frame(self, r: tuple) -> None:
-        t_ns, aid, ext, dlc, data, tx = r
+        t_ns, aid, ext, dlc, data, tx, is_fd = r
         topic = "/can/tx" if tx else "/can/rx"
         ch = self.channels.get(topic) or self.channel(topic, None)
         if ch.has_sinks():
-            ch.log(frame_json(t_ns, aid, ext, dlc, data, tx), log_time=self.base_ns + t_ns)
+            ch.log(frame_json(t_ns, aid, ext, dlc, data, tx, is_fd), log_time=self.base_ns + t_ns)
             self.published += 1
 
     def record(self, topic: str, t_ns: int, rec: dict) -> None:
@@ -201,7 +201,7 @@ class Live:
 
     def batch(self, batch: list) -> None:
         for r in batch:
-            if type(r) is tuple and len(r) == 6:
+            if type(r) is tuple and len(r) == 7:
                 self.received += 1
                 self.frame(r)
             elif type(r) is dict:

@@ -346,7 +346,8 @@ class Bridge:
             else:
                 self.unknown_ids += 1
             if self.logger is not None:
-                self.logger.log_frame(t_ns, fid, msg.is_extended_id, msg.dlc, msg.data, "rx")
+                self.logger.log_frame(t_ns, fid, msg.is_extended_id, msg.dlc, msg.data, "rx",
+                                      fd=msg.is_fd)
             return False
         if msg.is_remote_frame:
             st.reject("remote")
@@ -358,7 +359,7 @@ class Bridge:
         if self.logger is not None:
             self.logger.log_frame(t_ns, fid, msg.is_extended_id, msg.dlc, msg.data, "rx",
                                   name=rx.frame.name if ok else None,
-                                  signals=dict(rx.values) if ok else None)
+                                  signals=dict(rx.values) if ok else None, fd=msg.is_fd)
         if ok:
             vals = rx.values
             cmd_u = self.cmd_u
@@ -549,7 +550,7 @@ class Bridge:
         self.frames_out_by_id[fid] = self.frames_out_by_id.get(fid, 0) + 1
         if self.logger is not None:
             self.logger.log_frame(t_ns, fid, f.extended, f.dlc, payload, "tx",
-                                  name=f.name, signals=signals)
+                                  name=f.name, signals=signals, fd=f.is_fd)
 
     def _collect_io(self) -> None:
         """Book what the I/O threads did since the last cycle: sent frames, bus events."""
