@@ -162,3 +162,22 @@ def test_a_broken_log_is_one_line(tmp_path):
     assert r.stderr == f"hil: {empty}: /can/rx, /can/tx: no CAN frames in this log\n"
     r = _hil("export", str(empty), "--to", "csv")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--to" in r.stderr
+
+
+def test_a_log_cut_off_by_a_crash_is_exported_as_far_as_it_reads(tmp_path):
+    """A log without its end (the writer killed): the complete chunks' frames are exported
+    and one line on stderr says what was lost."""
+    whole = tmp_path / "whole.mcap"
+    lg = McapLogger(whole, chunk_seconds=0.1).start()
+    for k in range(1000):
+        lg.log_frame(k * 1_000_000, 0x101, False, 8, k.to_bytes(8, "little"), "tx")
+    lg.close()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])
+    kept = read_mcap(cut).messages["/can/tx"]
+    assert 0 < len(kept) < 1000
+    r = _hil("export", str(cut), "--to", "blf")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.startswith(f"hil: {cut}: recovery: recovered ") and r.stderr.count("\n") == 1
+    got = _read(cut.with_suffix(".blf"), "blf")
+    assert [bytes(m.data) for m in got] == [k.to_bytes(8, "little") for k in range(len(kept))]

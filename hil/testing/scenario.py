@@ -6,7 +6,7 @@ The format (every key but ``steps`` and ``duration`` optional; times in simulate
 values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
 
     name: open wire on p_cyl stops the pump      # the test's name (default: the file's)
-    profile: forklift                            # else --hil-profile
+    profile: forklift                            # a file relative to this one, or shipped; else --hil-profile
     mode: fast                                   # fast (lockstep) | realtime
     ecu: reference                               # reference | none (the ECU under test)
     ecu_args: []                                 # for the reference controller
@@ -16,7 +16,7 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       - {at: 3.0, fault: {channel: p_cyl, kind: open_wire}}
       - {at: 1.0, clear: {channel: p_cyl}}                   # kind: optional
       - {at: 0.0, set: {name: load.payload, value: 2000 kg}}
-      - {at: 0.5, set: {name: ecu.target_height, value: 0.8 m}}   # the reference controller's
+      - {at: 0.5, set: {name: ecu.target_height, value: 0.8 m}}   # the reference controller's (not while it plays)
       - {at: 2.0, force: {input: speed_ref, value: 0}}
       - {at: 2.5, release: {input: speed_ref}}               # input: optional
       - {at: 1.0, pause_link: 0.2}
