@@ -81,19 +81,22 @@ def log_frames(log, base_s: float = 0.0) -> list[can.Message]:
     return [m for _t, _tx, m in out]
 
 
-def _dbc_units(log) -> tuple[dict[str, dict[str, str]], list[tuple[str, bytes]]]:
-    """``{frame: {signal: unit}}`` from the DBCs attached to the log, and those DBCs."""
+def _dbc_units(log) -> tuple[dict[str, dict[str, str]], list[tuple[str, bytes]], list[str]]:
+    """``{frame: {signal: unit}}`` from the DBCs attached to the log, those DBCs, and the
+    ones cantools could not read (their signals then have no unit)."""
     units: dict[str, dict[str, str]] = {}
     dbcs = [(n, d) for n, d in log.attachments.items() if n.lower().endswith(".dbc")]
-    for _name, data in dbcs:
+    unread = []
+    for name, data in dbcs:
         try:
             db = cantools.database.load_string(data.decode("utf-8", "replace"), "dbc",
                                                strict=False)
-        except Exception:           # a DBC the reader does not take: no units from it
+        except Exception as e:      # cantools' errors have no common base
+            unread.append(f"{name} ({type(e).__name__}: {e})")
             continue
         for m in db.messages:
             units.setdefault(m.name, {}).update({s.name: s.unit or "" for s in m.signals})
-    return units, dbcs
+    return units, dbcs, unread
 
 
 def _numbers(msgs, key: str):
@@ -127,7 +130,7 @@ def write_mf4(log, frames: list[can.Message], out: Path, base_s: float) -> dict:
     mdf = MDF(version="4.10")
     mdf.header.start_time = datetime.datetime.fromtimestamp(base_s, tz=datetime.timezone.utc)
     mdf.header.comment = f"hil export of {log.path}"
-    units, dbcs = _dbc_units(log)
+    units, dbcs, unread = _dbc_units(log)
     n = len(frames)
     rec = np.zeros(n, dtype=STD_DTYPE)
     for i, m in enumerate(frames):
@@ -173,7 +176,7 @@ def write_mf4(log, frames: list[can.Message], out: Path, base_s: float) -> dict:
     n_sig += _plant_groups(mdf, log, other)
     mdf.save(out, overwrite=True, compression=2)
     mdf.close()
-    return {"signals": n_sig, "skipped": skipped}
+    return {"signals": n_sig, "skipped": skipped, "dbc_unread": unread}
 
 
 def _by_time(sigs):
@@ -258,6 +261,9 @@ def cmd_export(args) -> int:
               file=sys.stderr)
     extra = f", {res['signals']} signals" if "signals" in res else ""
     print(f"hil export: {res['out']}: {res['frames']} frames{extra}")
+    for d in res.get("dbc_unread") or ():
+        print(f"hil export: {args.mcap}: attachment {d}: its decoded signals have no units",
+              file=sys.stderr)
     if res.get("skipped"):
         print(f"hil export: not numeric, left out: {', '.join(res['skipped'])}", file=sys.stderr)
     return 0
