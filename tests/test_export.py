@@ -34,7 +34,7 @@ FRAMES = [
     (4_500_000, 0x102, False, b"", "rx", False),
     (9_999_999, 0x1FFFFFFF, True, b"\xff" * 48, "rx", True),
 ]
-RESOLUTION_S = {"blf": 1e-6, "asc": 1e-6, "mf4": 1e-9}   # BLF: ns from a Unix ms start (float64)
+RESOLUTION_S = {"blf": 1e-6, "asc": 1e-6, "mf4": 1e-6}   # Unix time in a float64: 0.24 us
 
 
 def _synthetic(path: Path) -> Path:
@@ -74,6 +74,12 @@ def test_frames_round_trip_frame_for_frame(tmp_path, fmt):
         # ASC: relative to the first frame; BLF and MF4: wall start + log time
         expect = t * 1e-9 - t_first if fmt == "asc" else base + t * 1e-9
         assert abs(m.timestamp - expect) <= RESOLUTION_S[fmt], (fmt, m.timestamp, expect)
+    if fmt == "mf4":
+        # the channel group's own time axis is the log's time (from 0), to the nanosecond
+        mdf = asammdf.MDF(out, process_bus_logging=False)
+        ts = mdf.get("CAN_DataFrame.ID").timestamps
+        mdf.close()
+        assert np.allclose(ts, [f[0] * 1e-9 for f in want], rtol=0, atol=1e-12), ts
 
 
 def _hil(*args, timeout=120):

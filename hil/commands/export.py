@@ -117,7 +117,8 @@ def _numbers(msgs, key: str):
 
 
 def write_mf4(log, frames: list[can.Message], out: Path, base_s: float) -> dict:
-    """The MF4 file (see the module docstring); the number of signals written and those
+    """The MF4 file (see the module docstring) of ``frames`` (:func:`log_frames`, the log's
+    time) with the header's start time ``base_s``; the number of signals written and those
     left out (not numeric)."""
     try:                                    # the optional extra mf4
         from asammdf import MDF, Signal
@@ -143,7 +144,8 @@ def write_mf4(log, frames: list[can.Message], out: Path, base_s: float) -> dict:
         rec["CAN_DataFrame.DataBytes"][i, :len(d)] = np.frombuffer(d, dtype=np.uint8)
         rec["CAN_DataFrame.Dir"][i] = 0 if m.is_rx else 1
         rec["CAN_DataFrame.EDL"][i] = int(m.is_fd)
-    t = np.asarray([m.timestamp - base_s for m in frames], dtype=np.float64)
+    # the log's time itself (from 0), not wall time less the wall start (float rounding)
+    t = np.asarray([m.timestamp for m in frames], dtype=np.float64)
     att = None
     if dbcs:
         name, data = dbcs[0]
@@ -237,7 +239,7 @@ def export(path, fmt: str, out=None) -> dict:
     out = Path(out) if out else path.with_suffix("." + fmt)
     log = read_mcap(path)
     base = wall_start_s(log)
-    frames = log_frames(log, base)
+    frames = log_frames(log)
     if not frames:
         raise HilError(f"{path}: /can/rx, /can/tx: no CAN frames in this log")
     res = {"out": str(out), "frames": len(frames), "complete": log.complete,
@@ -248,6 +250,7 @@ def export(path, fmt: str, out=None) -> dict:
         writer = can.BLFWriter(out) if fmt == "blf" else can.ASCWriter(out)
         try:
             for m in frames:
+                m.timestamp += base
                 writer.on_message_received(m)
         finally:
             writer.stop()
