@@ -281,6 +281,7 @@ CONTRACT_KINDS = ("input", "output", "channel", "role")
 CONTRACT_ROLES = ("tick", "state", "crc", "counter")
 CHANNEL_FORMS = ("counts", "volts", "value")
 E2E_SCHEMES = ("none", "ours", "profile2", "profile5")
+STAND_IN_VALUES = ("phase", "dtc", "mode")   # contract.controller: what the stand-in writes
 
 
 @dataclass(frozen=True)
@@ -299,6 +300,7 @@ class ContractFrame:
     e2e: str
     data_ids: tuple[int, ...] | None
     signals: dict
+    watchdog_s: float | None = None   # command frames: the watchdog time (None: from the cycle)
 
 
 @dataclass(frozen=True)
@@ -311,6 +313,9 @@ class ContractSection:
     frames: dict              # name -> ContractFrame
     j1939: tuple[int, int] | None = None    # the bench's (source address, NAME)
     place: str = "contract"
+    # the reference controller (the ECU stand-in) writes its own state into these signals
+    # of the ECU's frames: "FRAME.SIGNAL" -> phase | dtc | mode (hil.ecu.controller)
+    controller: dict = field(default_factory=dict)
 
 
 def _int_field(v: Any, file: str, place: str, lo: int, hi: int, what: str = "") -> int:
@@ -325,7 +330,7 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
     if raw is None:
         return None
     raw = _mapping_of(raw, file, "contract", "a mapping {file, frames, ...}")
-    known = ("file", "bench_node", "data_bitrate", "frames", "j1939")
+    known = ("file", "bench_node", "data_bitrate", "frames", "j1939", "controller")
     for k in raw:
         if k not in known:
             raise unknown_key(file, "contract", k, known)
@@ -359,7 +364,7 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
     frames_raw = _mapping_of(raw.get("frames"), file, "contract.frames",
                              "a mapping of DBC frame name -> mapping")
     frames = {}
-    fkeys = ("direction", "e2e", "data_id", "data_ids", "signals")
+    fkeys = ("direction", "e2e", "data_id", "data_ids", "signals", "watchdog")
     for fname, spec in frames_raw.items():
         place = f"contract.frames.{fname}"
         spec = _mapping_of(spec, file, place, "a mapping {direction, e2e, signals}")
@@ -422,11 +427,28 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
                 raise ProfileError(f"{file}: {sp}.unit: unknown unit '{unit}'")
             sigs[str(sname)] = ContractSignal(str(sname), kind, ref, carries,
                                               None if unit is None else str(unit))
-        frames[str(fname)] = ContractFrame(str(fname), direction, scheme, ids, sigs)
+        wd = None
+        if "watchdog" in spec:
+            if direction != "command":
+                raise ProfileError(f"{file}: {place}.watchdog: only a command frame has a watchdog")
+            wd = quantity(spec["watchdog"], file, f"{place}.watchdog", "s", bare="s",
+                          check=bounds(1e-4, 3600.0, "s"), error=ProfileError)
+        frames[str(fname)] = ContractFrame(str(fname), direction, scheme, ids, sigs, wd)
     if not frames:
         raise ProfileError(f"{file}: contract.frames: no frame mapped")
+    ctl = {}
+    if raw.get("controller") is not None:
+        cr = _mapping_of(raw["controller"], file, "contract.controller",
+                         "a mapping FRAME.SIGNAL -> phase | dtc | mode")
+        for k, v in cr.items():
+            if not isinstance(k, str) or k.count(".") != 1:
+                raise ProfileError(f"{file}: contract.controller.{k}: name a signal as FRAME.SIGNAL")
+            if v not in STAND_IN_VALUES:
+                raise ProfileError(f"{file}: contract.controller.{k}: {v!r} must be "
+                                   + " or ".join(f"'{o}'" for o in STAND_IN_VALUES))
+            ctl[k] = v
     return ContractSection(file=path, format=fmt, bench_node=node, data_bitrate=dbr,
-                           frames=frames, j1939=j1939)
+                           frames=frames, j1939=j1939, controller=ctl)
 
 
 # ------------------------------------------------------------------------------ logging

@@ -113,6 +113,11 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
         cycle_ms = _num(where, spec.get("cycle_ms"), "cycle_ms")
         if cycle_ms <= 0:
             raise HilError(f"{where}.cycle_ms: must be > 0")
+        wd_ms = spec.get("watchdog_ms")
+        if wd_ms is not None:
+            wd_ms = _num(where, wd_ms, "watchdog_ms")
+            if direction != "command" or wd_ms <= 0:
+                raise HilError(f"{where}.watchdog_ms: a command frame's watchdog, > 0 ms")
         dlc = _int(where, spec.get("dlc", 8), "dlc")
         if not 1 <= dlc <= 8:
             raise HilError(f"{where}.dlc: {dlc} must be 1..8 (classic CAN)")
@@ -193,7 +198,8 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
                       comment=f"{direction}; cycle {cycle_ms:g} ms"
                               + ("; E2E: CRC-8/SAE-J1850 byte 0, alive counter byte 1 bits 0-3" if direction == "command" else ""))
         messages.append(msg)
-        frames.append(FrameDef(fname, fid, direction, cycle_ms, dlc, sigs, extended, msg))
+        frames.append(FrameDef(fname, fid, direction, cycle_ms, dlc, sigs, extended, msg,
+                               watchdog_s=None if wd_ms is None else wd_ms * 1e-3))
     if not any(f.direction == "command" for f in frames):
         raise HilError(f"{source}: bridge.frames: no command frame")
     db = Database(messages=messages, nodes=[Node(NODE_ECU), Node(NODE_BENCH)])
@@ -226,6 +232,71 @@ def contract_for(profile, channels=None, warn=print, problems: list | None = Non
     return c
 
 
+def contract_warnings(c: Contract, prof, channels) -> list[str]:
+    """What ``hil contract check`` warns about (a contract that loads but cannot do what a
+    test needs), one line each: a plant input that no command frame maps (it stays at its
+    safe value: the valve can never open); no sensor frame with a tick (the ECU cannot tell
+    the bench's cycle; the reference controller refuses it); a channel signal carried as
+    volts whose range cannot carry the transducer's fault levels (an open wire's bias
+    voltage, a short to the supply), which the bench then sends as the range's end, so the
+    ECU cannot see the fault."""
+    src = str(prof.path)
+    out = []
+    mapped = {s.ref for f in c.commands for s in f.by_kind("input")}
+    safe = dict(zip(prof.model.inputs, prof.model.safe_inputs))
+    for name in prof.model.inputs:
+        if name not in mapped:
+            out.append(f"hil: warning: {src}: plant input {name}: no command frame maps it; "
+                       f"it stays at its safe value {float(safe.get(name, 0.0)):g} all run "
+                       f"(the ECU can never move it)")
+    if c.sensors and not any(f.by_kind("tick") for f in c.sensors):
+        out.append(f"hil: warning: {src}: no sensor frame carries the bench tick (role: tick): "
+                   f"the ECU cannot tell which bench cycle a frame is of, and the reference "
+                   f"controller cannot run on this contract")
+    for f in c.sensors:
+        for s in f.by_kind("channel"):
+            if s.channel_form != "volts":
+                continue
+            ch = (channels or {}).get(s.ref)
+            levels = [("an open wire", getattr(ch, "open_wire_volts", None)),
+                      ("a short to the supply", getattr(ch, "supply", None))]
+            for what, v in levels:
+                if v is None or s.minimum - 1e-9 <= v <= s.maximum + 1e-9:
+                    continue
+                end = s.minimum if v < s.minimum else s.maximum
+                # what the channel's own detection makes of the level and of the range's end
+                want, got = ch.classify(v), ch.classify(end)
+                if got == want:
+                    continue            # the end reads as the same fault (a short: over range)
+                seen = (f"a good reading ({ch.from_volts(end):g} {ch.unit}): the fault is hidden"
+                        if got is None else f"{got}, not {want}")
+                out.append(f"hil: warning: {src}: {f.name}.{s.name}: its range "
+                           f"{s.minimum:g}..{s.maximum:g} V cannot carry {what} of channel "
+                           f"{s.ref} ({v:g} V): it is sent as {end:g} V, which the ECU reads as "
+                           f"{seen}")
+    return out
+
+
+def ecu_frames_lines(c: Contract) -> list[str]:
+    """The ECU's frames (every frame it sends that the DBC describes) with their share of
+    the bus load at ``bridge.bitrate`` (``hil contract check``)."""
+    full = c.bus_load(ecu_own=True)
+    share = {r["frame"]: r["bits_per_s"] for r in full.rows}
+    out = [f"the ECU's frames (each decoded in the DBC's units, on /ecu/<frame>):"]
+    for e in c.ecu_frames:
+        idt = f"0x{e.frame_id:08X}" if e.extended else f"0x{e.frame_id:03X}"
+        what = "command, mapped" if e.command is not None else "the ECU's own, not mapped"
+        cyc = f"{e.cycle_ms:g} ms" if e.cycle_ms else "no cycle time"
+        bps = share.get(e.name)
+        load = (f"{bps / 1e3:8.2f} kbit/s, {100 * bps / full.bitrate:.2f} % of the bus"
+                if bps is not None else "load unknown (no cycle time)")
+        out.append(f"    {e.name:<18} {idt}{' FD' if e.is_fd else ''}  {e.dlc:>2} B  {cyc:>9}  "
+                   f"{what:<26} {load}; signals {', '.join(e.signal_names)}")
+    if c.ecu_own:
+        out.append(f"with the ECU's own frames: {full.summary()}")
+    return out
+
+
 def cmd_contract_check(args) -> int:
     """``hil contract check --profile P``: the mapped frame set, its bus load at the
     profile's bit rate, and every problem, one line each (exit 2 when there is one)."""
@@ -247,6 +318,10 @@ def cmd_contract_check(args) -> int:
         for r in bl.rows:
             print(f"    {r['frame']:<18} {r['bits']:>7g} bits x {r['per_s']:>6g}/s = "
                   f"{r['bits_per_s'] / 1e3:8.2f} kbit/s{'  (FD)' if r.get('fd') else ''}")
+    if c is not None:
+        warnings += contract_warnings(c, prof, profile_channels(prof))
+        for line in ecu_frames_lines(c):
+            print(line)
     for w in warnings:
         print(w)
     for p in problems:

@@ -33,7 +33,7 @@ from cantools.database.conversion import BaseConversion
 from hil.config.schema import ContractSection
 from hil.config.units import UNITS
 from hil.contract import e2e, j1939
-from hil.contract.model import Contract, FrameDef, SignalDef
+from hil.contract.model import Contract, EcuFrame, FrameDef, SignalDef
 from hil.errors import HilError
 
 CYCLE_MIN_MS, CYCLE_MAX_MS = 1, 1000
@@ -294,7 +294,7 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
         frames.append(FrameDef(fname, msg.frame_id, direction, float(cyc), msg.length, defs,
                                bool(msg.is_extended_frame), view, is_fd=bool(msg.is_fd),
                                scheme=scheme if scheme is not None else e2e.Scheme(),
-                               source_message=msg))
+                               source_message=msg, watchdog_s=fmap.watchdog_s))
     if not any(f.direction == "command" for f in frames) and not (problems and len(problems)):
         bad(f"{source}: contract.frames: no command frame")
     node = None
@@ -323,7 +323,56 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
     view_db = Database(messages=[f.message for f in frames], nodes=list(db.nodes))
     view_db.refresh()
     return Contract(name=name, frames=frames, bitrate=int(bitrate), db=view_db,
-                    source=str(section.file), data_bitrate=section.data_bitrate, j1939=node)
+                    source=str(section.file), data_bitrate=section.data_bitrate, j1939=node,
+                    ecu_frames=ecu_frames(db, section, frames, source, bad))
+
+
+def ecu_frames(db: Database, section: ContractSection, frames: list, source: str,
+               bad=None) -> list:
+    """Every frame of the DBC the ECU sends: the mapped command frames, and each message
+    the mapping does not bind whose sender is not the bench (``bench_node``; without it,
+    every message the mapping does not bind), each decoded in the DBC's units by the bridge
+    (hil.runtime.ecu_frames). An unbound frame must not share an id number with a mapped
+    one (the bench keys its frames by the id)."""
+    mapped = {f.name: f for f in frames}
+    ids = {f.frame_id: f.name for f in frames}
+    out = []
+    for msg in db.messages:
+        f = mapped.get(msg.name)
+        if f is not None:
+            if f.direction == "command":
+                out.append(EcuFrame(msg.name, msg.frame_id, bool(msg.is_extended_frame),
+                                    bool(msg.is_fd), msg.length, f.cycle_ms, msg, f))
+            continue
+        if msg.name in section.frames or msg.is_container:
+            continue                    # mapped but refused (a problem already), or AUTOSAR
+        if section.bench_node and section.bench_node in (msg.senders or ()):
+            continue                    # the bench's own, not mapped: it does not send it
+        if msg.frame_id in ids:
+            if bad is not None:
+                bad(f"{source}: contract.frames.{ids[msg.frame_id]}: {section.file.name}'s "
+                    f"{msg.name} (the ECU's, not mapped) has the same id 0x{msg.frame_id:X}")
+            continue
+        ids[msg.frame_id] = msg.name
+        out.append(EcuFrame(msg.name, msg.frame_id, bool(msg.is_extended_frame),
+                            bool(msg.is_fd), msg.length,
+                            float(msg.cycle_time) if msg.cycle_time else None, msg, None))
+    return out
+
+
+def data_id_text(scheme) -> str:
+    """The E2E data id a frame's CRC covers, as ``hil contract check`` prints it: ours the
+    frame id, profile 5 its one id, profile 2 the 16 the counter selects from."""
+    if scheme.name == "ours":
+        return f", data id 0x{scheme.frame_id & 0xFFFF:04X} (the frame id)"
+    if scheme.name == "profile5":
+        return f", data id 0x{scheme.data_id:04X}"
+    if scheme.name == "profile2":
+        ids = scheme.data_ids
+        if len(set(ids)) == 1:
+            return f", data id 0x{ids[0]:02X} (all 16 counter values)"
+        return ", data ids " + " ".join(f"{d:02X}" for d in ids) + " (by counter)"
+    return ""
 
 
 def describe(contract: Contract) -> list[str]:
@@ -333,8 +382,9 @@ def describe(contract: Contract) -> list[str]:
         idt = f"0x{f.frame_id:08X}" if f.extended else f"0x{f.frame_id:03X}"
         flags = (" ext" if f.extended else "") + (" FD" if f.is_fd else "")
         arrow = "ECU -> bench" if f.direction == "command" else "bench -> ECU"
+        wd = f"  watchdog {f.watchdog_s * 1e3:g} ms" if f.watchdog_s is not None else ""
         out.append(f"{f.name:<18} {idt}{flags:<7} {arrow}  {f.dlc:>2} B  {f.cycle_ms:>6g} ms"
-                   f"  e2e {f.e2e_scheme.name}")
+                   f"  e2e {f.e2e_scheme.name}{data_id_text(f.e2e_scheme)}{wd}")
         src = {s.name: s for s in (f.source_message or f.message).signals}
         for s in f.signals:
             sig = src.get(s.name)

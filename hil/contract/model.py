@@ -59,6 +59,7 @@ class FrameDef:
     is_fd: bool = False  # part of the frame's identity (our own contract: classic CAN)
     scheme: "e2e.Scheme | None" = None   # None: ours on command frames, none on sensor frames
     source_message: Message | None = None  # an external contract's message as the DBC has it
+    watchdog_s: float | None = None      # command frames: no valid frame this long -> safe state
 
     @property
     def identity(self) -> tuple[int, bool, bool]:
@@ -91,6 +92,30 @@ class FrameDef:
         return [s for s in self.signals if s.kind == kind]
 
 
+@dataclass
+class EcuFrame:
+    """A frame the ECU sends, as the contract's DBC describes it: a command frame the
+    mapping binds (``command``) or one it does not (a status or diagnostic frame). The
+    bridge decodes every signal of it with ``message`` (the DBC's own message: the DBC's
+    units) and times its arrivals against ``cycle_ms`` (hil.runtime.ecu_frames)."""
+    name: str
+    frame_id: int
+    extended: bool
+    is_fd: bool
+    dlc: int
+    cycle_ms: float | None       # GenMsgCycleTime; None: the DBC gives none
+    message: Message
+    command: FrameDef | None = None
+
+    @property
+    def identity(self) -> tuple[int, bool, bool]:
+        return self.frame_id, self.extended, self.is_fd
+
+    @property
+    def signal_names(self) -> list[str]:
+        return [s.name for s in self.message.signals]
+
+
 def _kind(f: FrameDef) -> str:
     return ("29-bit" if f.extended else "11-bit") + (" FD" if f.is_fd else "")
 
@@ -105,6 +130,9 @@ class Contract:
     source: str | None = None          # an external contract: its DBC/ARXML/KCD file
     data_bitrate: int | None = None    # CAN FD data phase (bit-rate switch)
     j1939: object | None = None        # the bench's J1939 node (hil.contract.j1939)
+    # every frame the ECU sends that the DBC describes: the command frames and the ECU's
+    # own frames the mapping does not bind (None: the command frames, from __post_init__)
+    ecu_frames: list | None = None
 
     def __post_init__(self):
         # A frame's identity on the bus is its id, id type and FD-ness; the bench keys its
@@ -119,6 +147,15 @@ class Contract:
                                f"share the id 0x{f.frame_id:X} ({_kind(other)} and {_kind(f)}): "
                                "one contract needs distinct id numbers")
             self.by_id[f.frame_id] = f
+        if self.ecu_frames is None:
+            self.ecu_frames = [EcuFrame(f.name, f.frame_id, bool(f.extended), bool(f.is_fd),
+                                        f.dlc, f.cycle_ms, f.source_message or f.message, f)
+                               for f in self.commands]
+
+    @property
+    def ecu_own(self) -> list:
+        """The ECU's frames the mapping does not bind (status, diagnosis)."""
+        return [e for e in self.ecu_frames if e.command is None]
 
     @property
     def has_fd(self) -> bool:
@@ -139,9 +176,14 @@ class Contract:
                 return f
         raise KeyError(name)
 
-    def bus_load(self) -> BusLoad:
-        return bus_load([(f.name, f.dlc, f.extended, f.cycle_ms * 1e-3, f.is_fd)
-                         for f in self.frames], self.bitrate, data_bitrate=self.data_bitrate)
+    def bus_load(self, ecu_own: bool = False) -> BusLoad:
+        """The worst-case load of the mapped frames; ``ecu_own``: with the ECU's own
+        frames that have a cycle time (they share the bus)."""
+        rows = [(f.name, f.dlc, f.extended, f.cycle_ms * 1e-3, f.is_fd) for f in self.frames]
+        if ecu_own:
+            rows += [(e.name, e.dlc, e.extended, e.cycle_ms * 1e-3, e.is_fd)
+                     for e in self.ecu_own if e.cycle_ms]
+        return bus_load(rows, self.bitrate, data_bitrate=self.data_bitrate)
 
     def dbc_text(self) -> str:
         return self.db.as_dbc_string()

@@ -410,7 +410,8 @@ class Controller:
     """The ECU side of the contract: decode sensor frames, run the cycle, send commands."""
 
     def __init__(self, contract: Contract, channels: dict | None, cycle, bus: ManagedBus,
-                 period_s: float, tick_bits: int | None = None):
+                 period_s: float, tick_bits: int | None = None, status: dict | None = None,
+                 source: str = "profile"):
         self.contract = contract
         self.channels = channels or {}
         self.cycle = cycle
@@ -447,6 +448,11 @@ class Controller:
         self.commands_sent = 0
         self._cmd_every = [max(1, int(round(f.cycle_ms / (period_s * 1e3)))) for f in contract.commands]
         self.send_failed = 0
+        # the ECU's own frames (status, diagnosis: the contract's ecu_own) and the unmapped
+        # signals of its command frames that carry this stand-in's state (``status``, the
+        # contract's ``controller:`` section): phase, active DTC, mode
+        self._own_tx, self._cmd_status = status_plan(contract, status or {}, period_s, source)
+        self.status_sent = 0
         self.other_frames = 0
         self.rejected: dict[str, int] = {}   # sensor frames refused by their endpoint, by why
         self.record: list[tuple] = []
@@ -524,13 +530,49 @@ class Controller:
         self.tick_last = tick
         return True
 
+    def _status_value(self, kind: str, names: dict, sig) -> float:
+        """The value (the DBC's scaling) of one status signal: ``phase`` the cycle's phase,
+        ``dtc`` the latched input fault (``<channel>_<code>``, 0 without one), ``mode``
+        ``Auto`` or, with a latched fault, ``Error``, each by the signal's value table; a
+        name the table does not have sends the signal's largest raw value."""
+        if kind == "dtc" and self.fault is None:
+            raw = 0
+        else:
+            name = (str(getattr(self.cycle, "phase", "")) if kind == "phase" else
+                    f"{self.fault['channel']}_{self.fault['code']}" if kind == "dtc" else
+                    "Error" if self.fault is not None else "Auto")
+            raw = names.get(name)
+            if raw is None:
+                raw = (1 << sig.length) - 1 if not sig.is_signed else (1 << (sig.length - 1)) - 1
+        return raw * sig.scale + sig.offset
+
     def _send(self, cmd: dict) -> None:
-        """Send the command frames due at this tick (each at its own cycle time)."""
+        """Send the ECU's own frames due at this tick, then the command frames due (each at
+        its own cycle time): in lockstep the bench has the others once the command came."""
         tick = self.tick_last or 0
+        for msg, every, fixed, sigs, fid, ext, fd in self._own_tx:
+            if tick % every:
+                continue
+            vals = dict(fixed)
+            for name, kind, names, sig in sigs:
+                vals[name] = self._status_value(kind, names, sig)
+            try:
+                data = msg.encode(vals, scaling=True, strict=False)
+            except Exception:               # a value the frame cannot hold: not sent
+                self.send_failed += 1
+                continue
+            if self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=ext,
+                                         is_fd=fd, bitrate_switch=fd)):
+                self.status_sent += 1
+            else:
+                self.send_failed += 1
         for ep, inputs, every in zip(self.tx, self._inputs, self._cmd_every):
             if tick % every:
                 continue
-            payload = ep.send({name: cmd.get(ref, 0.0) for name, ref in inputs})
+            values = {name: cmd.get(ref, 0.0) for name, ref in inputs}
+            for name, kind, names, sig in self._cmd_status.get(ep.frame_id, ()):
+                values[name] = self._status_value(kind, names, sig)
+            payload = ep.send(values)
             msg = can.Message(arbitration_id=ep.frame_id, data=payload, is_extended_id=ep.extended,
                               is_fd=ep.is_fd, bitrate_switch=ep.is_fd)
             if self.bus.send(msg):
@@ -682,6 +724,7 @@ class Controller:
         return {"profile": self.contract.name, "sensor_frames": self.sensor_frames,
                 "sensor_frames_counted": self.counted, "sensor_frames_expected": self.expected,
                 "commands_sent": self.commands_sent, "send_failed": self.send_failed,
+                "status_sent": self.status_sent,
                 "tick_gaps": self.gaps, "first_k": self.k0, "last_k": self.k,
                 "cpu_s": round(getattr(self, "cpu_s", 0.0), 3),
                 "cpu_per_tick_us": (round(getattr(self, "cpu_s", 0.0) / (self.k - self.k0 + 1) * 1e6, 1)
@@ -704,6 +747,48 @@ class Controller:
 
     def _cmd_names(self):
         return [s.ref for f in self.cmd_frames for s in f.by_kind("input")]
+
+
+def status_plan(contract: Contract, status: dict, period_s: float, source: str):
+    """What the stand-in sends besides its commands: ``(own, cmd)``. ``own``: each of the
+    ECU's own frames with a cycle time (not multiplexed), as ``(message, every, initial
+    values, status signals, id, extended, fd)``; ``cmd``: per command frame id, the status
+    signals among its unmapped ones. A status signal is ``(name, kind, choice name -> raw,
+    cantools signal)``; ``status`` maps ``FRAME.SIGNAL`` to its kind (phase, dtc, mode)."""
+    by_name = {e.name: e for e in contract.ecu_frames or ()}
+    sigs_of: dict[str, list] = {}
+    for key, kind in status.items():
+        fname, sname = key.split(".", 1)
+        where = f"{source}: contract.controller.{key}"
+        ef = by_name.get(fname)
+        if ef is None:
+            raise HilError(f"{where}: {fname} is not a frame the ECU sends (it sends "
+                           f"{', '.join(by_name) or 'none'})")
+        sig = next((x for x in ef.message.signals if x.name == sname), None)
+        if sig is None:
+            raise HilError(f"{where}: no signal {sname} in {fname}")
+        if ef.command is not None and any(d.name == sname and d.kind != "const"
+                                          for d in ef.command.signals):
+            raise HilError(f"{where}: {sname} is mapped (the bench reads it as a command)")
+        if not sig.choices:
+            raise HilError(f"{where}: {sname} has no value table (VAL_); the stand-in writes "
+                           f"its {kind} by the table's names")
+        names = {str(v): int(k) for k, v in sig.choices.items()}
+        sigs_of.setdefault(fname, []).append((sname, kind, names, sig))
+    own = []
+    for ef in contract.ecu_own:
+        if not ef.cycle_ms or ef.message.is_multiplexed():
+            continue
+        fixed = {}
+        for sig in ef.message.signals:
+            raw = sig.raw_initial if sig.raw_initial is not None else 0
+            fixed[sig.name] = raw * sig.scale + sig.offset
+        every = max(1, int(round(ef.cycle_ms / (period_s * 1e3))))
+        own.append((ef.message, every, fixed, tuple(sigs_of.get(ef.name, ())), ef.frame_id,
+                    ef.extended, ef.is_fd))
+    cmd = {ef.frame_id: tuple(sigs_of[ef.name]) for ef in contract.ecu_frames or ()
+           if ef.command is not None and ef.name in sigs_of}
+    return own, cmd
 
 
 def off_the_bridge_cpu() -> dict:
@@ -751,7 +836,9 @@ def cmd_controller(args) -> int:
     ctl = None
     try:
         bus.open()
-        ctl = Controller(contract, channels, cycle, bus, cfg.period_ns * 1e-9)
+        ctl = Controller(contract, channels, cycle, bus, cfg.period_ns * 1e-9,
+                         status=prof.contract.controller if prof.contract is not None else None,
+                         source=str(prof.path))
         ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
         if getattr(args, "ecu_link", None):

@@ -10,8 +10,14 @@ topic                      content                                      method
 =========================  ===========================================  ===================
 ``/can/rx``, ``/can/tx``   raw frame: t, id, extended, dlc, data        ``log_frame``
                            (base64), dir
-``/can/signals/<MSG>``     decoded signals of that frame (DBC units)    ``log_frame(...,
-                                                                        name=, signals=)``
+``/can/signals/<MSG>``     the bench's values of that frame (the SI     ``log_frame(...,
+                           form's units; a command: its inputs)         name=, signals=)``
+``/ecu/<FRAME>``           every signal of a frame the ECU sends, in    ``log`` (the bridge,
+                           the DBC's own units (status and diagnostic   hil.runtime.
+                           frames, unmapped signals too), accepted      ecu_frames)
+                           frames only
+``/ecu/timing``            each ECU frame's timing against its DBC      ``log`` (hil run's
+                           cycle (jitter, missed, bursts), at the end   end)
 ``/plant/state``           ``{"inputs": {..}, "channels": {..},         ``log_plant``
                            "states": {..}}`` SI, at ``logging.
                            state_rate`` of the profile
@@ -26,7 +32,9 @@ topic                      content                                      method
 
 Any other topic may be logged with ``log(topic, t_ns, dict)``; its schema is inferred from
 the first record (or given with ``schema(topic, json_schema)`` before).
-The profile (YAML) and the DBC are attachments (``profile.yaml``, ``<name>.dbc``); metadata
+The profile (YAML) and the DBC are attachments (``profile.yaml``, ``<name>.dbc``: the bench's
+form of the contract, SI units; with an external contract also the ECU team's file as given,
+byte for byte, ``ecu/<file name>``, named in metadata ``hil`` ``ecu_contract``); metadata
 ``hil`` holds the profile name, the clock and the logger settings, metadata ``session`` the
 conditions of the run.
 
@@ -77,6 +85,7 @@ from hil.io.mcap_records import LEN
 
 DEFAULT_STATE_RATE_HZ = LoggingSection.state_rate_hz     # the logging: section's default
 PIPE_SIZE = 1 << 20
+CONTRACT_MEDIA = {".dbc": "text/x-dbc", ".arxml": "application/xml", ".kcd": "application/xml"}
 
 
 def logging_settings(profile) -> dict:
@@ -213,6 +222,19 @@ class McapLogger:
         if self.dbc_text:
             name = (meta.get("profile") or "profile") + ".dbc"
             attachments.append((name, "text/x-dbc", self.dbc_text.encode()))
+        # the ECU team's own contract file as given, byte for byte, beside the bench's SI
+        # form of it above (an external contract: the profile's contract.file)
+        src = getattr(getattr(prof, "contract", None), "file", None)
+        if src is not None:
+            try:
+                data = Path(src).read_bytes()
+            except OSError:
+                data = None
+            if data is not None:
+                name = "ecu/" + Path(src).name
+                meta["ecu_contract"] = name
+                attachments.append((name, CONTRACT_MEDIA.get(Path(src).suffix.lower(),
+                                                             "application/octet-stream"), data))
         session = {"conditions": json.dumps(self.conditions)}
         return {"metadata": {"hil": meta, "session": session}, "attachments": attachments}
 

@@ -1,6 +1,8 @@
 # The forklift lift behind the ECU team's own contract (forklift_ecu.dbc): the VCU's names,
 # Motorola byte order, its scalings (rpm, 0.1 bar, mV, kW, 0.1 mm), a multiplexed status
-# frame, 10 ms and 100 ms frames and one 29-bit frame. The rig, its parameters, channels
+# frame, 10 ms and 100 ms frames, one 29-bit frame, and the VCU's own diagnosis frame
+# (VCU_LIFT_DIAG: its phase and active DTC), which the mapping does not bind: the bench
+# decodes it as it comes (ecu.VCU_LIFT_DIAG.VcuActiveDtc). The rig, its parameters, channels
 # and bridge settings are the forklift profile's (base:); this file adds only the mapping.
 name: forklift_ecu
 base: forklift
@@ -9,6 +11,12 @@ description: Pump-controlled forklift lift (Minav 2011) on the VCU team's lift i
 contract:
   file: forklift_ecu.dbc
   bench_node: HIL
+  # what the reference controller (the VCU stand-in) writes into the VCU's own signals,
+  # by the DBC's value tables: its phase, its active DTC (<channel>_<fault>), its mode
+  controller:
+    VCU_LIFT_DIAG.VcuLiftPhase: phase
+    VCU_LIFT_DIAG.VcuActiveDtc: dtc
+    LIFT_CTRL_REQ.VcuMode: mode
   frames:
     LIFT_CTRL_REQ:                 # VCU -> bench, 10 ms
       direction: command

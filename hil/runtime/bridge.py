@@ -51,6 +51,7 @@ from hil.contract.endpoint import RESYNC, Endpoint
 from hil.errors import HilError
 from hil.runtime.bus import ManagedBus
 from hil.runtime.busio import BusIO, OwnFrames
+from hil.runtime.ecu_frames import EcuFrames, ecu_frame_schema
 from hil.runtime.report import print_summary
 from hil.runtime.loop import (GcGuard, LoopStats, Pacer, SpinBudget, find_interruptions,
                               realtime_setup, realtime_undo, rt_share_limit)
@@ -147,12 +148,24 @@ class Bridge:
                                            for s in f.by_kind("input"))
                          for f in contract.commands}
         self.sensor_ids = {f.frame_id for f in contract.sensors}
-        # each command frame's watchdog: watchdog_cycles of its own cycle time (a 10 ms frame
-        # at a 1 ms period times out after 10 x watchdog_cycles bench cycles)
+        # each command frame's watchdog, a time: the frame's own (contract.frames.F.watchdog,
+        # bridge.frames.F.watchdog_ms), else watchdog_cycles of its own cycle time (a 10 ms
+        # frame at a 1 ms period times out after 10 x watchdog_cycles bench cycles); counted
+        # in bench cycles, the time rounded up to a whole cycle
         period_ms = self.period_s * 1e3
         self._cmd_every = {f.frame_id: max(1, int(round(f.cycle_ms / period_ms)))
                            for f in contract.commands}
-        self._cmd_timeout = {fid: cfg.watchdog_cycles * n for fid, n in self._cmd_every.items()}
+        self._cmd_timeout = {
+            f.frame_id: (cfg.watchdog_cycles * self._cmd_every[f.frame_id]
+                         if f.watchdog_s is None else
+                         max(1, math.ceil(f.watchdog_s / self.period_s - 1e-9)))
+            for f in contract.commands}
+        self.watchdog_s = {f.name: self._cmd_timeout[f.frame_id] * self.period_s
+                           for f in contract.commands}
+        # every frame the ECU sends that the DBC describes, read in the DBC's units and
+        # timed (hil.runtime.ecu_frames); decoded in the receive thread when there is one
+        self.ecu = EcuFrames(contract, self.period_s, mode=mode, scale=scale,
+                             history_s=getattr(control, "history_s", 0.0) or 0.0)
         self._cmd_seen = {fid: 0 for fid in self._cmd_every}
         self._cmd_since = {fid: 0 for fid in self._cmd_every}
         # lockstep: the ECU answers the tick frame of cycle k in cycle k + 1 when its
@@ -293,6 +306,10 @@ class Bridge:
         ``hil run`` fails at its end."""
         self.logger = logger
         logger.on_failure = self._log_failed
+        schema = getattr(logger, "schema", None)
+        if schema is not None:          # /ecu/<FRAME>: every signal with the DBC's unit
+            for r in self.ecu.readers.values():
+                schema("/ecu/" + r.name, ecu_frame_schema(r.ef))
 
     def _log_failed(self, why: str) -> None:
         t = max(self.pacer.k - 1, 0) * self.period_s
@@ -336,6 +353,14 @@ class Bridge:
         self.frames_in_by_id[fid] = self.frames_in_by_id.get(fid, 0) + 1
         rx = self.cmd_rx.get(fid)
         if rx is None:
+            if fid in self.ecu.ids and not msg.is_remote_frame:
+                # the ECU's own frame, not mapped (status, diagnosis): read, not applied
+                got = self.ecu.apply(msg, k, t_ns)
+                if self.logger is not None:
+                    self.logger.log_frame(t_ns, fid, msg.is_extended_id, msg.dlc, msg.data, "rx")
+                    if got is not None:
+                        self.logger.log("/ecu/" + got[0].name, t_ns, {"t": round(t_ns * 1e-9, 9), **got[1]})
+                return False
             if self.j1939 is not None and msg.is_extended_id and self._j1939(msg):
                 return False
             if fid in self.sensor_ids:
@@ -355,10 +380,15 @@ class Bridge:
         ok = why is None
         if why is not None and why is not RESYNC:
             st.reject(why)
+        # every signal of the frame, in the DBC's units, the unmapped ones too (the ECU's
+        # state, its DTC): decoded when it arrived, taken when the frame is accepted
+        got = self.ecu.apply(msg, k, t_ns, ok)
         if self.logger is not None:
             self.logger.log_frame(t_ns, fid, msg.is_extended_id, msg.dlc, msg.data, "rx",
                                   name=rx.frame.name if ok else None,
                                   signals=dict(rx.values) if ok else None)
+            if got is not None:
+                self.logger.log("/ecu/" + got[0].name, t_ns, {"t": round(t_ns * 1e-9, 9), **got[1]})
         if ok:
             vals = rx.values
             cmd_u = self.cmd_u
@@ -451,7 +481,7 @@ class Bridge:
             self.last_valid_k = self.pacer.k - 1
         else:
             self.since_valid += 1
-        expired = False
+        expired = None
         seen, since, timeout = self._cmd_seen, self._cmd_since, self._cmd_timeout
         for fid, rx in self.cmd_rx.items():
             if rx.valid != seen[fid]:
@@ -459,8 +489,8 @@ class Bridge:
                 since[fid] = 0
             else:
                 since[fid] += 1
-                if since[fid] >= timeout[fid]:
-                    expired = True
+                if since[fid] >= timeout[fid] and expired is None:
+                    expired = rx.frame
         if self.state == STATE_ACTIVE:
             if expired:
                 self.state = STATE_SAFE
@@ -468,7 +498,8 @@ class Bridge:
                     rx.reset()
                 self.event("watchdog", cycles_without_command=self.since_valid,
                            last_valid_k=self.last_valid_k,
-                           safe_inputs=list(map(float, self.safe_u)))
+                           safe_inputs=list(map(float, self.safe_u)), frame=expired.name,
+                           watchdog_s=round(self.watchdog_s[expired.name], 9))
         else:
             if valid and all(rx.streak >= self.cfg.resume_frames for rx in self.cmd_rx.values()):
                 self.state = STATE_ACTIVE
@@ -647,6 +678,8 @@ class Bridge:
             if msg.arbitration_id in self.sensor_ids and not msg.is_error_frame:
                 foreign[msg.arbitration_id] = foreign.get(msg.arbitration_id, 0) + 1
             else:
+                if msg.arbitration_id in self.ecu.ids:
+                    self.ecu.take(msg, 0 if self.mode == "fast" else None)   # its arrival
                 self._early.append(msg)
         if foreign:
             ids = ", ".join(f"0x{i:X}" for i in sorted(foreign))
@@ -702,7 +735,7 @@ class Bridge:
             # it gets it after the switch interval, here 20 us instead of 5 ms.
             pacer.spin_ns = min(pacer.spin_ns, int(pacer.wall_period_ns // 2))
             sys.setswitchinterval(SWITCH_INTERVAL_S)
-            self.io = BusIO(self.bus, own=self.own)
+            self.io = BusIO(self.bus, own=self.own, ecu=self.ecu)
             self.io.start()
         # under SCHED_FIFO the spin gives way before the kernel's real-time throttling stops
         # the loop (hil.runtime.loop.SpinBudget)
@@ -877,6 +910,9 @@ class Bridge:
             "reanchors": self.pacer.reanchors,
             "state": "safe" if self.state == STATE_SAFE else "active",
             "events": self.events,
+            # every ECU frame: its arrivals against its cycle time (hil.runtime.ecu_frames)
+            "ecu_frames": self.ecu.timing(),
+            "watchdog_s": {n: round(v, 9) for n, v in self.watchdog_s.items()},
             "final": {n: float(y[i]) for i, n in enumerate(self.model.outputs)},
         }
         if self.trace_every:

@@ -113,8 +113,9 @@ class BusIO:
         """The running I/O threads (their CPU clocks are read by hil.runtime.loop.SpinBudget)."""
         return list(self._threads)
 
-    def __init__(self, mbus, own: OwnFrames | None = None):
+    def __init__(self, mbus, own: OwnFrames | None = None, ecu=None):
         self.mbus = mbus
+        self.ecu = ecu                   # hil.runtime.ecu_frames.EcuFrames: read on arrival
         self.own = own if own is not None else OwnFrames()  # the bridge's own sensor frames
         self.rx: collections.deque = collections.deque()
         self.done: collections.deque = collections.deque()
@@ -178,6 +179,8 @@ class BusIO:
         self._raise_priority()
         mbus, rx, stop = self.mbus, self.rx, self._stop
         own, is_own = self.own.ids, self.own.is_own
+        ecu_ids = self.ecu.ids if self.ecu is not None else frozenset()
+        take = self.ecu.take if self.ecu is not None else None
         cpu = time.thread_time_ns
         while not stop.is_set():
             m = mbus.recv(self.RX_TIMEOUT_S)
@@ -189,6 +192,8 @@ class BusIO:
             if m.arbitration_id in own and not m.is_error_frame and is_own(m.arbitration_id, m.data):
                 self.echo_frames += 1
                 continue
+            if m.arbitration_id in ecu_ids:
+                take(m)                 # an ECU frame: stamped and decoded here, not in the cycle
             rx.append(m)                # (a sensor id this bridge did not send goes on too:
                                         # the cycle counts it as another bench's)
         self.rx_cpu_ns = cpu()          # the thread's whole CPU time, recv calls included

@@ -50,7 +50,12 @@ controller has connected, its cycle, its targets (SI) and the input faults it re
 Names (read, history): a plant output (``p_cyl``, ``x_fork``, ``E_el``: the true value),
 ``sensor.CH`` (what the channel sends: counts or volts, faults included), ``u.IN`` (the input
 applied to the plant), ``cmd.IN`` (the ECU's latest valid command), ``state`` (0 running, 1
-safe), ``k`` and ``t``.
+safe), ``k`` and ``t``; ``ecu.FRAME.SIGNAL``, every signal of every frame the ECU sends that
+the DBC describes, in the DBC's units (a choice as its number), as the last accepted frame
+had it, the frames the mapping does not bind and the unmapped signals of command frames
+too (hil.runtime.ecu_frames; NaN before the first frame; in ``history`` the value of the
+latest frame taken at or before each cycle). ``read`` with ``timing: true`` adds each ECU
+frame's timing under ``ecu.frames`` (cycle against GenMsgCycleTime, jitter, missed, bursts).
 
 **Acknowledgement** (one JSON object per request)::
 
@@ -371,6 +376,7 @@ class Control:
         br = self.bridge
         names = msg.get("names")
         vals = self._current()
+        vals.update(self._ecu_current())
         if names:
             missing = [n for n in names if n not in vals]
             if missing:
@@ -383,6 +389,8 @@ class Control:
         ecu = None if link is None else {"connected": link.connected, "cycle": link.cycle,
                                          "targets": {n: t.get("value") for n, t in link.targets.items()},
                                          "faults": list(link.faults)}
+        if msg.get("timing"):           # each ECU frame's timing (hil.runtime.ecu_frames)
+            ecu = {**(ecu or {}), "frames": br.ecu.timing()}
         return {"values": vals, "faults": faults, "forced": forced, "ecu": ecu,
                 "period_s": br.period_s, "held": self.hold_k is not None and k >= self.hold_k,
                 "link_paused": br.tx_paused_until > k,
@@ -399,6 +407,12 @@ class Control:
         out.update({f"sensor.{n}": float(v) for n, v in zip(self.sensor_names, br._chan_vals)})
         return out
 
+    def _ecu_current(self) -> dict:
+        """``ecu.FRAME.SIGNAL``: every signal of every frame the ECU sends, in the DBC's
+        units, as the last accepted frame had it (hil.runtime.ecu_frames; NaN before)."""
+        ecu = getattr(self.bridge, "ecu", None)
+        return ecu.current() if ecu is not None else {}
+
     def columns(self) -> dict[str, int]:
         cols = dict(self.outputs)
         cols.update({f"u.{n}": self._c_u + i for n, i in self.inputs.items()})
@@ -413,9 +427,12 @@ class Control:
             raise HilError("history: this run keeps none (--control-history 0)")
         cols = self.columns()
         names = msg.get("names") or list(cols)
+        ecu = getattr(self.bridge, "ecu", None)
         for n in names:
-            if n not in cols and n not in ("k", "t"):
-                raise HilError(f"history: unknown name '{n}' (names: k, t, {', '.join(cols)})")
+            if n not in cols and n not in ("k", "t") and not (ecu is not None and ecu.knows(n)):
+                more = ", ".join(ecu.names()) if ecu is not None else ""
+                raise HilError(f"history: unknown name '{n}' (names: k, t, {', '.join(cols)}"
+                               f"{', ' + more if more else ''})")
         cap = len(h)
         first = max(0, self.hist_n - cap)
         since = max(first, int(msg.get("since") or 0))
@@ -427,6 +444,8 @@ class Control:
                 out[n] = ks.tolist()
             elif n == "t":
                 out[n] = (ks * self.bridge.period_s).tolist()
+            elif n not in cols:         # ecu.FRAME.SIGNAL: the frame's value at each cycle
+                out[n] = ecu.history(n, ks)
             else:
                 out[n] = rows[:, cols[n]].tolist()
         return {"since": since, "first_kept": first, "columns": out}

@@ -220,6 +220,8 @@ def _close_log(logger, br, period_ns: int) -> dict:
     if br is not None and not logger.failed:
         t_end = br.pacer.k * period_ns
         logger.log("/loop/timing", t_end, br.stats.summary())
+        # each ECU frame's arrivals against its DBC cycle time (hil.runtime.ecu_frames)
+        logger.log("/ecu/timing", t_end, {"t": t_end * 1e-9, "frames": br.ecu.timing()})
         fr = {k: v for k, v in br.summary()["frames"].items()
               if k not in ("in_by_id", "out_by_id")}
         logger.event(t_end, "stop", **fr)

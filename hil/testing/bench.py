@@ -14,8 +14,8 @@ same on every run. In real time (``mode="realtime"``) the bridge's loop starts a
 first cycle boundary after its time that the bench reaches (the acknowledgement, kept in
 ``bench.actions``, names the cycle).
 
-Assertions (``assert_in_band``, ``assert_reaches``, ``assert_within``) take tolerances and
-time windows; a failing one raises :class:`HilAssertion` whose message prints the signal
+Assertions (``assert_in_band``, ``assert_reaches``, ``assert_within``; ``assert_cycle_time``
+on the timing of an ECU frame) take tolerances and time windows; a failing one raises :class:`HilAssertion` whose message prints the signal
 around the failure, and the signal is kept for the report's plot (``bench.asserted``).
 """
 
@@ -329,7 +329,8 @@ class HilBench:
 
     def history(self, name: str, since: float = 0.0) -> Signal:
         """Every cycle's value of ``name`` from ``since`` [s] on (a plant output such as
-        ``p_cyl``, ``sensor.p_cyl``, ``u.speed_ref``, ``cmd.speed_ref``, ``state``)."""
+        ``p_cyl``, ``sensor.p_cyl``, ``u.speed_ref``, ``cmd.speed_ref``, ``state``, or a
+        signal of a frame the ECU sends, ``ecu.FRAME.SIGNAL``, in the DBC's units)."""
         ack = self._call("history", names=["t", name], since=self._k_of(since))
         c = ack["columns"]
         return Signal(name, np.asarray(c["t"]), np.asarray(c[name]))
@@ -431,6 +432,52 @@ class HilBench:
             raise self._fail(f"{name}: {what} did not hold within {within * 1e3:g} ms after "
                                f"t={after:g} s\n{_around(s, after + within, None, None)}")
         return float(w.t[ok[0]] - after)
+
+    def frame_timing(self, frame: str | None = None) -> dict:
+        """Each ECU frame's timing so far (hil.runtime.ecu_frames): ``frames``,
+        ``cycle_ms`` (the DBC's), ``interval_mean_ms``, ``jitter_p50_ms``, ``jitter_p99_ms``,
+        ``jitter_max_ms``, ``missed``, ``bursts``; ``frame``: that frame's only."""
+        frames = (self._call("read", names=["k"], timing=True).get("ecu") or {}).get("frames") or {}
+        if frame is None:
+            return frames
+        if frame not in frames:
+            raise HilError(f"frame_timing: {frame}: not a frame the ECU sends (the ECU sends "
+                           f"{', '.join(frames) or 'none'})")
+        return frames[frame]
+
+    def assert_cycle_time(self, frame: str, cycle: float, jitter: float,
+                          missed: int = 0, bursts: int = 0, min_frames: int = 2) -> dict:
+        """The ECU sends ``frame`` every ``cycle`` seconds: the mean of its intervals within
+        ``jitter`` of ``cycle``, the p99 and the largest of ``|interval - cycle|`` within
+        ``jitter``, at most ``missed`` missed cycles and ``bursts`` bursts, and at least
+        ``min_frames`` frames. (The timing is measured against the DBC's cycle time, which
+        must be ``cycle``.) Returns the timing."""
+        tm = self.frame_timing(frame)
+        where = f"{frame}: cycle {cycle * 1e3:g} ms +- {jitter * 1e3:g} ms"
+        n = tm.get("frames", 0)
+        if n < min_frames or "interval_mean_ms" not in tm:
+            raise self._fail(f"{where}: {n} frames by t={self.t:.3f} s (at least "
+                             f"{min_frames} needed): the ECU did not send it")
+        dbc = tm.get("cycle_ms")
+        if dbc is None or abs(dbc * 1e-3 - cycle) > 1e-9:
+            raise self._fail(f"{where}: the DBC gives it "
+                             f"{'no cycle time' if dbc is None else f'{dbc:g} ms'}")
+        mean = tm["interval_mean_ms"] * 1e-3
+        probs = []
+        if abs(mean - cycle) > jitter:
+            probs.append(f"mean interval {tm['interval_mean_ms']:g} ms")
+        for key in ("jitter_p99_ms", "jitter_max_ms"):
+            if tm[key] * 1e-3 > jitter + 1e-12:
+                probs.append(f"{key[:-3].replace('_', ' ')} {tm[key]:g} ms")
+        if tm["missed"] > missed:
+            probs.append(f"{tm['missed']} missed cycles (allowed {missed})")
+        if tm["bursts"] > bursts:
+            probs.append(f"{tm['bursts']} bursts (allowed {bursts})")
+        if probs:
+            raise self._fail(f"{where}: {'; '.join(probs)} over {n} frames "
+                             f"(intervals {tm['interval_min_ms']:g}..{tm['interval_max_ms']:g} ms, "
+                             f"jitter p50 {tm['jitter_p50_ms']:g} ms)")
+        return tm
 
     # ---- real time: what a failure may owe to the machine --------------------------------
     def lost_real_time(self) -> list[dict]:
