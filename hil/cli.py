@@ -223,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO, CPU affinity or mlockall")
     p.add_argument("--bus-io", choices=("thread", "cycle"), default=None,
                    help="bus I/O in receive/transmit threads between cycles, or in the cycle (default: the profile's bridge.bus_io)")
-    p.add_argument("--watchdog-cycles", type=positive_int, default=None, metavar="N", help="safe state after N cycles without a valid command (default: the profile's)")
+    p.add_argument("--watchdog-cycles", type=positive_int, default=None, metavar="N", help="safe state after N of a command frame's own cycles without a valid frame, for a frame without its own watchdog time (default: the profile's)")
     _output(p, "--ready-file", default=None, metavar="F", help="write F once the bus is open and the loop starts")
     _output(p, "--events-file", default=None, metavar="F", help="append each event (watchdog, resume, bus) to F as a JSON line when it happens")
     _output(p, "--control", default=None, metavar="PATH",

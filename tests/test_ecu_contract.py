@@ -175,7 +175,10 @@ def ecu():
 def test_the_frame_set_is_the_dbc_s(ecu):
     _prof, _ch, c = ecu
     db = cantools.database.load_file(str(DBC))
-    assert {f.name for f in c.frames} == {m.name for m in db.messages}
+    # every message of the DBC is mapped but the VCU's own diagnosis frame, which the bench
+    # reads as the ECU's (tests/test_ecu_frames.py)
+    assert {f.name for f in c.frames} == {m.name for m in db.messages} - {"VCU_LIFT_DIAG"}
+    assert [e.name for e in c.ecu_own] == ["VCU_LIFT_DIAG"]
     for f in c.frames:
         m = db.get_message_by_name(f.name)
         assert f.identity == (m.frame_id, m.is_extended_frame, m.is_fd)

@@ -216,8 +216,9 @@ class BridgeSection:
     """``bridge:``, the real-time bridge and its CAN side (hil.runtime.bridge, hil.contract)."""
     period_s: float = q("period", "s", 1e-3, "bridge cycle period (default: issue 5, 1 ms)",
                         positive=True)
-    watchdog_cycles: int = n("watchdog_cycles", 50, "cycles without a valid command before "
-                             "the safe state", lo=1, hi=10**7, unit="cycles")
+    watchdog_cycles: int = n("watchdog_cycles", 50, "a command frame's own cycles without a "
+                             "valid frame before the safe state, for a frame without a "
+                             "watchdog time of its own", lo=1, hi=10**7, unit="cycles")
     resume_frames: int = n("resume_frames", 2, "consecutive valid commands that leave the "
                            "safe state", lo=1, hi=1000, unit="frames")
     counter_max_delta: int = n("counter_max_delta", 1, "largest accepted alive-counter step "

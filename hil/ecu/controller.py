@@ -32,6 +32,16 @@ the fault code and the time on stderr and in its summary (``fault``). The stop l
 ECU's would until a service reset. ``--no-fault-detection`` turns this off: a deliberately
 broken ECU for the bench's own tests (it must fail the open-wire test).
 
+The ECU's own frames. Every frame of the contract's DBC that the ECU sends and the mapping
+does not bind (a status or diagnostic frame: ``Contract.ecu_own``) goes at its cycle time,
+before the tick's command frames (in lockstep the bench then has it when the command
+comes); its signals are sent at their initial values, except those the profile's
+``contract.controller:`` names (``FRAME.SIGNAL: phase | dtc | mode``, also unmapped
+signals of a command frame), which carry this stand-in's state by the signal's value table:
+``phase`` the cycle's phase by name, ``dtc`` the latched input fault as ``<channel>_<code>``
+(``p_pump_over_range``; 0 without one), ``mode`` ``Auto``, or ``Error`` once a fault has
+latched; a name the table lacks sends the signal's largest raw value.
+
 With ``--ecu-link PATH`` (hil.runtime.ecu_link; the bench's ``hil run --ecu-link PATH``) the
 controller offers its cycle's targets (``TARGETS`` of each cycle: the ``bridge.controller:``
 keys, with the schema's unit and bounds) as parameters the bench may change while it runs,

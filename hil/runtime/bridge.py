@@ -6,13 +6,18 @@ Every cycle does the same work (hil.runtime.loop paces it):
 1. take every frame that arrived: command frames go through their receiving
    :class:`hil.contract.endpoint.Endpoint` (identity: id, id type and FD-ness; DLC; CRC-8
    and alive counter; decode; clamp to the DBC range), and the newest valid one of each
-   frame is kept; own sensor frames echoed by the bus are skipped; a sensor frame this
-   bridge did not send is another bench's (counted; ``FOREIGN_LIMIT`` of them stop the
-   run); unknown ids and error frames are counted;
-2. the watchdog: no valid command for ``watchdog_cycles`` of a command frame's own cycle
-   time (its cycles, not the bridge's; the same at a 1 ms frame) puts the plant inputs in
-   the model's safe state (``model.safe_inputs``: speed reference 0, valves closed) and
-   logs an event; ``resume_frames`` consecutive valid commands leave it again;
+   frame is kept; every frame the ECU sends that the DBC describes (the command frames,
+   all their signals, and the ECU's own status and diagnostic frames) is read in the DBC's
+   units and timed (hil.runtime.ecu_frames: decoded in the receive thread when there is
+   one, applied here when accepted); own sensor frames echoed by the bus are skipped; a
+   sensor frame this bridge did not send is another bench's (counted; ``FOREIGN_LIMIT`` of
+   them stop the run); unknown ids and error frames are counted;
+2. the watchdog, per command frame and a time: no valid frame for its watchdog time
+   (``contract.frames.F.watchdog`` / ``bridge.frames.F.watchdog_ms``; without one,
+   ``watchdog_cycles`` of the frame's own cycle time, not the bridge's) puts the plant
+   inputs in the model's safe state (``model.safe_inputs``: speed reference 0, valves
+   closed) and logs an event naming the frame; ``resume_frames`` consecutive valid
+   commands leave it again;
 3. step the plant ``n_sub = period / dt`` substeps with those inputs;
 4. map the outputs through the transducer channels (counts, volts or the measured value)
    and send the sensor frames that are due (each at its cycle time, the tick frame last; a

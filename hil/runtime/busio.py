@@ -9,7 +9,8 @@ itself puts frames on the wire and takes them off it, outside the task's executi
   except the bridge's own sensor frames that a loopback bus echoes (udp_multicast), which
   it only counts (:class:`OwnFrames`: a frame with a sensor id that this bridge did not
   send is another bench's and goes to ``rx``); the cycle takes them all at its start and checks them itself (E2E,
-  ranges);
+  ranges); a frame the ECU sends (hil.runtime.ecu_frames) is stamped and decoded, every
+  signal in the DBC's units, here before it goes to ``rx``, so the cycle only applies it;
 - the cycle hands its encoded sensor frames to ``submit``; the transmit thread builds the
   ``can.Message`` objects and sends them, and books per batch when the last frame was
   handed to the kernel (``done``), which the cycle reads back for its counters and log. A

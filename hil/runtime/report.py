@@ -37,6 +37,23 @@ def interruptions_line(s: dict) -> str:
             + "; ".join(f"{x['hz']} Hz ({x['cost_us']} us each{at(x)})" for x in f["sources"]))
 
 
+def ecu_frame_lines(s: dict) -> list[str]:
+    """Each frame the ECU sent, timed against its DBC cycle (hil.runtime.ecu_frames)."""
+    out = []
+    for name, t in (s.get("ecu_frames") or {}).items():
+        cyc = f"{t['cycle_ms']:g} ms" if t.get("cycle_ms") else "no cycle time"
+        line = f"ECU frame {name} ({cyc}): {t['frames']} frames"
+        if "interval_mean_ms" in t:
+            line += f", interval mean {t['interval_mean_ms']:g} ms"
+        if "jitter_p50_ms" in t:
+            line += (f", jitter p50/p99/max {t['jitter_p50_ms']:g}/{t['jitter_p99_ms']:g}/"
+                     f"{t['jitter_max_ms']:g} ms, missed {t['missed']}, bursts {t['bursts']}")
+        if t.get("unreadable"):
+            line += f", unreadable {t['unreadable']}"
+        out.append(line)
+    return out
+
+
 def print_summary(s: dict, file=sys.stderr) -> None:
     t = s["timing"]
     fr = s["frames"]
@@ -50,6 +67,8 @@ def print_summary(s: dict, file=sys.stderr) -> None:
     print(f"  frames in {fr['in']} (commands {fr['commands_in']}, valid {fr['commands_valid']}), "
           f"out {fr['out']}; rejected {fr['rejected']}; clamped {fr['clamped']}; "
           f"unknown ids {fr['unknown_ids']}; error frames {fr['error_frames']}", file=file)
+    for line in ecu_frame_lines(s):
+        print(f"  {line}", file=file)
     b = s["bus"]
     print(f"  bus {b['config']}: rcvbuf {b.get('rcvbuf_bytes')} B "
           f"({'applied' if b.get('rcvbuf_applied') else 'not applied'}: {b.get('rcvbuf_how')}), "
