@@ -357,3 +357,34 @@ def test_contract_check_prints_each_frame_s_e2e_data_id(profile, text):
         text = text.format(prof.contract.frames["LIFT_CTRL_FD"].data_ids[0])
     r = _check(profile)
     assert r.returncode == 0 and text in r.stdout, r.stdout
+
+
+def test_the_hil_bench_fixture_asserts_the_diagnosis_and_an_ecu_without_detection_fails(
+        pytester, tmp_path):
+    """Through the plugin's hil_bench fixture: the DTC and the frame timing asserted; the
+    same test against an ECU whose input fault detection is off fails on the DTC."""
+    p = _ecu_profile(tmp_path, _no_pump_diag)
+    pytester.makepyfile(test_dtc=f"""
+        import pytest
+
+        def _dtc(hil_bench):
+            hil_bench.at(1.0, "fault", "p_pump", "short")
+            hil_bench.run_for(1.3)
+            hil_bench.assert_within("ecu.VCU_LIFT_DIAG.VcuActiveDtc",
+                                    lambda w: w == {DTC_P_PUMP_OVER_RANGE}, after=1.0,
+                                    within=0.15, what="DTC p_pump_over_range")
+            hil_bench.assert_cycle_time("LIFT_CTRL_REQ", 0.010, jitter=0.0005)
+
+        @pytest.mark.hil(profile={str(p)!r})
+        def test_dtc(hil_bench):
+            _dtc(hil_bench)
+
+        @pytest.mark.hil(profile={str(p)!r}, ecu_args=["--no-fault-detection"])
+        def test_dtc_without_detection(hil_bench):
+            _dtc(hil_bench)
+    """)
+    r = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    r.assert_outcomes(passed=1, failed=1)
+    r.stdout.fnmatch_lines(["*FAILED test_dtc.py::test_dtc_without_detection*"])
+    r.stdout.fnmatch_lines(["*ecu.VCU_LIFT_DIAG.VcuActiveDtc: DTC p_pump_over_range did not "
+                            "hold within 150 ms*"])
