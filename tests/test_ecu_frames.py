@@ -388,3 +388,19 @@ def test_the_hil_bench_fixture_asserts_the_diagnosis_and_an_ecu_without_detectio
     r.stdout.fnmatch_lines(["*FAILED test_dtc.py::test_dtc_without_detection*"])
     r.stdout.fnmatch_lines(["*ecu.VCU_LIFT_DIAG.VcuActiveDtc: DTC p_pump_over_range did not "
                             "hold within 150 ms*"])
+
+
+def test_the_stand_in_writes_only_unmapped_signals_of_frames_the_ecu_sends():
+    from hil.ecu.controller import status_plan
+    c = contract_for(load_profile("forklift_ecu"), warn=None)
+    own, cmd = status_plan(c, {"VCU_LIFT_DIAG.VcuActiveDtc": "dtc",
+                               "LIFT_CTRL_REQ.VcuMode": "mode"}, 1e-3, "p.yaml")
+    assert [(o[0].name, o[1]) for o in own] == [("VCU_LIFT_DIAG", 100)]   # every 100 ticks
+    assert [s[0] for s in own[0][3]] == ["VcuActiveDtc"]
+    assert [s[0] for s in cmd[0xC1]] == ["VcuMode"] and cmd[0xC1][0][2]["Error"] == 15
+    assert status_plan(c, {}, 1e-3, "p.yaml") == ([], {})       # named by nobody: not sent
+    with pytest.raises(HilError, match=r"^p.yaml: contract.controller.LIFT_CTRL_REQ."
+                                       r"PumpMotSpdReq: PumpMotSpdReq is mapped"):
+        status_plan(c, {"LIFT_CTRL_REQ.PumpMotSpdReq": "mode"}, 1e-3, "p.yaml")
+    with pytest.raises(HilError, match=r"HIL_LIFT_SENS is not a frame the ECU sends"):
+        status_plan(c, {"HIL_LIFT_SENS.ForkPos": "phase"}, 1e-3, "p.yaml")

@@ -32,12 +32,12 @@ the fault code and the time on stderr and in its summary (``fault``). The stop l
 ECU's would until a service reset. ``--no-fault-detection`` turns this off: a deliberately
 broken ECU for the bench's own tests (it must fail the open-wire test).
 
-The ECU's own frames. Every frame of the contract's DBC that the ECU sends and the mapping
-does not bind (a status or diagnostic frame: ``Contract.ecu_own``) goes at its cycle time,
-before the tick's command frames (in lockstep the bench then has it when the command
-comes); its signals are sent at their initial values, except those the profile's
-``contract.controller:`` names (``FRAME.SIGNAL: phase | dtc | mode``, also unmapped
-signals of a command frame), which carry this stand-in's state by the signal's value table:
+The ECU's own frames. A frame of the contract's DBC that the ECU sends and the mapping does
+not bind (a status or diagnostic frame: ``Contract.ecu_own``) that the profile's
+``contract.controller:`` names (``FRAME.SIGNAL: phase | dtc | mode``; unmapped signals of a
+command frame too) goes at its cycle time, before the tick's command frames (in lockstep
+the bench then has it when the command comes); its other signals at their initial values.
+The named signals carry this stand-in's state by the signal's value table:
 ``phase`` the cycle's phase by name, ``dtc`` the latched input fault as ``<channel>_<code>``
 (``p_pump_over_range``; 0 without one), ``mode`` ``Auto``, or ``Error`` once a fault has
 latched; a name the table lacks sends the signal's largest raw value.
@@ -761,8 +761,8 @@ class Controller:
 
 def status_plan(contract: Contract, status: dict, period_s: float, source: str):
     """What the stand-in sends besides its commands: ``(own, cmd)``. ``own``: each of the
-    ECU's own frames with a cycle time (not multiplexed), as ``(message, every, initial
-    values, status signals, id, extended, fd)``; ``cmd``: per command frame id, the status
+    ECU's own frames that ``status`` names (it needs a cycle time and no multiplexing), as
+    ``(message, every, initial values, status signals, id, extended, fd)``; ``cmd``: per command frame id, the status
     signals among its unmapped ones. A status signal is ``(name, kind, choice name -> raw,
     cantools signal)``; ``status`` maps ``FRAME.SIGNAL`` to its kind (phase, dtc, mode)."""
     by_name = {e.name: e for e in contract.ecu_frames or ()}
@@ -787,8 +787,12 @@ def status_plan(contract: Contract, status: dict, period_s: float, source: str):
         sigs_of.setdefault(fname, []).append((sname, kind, names, sig))
     own = []
     for ef in contract.ecu_own:
+        if ef.name not in sigs_of:
+            continue                    # a frame of the ECU's the stand-in has no part in
         if not ef.cycle_ms or ef.message.is_multiplexed():
-            continue
+            raise HilError(f"{source}: contract.controller.{ef.name}.{sigs_of[ef.name][0][0]}: "
+                           f"the stand-in sends {ef.name} at its cycle time, and "
+                           f"{'it has none (GenMsgCycleTime)' if not ef.cycle_ms else 'it is multiplexed'}")
         fixed = {}
         for sig in ef.message.signals:
             raw = sig.raw_initial if sig.raw_initial is not None else 0
