@@ -167,7 +167,8 @@ def test_the_names_checked_are_the_running_bridges(profile):
                     channels=channels, mode="fast", rt=False, control=ctl,
                     tunable=prof.bridge.tunable)
         nm = bench_names(profile)
-        assert sorted(nm.signals) == sorted([*ctl.columns(), "k", "t"])
+        ecu = br.ecu.names()
+        assert sorted(nm.signals) == sorted([*ctl.columns(), "k", "t", *ecu])
         assert sorted(nm.channels) == sorted(br.channels)
     finally:
         bus.close()

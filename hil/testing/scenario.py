@@ -326,7 +326,9 @@ def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
     m = prof.model
     signals = (tuple(m.outputs) + tuple(f"u.{n}" for n in m.inputs)
                + tuple(f"cmd.{n}" for n in m.inputs) + tuple(f"sensor.{n}" for n in sensors)
-               + ("state", "k", "t"))
+               + ("state", "k", "t")
+               + tuple(f"ecu.{e.name}.{sig}" for e in contract.ecu_frames or ()
+                       for sig in e.signal_names))
     targets = None
     if ecu == "reference":
         args = list(ecu_args)
