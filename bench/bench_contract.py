@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -34,6 +32,7 @@ from hil.commands.demo import free_udp_port, hil_command  # noqa: E402  (after t
 from hil.config.profile import load_profile  # noqa: E402
 from hil.contract.dbc import contract_for, profile_channels  # noqa: E402
 from hil.contract.endpoint import Endpoint  # noqa: E402
+from hil.procs import Child  # noqa: E402
 
 PROFILES = ("forklift", "forklift_ecu", "forklift_fd", "wheel_loader", "wheel_loader_j1939")
 DURATION_S = float(os.environ.get("HIL_BENCH_CONTRACT_S", "20"))
@@ -87,25 +86,22 @@ def loop_figures() -> dict:
     bus = ["--bus", "udp_multicast", "--bus-opt", f"port={port}"]
     with tempfile.TemporaryDirectory() as td:
         summary, ready = Path(td) / "b.json", Path(td) / "ready"
-        br = subprocess.Popen(hil_command("run", "--profile", "forklift_ecu", *bus,
+        br = Child("hil run", hil_command("run", "--profile", "forklift_ecu", *bus,
                                           "--summary", str(summary), "--ready-file", str(ready),
                                           "--duration", str(DURATION_S)),
-                              cwd=ROOT, stderr=subprocess.PIPE, text=True)
-        ctl = subprocess.Popen(hil_command("controller", "--profile", "forklift_ecu", *bus,
-                                           "--duration", str(DURATION_S), "--wait", "60"),
-                               cwd=ROOT, stderr=subprocess.PIPE, text=True)
+                   log=Path(td) / "b.stderr", stdout=None, cwd=ROOT)
+        ctl = Child("hil controller", hil_command("controller", "--profile", "forklift_ecu", *bus,
+                                                  "--duration", str(DURATION_S), "--wait", "60"),
+                    log=Path(td) / "c.stderr", stdout=None, cwd=ROOT)
         try:
-            _o, err = br.communicate(timeout=DURATION_S + 180)
+            br.start()
+            ctl.start()
+            rc = br.wait(DURATION_S + 180)
         finally:
-            if ctl.poll() is None:
-                ctl.send_signal(signal.SIGINT)
-            try:
-                ctl.communicate(timeout=30)
-            except subprocess.TimeoutExpired:
-                ctl.kill()
-                ctl.communicate()
-        if br.returncode != 0:
-            raise RuntimeError(f"hil run failed: {err}")
+            ctl.stop(grace_s=30.0)
+            br.stop()
+        if rc != 0:
+            raise RuntimeError(f"hil run failed: {br.exited()}")
         s = json.loads(summary.read_text())
     t = s["timing"]
     sim = s["sim_time_s"] or 1.0

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # bench/: its shared peer module
-from peer import ROOT, free_udp_port, start_bridge  # noqa: E402
+from peer import ROOT, free_udp_port, start_bridge, start_peer  # noqa: E402
 DURATION_S = float(os.environ.get("HIL_BENCH_FLOOR_S", "60"))
 PRIORITY = 50            # hil.runtime.loop.realtime_setup's default: the loop's priority
 HIST_US = 20000          # cyclictest's histogram range (1 us buckets)
@@ -69,10 +69,14 @@ def _bridge(seconds: float) -> dict:
     port = free_udp_port()
     summ, ready = tmp / "s.json", tmp / "ready"
     br = start_bridge(port, summ, ready, extra=("--duration", repr(seconds)))
-    peer = subprocess.Popen([sys.executable, str(ROOT / "bench" / "bench_soak.py"), "--ecu",
-                             str(port), repr(seconds), str(tmp / "ecu.json")], cwd=ROOT)
-    br.wait(timeout=seconds + 180)
-    peer.wait(timeout=60)
+    peer = start_peer("ecu peer", ROOT / "bench" / "bench_soak.py", "--ecu", port, repr(seconds),
+                      tmp / "ecu.json")
+    try:
+        br.wait(seconds + 180)
+        peer.wait(60.0)
+    finally:
+        peer.stop()
+        br.stop()
     s = json.loads(summ.read_text())
     t = s["timing"]
     return {"p50_us": t["lateness_p50_us"], "p99_us": t["lateness_p99_us"],

@@ -27,13 +27,15 @@ import json
 import os
 import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from hil.procs import Child  # noqa: E402  (after the path set-up)
+
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 
@@ -51,11 +53,11 @@ def _free_pair() -> int:
     raise RuntimeError("no two free TCP ports in a row")
 
 
-def _demo(out: Path, live_port: int | None) -> subprocess.Popen:
+def _demo(out: Path, live_port: int | None) -> Child:
     cmd = [sys.executable, "-m", "hil.cli", "demo", "--out", str(out)]
     if live_port is not None:
         cmd += ["--live", f"127.0.0.1:{live_port}"]
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return Child("hil demo", cmd, log=out.with_suffix(".stderr"), cwd=ROOT).start()
 
 
 def _timing(out: Path) -> dict:
@@ -71,24 +73,27 @@ def run() -> dict:
         for i in range(pairs):
             o = Path(td) / f"off{i}"
             p = _demo(o, None)
-            _, err = p.communicate(timeout=600)
-            if p.returncode:
-                print(f"  (demo failed: {err.strip()[-300:]})")
+            try:
+                rc = p.wait(600.0)
+            finally:
+                p.stop()
+            if rc:
+                print(f"  (demo failed: {p.why()[-300:]})")
                 return {}
             off.append(_timing(o))
             o = Path(td) / f"on{i}"
             port = _free_pair()
             p = _demo(o, port)
-            cl = subprocess.Popen([sys.executable, __file__, "--client", f"ws://127.0.0.1:{port}",
-                                   str(Path(td) / f"client{i}.json")], cwd=ROOT)
-            _, err = p.communicate(timeout=600)
+            cl = Child("live client", [sys.executable, __file__, "--client", f"ws://127.0.0.1:{port}",
+                                       str(Path(td) / f"client{i}.json")], cwd=ROOT).start()
             try:
-                cl.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                cl.kill()
-                cl.wait()
-            if p.returncode:
-                print(f"  (demo --live failed: {err.strip()[-300:]})")
+                rc = p.wait(600.0)
+                cl.stop(grace_s=30.0, first=None)    # it ends when the demo's server goes away
+            finally:
+                cl.stop(grace_s=1.0)
+                p.stop()
+            if rc:
+                print(f"  (demo --live failed: {p.why()[-300:]})")
                 return {}
             on.append(_timing(o))
             client.append(json.loads((Path(td) / f"client{i}.json").read_text()))

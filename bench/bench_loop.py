@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -47,7 +46,7 @@ from hil.contract import e2e
 from hil.runtime.loop import realtime_setup
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # bench/: its shared peer module
-from peer import ROOT, forklift_ecu, free_udp_port, start_bridge, stop_bridge  # noqa: E402
+from peer import forklift_ecu, free_udp_port, start_bridge, start_peer, stop_bridge  # noqa: E402
 
 DURATION_S = float(os.environ.get("HIL_BENCH_LOOP_S", "60"))
 BUS_IO = os.environ.get("HIL_BENCH_BUS_IO")      # "thread" / "cycle": override the profile
@@ -173,10 +172,12 @@ def run() -> dict:
     port = free_udp_port()
     summ, ready = tmp / "b1.json", tmp / "r1"
     br = start_bridge(port, summ, ready, extra=("--bus-io", BUS_IO) if BUS_IO else ())
-    ecu = subprocess.Popen([sys.executable, __file__, "--ecu", str(port), str(DURATION_S),
-                            str(tmp / "ecu.json")], cwd=ROOT)
-    ecu.wait(timeout=DURATION_S + 180)
-    stop_bridge(br)
+    ecu = start_peer("ecu peer", __file__, "--ecu", port, DURATION_S, tmp / "ecu.json")
+    try:
+        ecu.wait(DURATION_S + 180)
+    finally:
+        ecu.stop()
+        stop_bridge(br)
     s = json.loads(summ.read_text())
     t = s["timing"]
     fig.update({"loop_lateness_p50_us": t["lateness_p50_us"], "loop_lateness_p99_us": t["lateness_p99_us"],
@@ -218,10 +219,13 @@ def run() -> dict:
         port = free_udp_port()
         summ, ready = tmp / f"b_{rate}.json", tmp / f"r_{rate}"
         br = start_bridge(port, summ, ready, extra=("--watchdog-cycles", "100000"))
-        subprocess.run([sys.executable, __file__, "--blast", str(port), str(rate), "3",
-                             str(tmp / f"bl_{rate}.json")], cwd=ROOT, timeout=120)
-        time.sleep(0.3)
-        stop_bridge(br)
+        blast = start_peer("blaster", __file__, "--blast", port, rate, "3", tmp / f"bl_{rate}.json")
+        try:
+            blast.wait(120.0)
+            time.sleep(0.3)
+        finally:
+            blast.stop()
+            stop_bridge(br)
         s = json.loads(summ.read_text())
         sent = json.loads((tmp / f"bl_{rate}.json").read_text())["sent"]
         got = s["frames"]["commands_in"]

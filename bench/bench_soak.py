@@ -34,7 +34,6 @@ import collections
 import json
 import math
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -49,7 +48,7 @@ from hil.runtime.loop import realtime_setup
 from hil.io.mcap_read import read_mcap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # bench/: its shared peer module
-from peer import ROOT, forklift_ecu, free_udp_port, start_bridge  # noqa: E402
+from peer import forklift_ecu, free_udp_port, start_bridge, start_peer  # noqa: E402
 DURATION_S = float(os.environ.get("HIL_BENCH_SOAK_S", "3600"))
 BY_HAND = True          # hil bench runs it only when named in --only
 
@@ -112,17 +111,20 @@ def run() -> dict:
     port = free_udp_port()
     summ, ready, log = tmp / "s.json", tmp / "ready", tmp / "soak.mcap"
     br = start_bridge(port, summ, ready, extra=("--duration", repr(DURATION_S), "--log", str(log)))
-    peer = subprocess.Popen([sys.executable, __file__, "--ecu", str(port), repr(DURATION_S),
-                             str(tmp / "ecu.json")], cwd=ROOT)
+    peer = start_peer("ecu peer", __file__, "--ecu", port, repr(DURATION_S), tmp / "ecu.json")
     rss: list[tuple[float, float]] = []
     t0 = time.monotonic()
-    while br.poll() is None:
-        r = _rss_mb(br.pid)
-        if r is not None:
-            rss.append((time.monotonic() - t0, r))
-        time.sleep(10.0)
-    err = br.stderr_path.read_text()
-    peer.wait(timeout=60)
+    try:
+        while br.poll() is None:
+            r = _rss_mb(br.pid)
+            if r is not None:
+                rss.append((time.monotonic() - t0, r))
+            time.sleep(10.0)
+        err = br.stderr_text()
+        peer.wait(60.0)
+    finally:
+        peer.stop()
+        br.stop()
     if br.returncode != 0:
         print(err[-2000:])
         return {"soak_exit_code": br.returncode}

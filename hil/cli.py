@@ -19,10 +19,12 @@ import importlib
 import math
 import os
 import re
+import signal
 import sys
 from pathlib import Path
 
 from hil.errors import HilError
+from hil.procs import Interrupted
 
 # An output path whose disk has less free space than this is refused before the run: the
 # smallest output (a summary JSON, an event line) would not fit, or a log would stop at once.
@@ -377,6 +379,12 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:            # a disk that fills, a folder that vanishes, during the run
         print(f"hil: {e.filename or 'output'}: -: {e.strerror or e}", file=sys.stderr)
         return 2
+    except Interrupted as e:        # a stop signal, passed on to the children (hil.procs)
+        try:
+            print(f"hil: interrupted ({signal.Signals(e.signum).name})", file=sys.stderr)
+        except OSError:             # a stderr that went away with its terminal (SIGHUP)
+            pass
+        return 128 + e.signum
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return 130

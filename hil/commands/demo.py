@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import json
 import shutil
-import signal
 import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -23,7 +21,8 @@ from pathlib import Path
 from hil.config.profile import load_profile
 from hil.errors import HilError
 from hil.live.feed import parse_live
-from hil.runtime.report import interruptions_line, io_line
+from hil.procs import Child
+from hil.runtime.report import SIMULATED_TIME_NOTE, interruptions_line, io_line
 
 
 def free_udp_port() -> int:
@@ -101,31 +100,29 @@ def cmd_demo(args) -> int:
             raise HilError(f"--live: {e}") from None
         print(f"  live view: Foxglove at ws://{host}:{lport}, the page at http://{host}:{lport + 1}/",
               flush=True)
+        if args.fast:
+            print(f"  live view: {SIMULATED_TIME_NOTE}", flush=True)
     t0 = time.monotonic()
-    bridge = subprocess.Popen(hil_command(*run_args), stderr=subprocess.PIPE, text=True)
-    ctl = None
+    # both children supervised (hil.procs): their own process groups, SIGTERM/SIGHUP/SIGINT
+    # to the demo passed on to them, each dies with the demo; their stderr beside the log
+    bridge = Child("hil run", hil_command(*run_args), log=out / "bridge.stderr", stdout=None)
+    ctl = Child("hil controller", hil_command(*ctl_args), log=out / "controller.stderr")
+    ctl_rc = None
     try:
-        end = time.monotonic() + 180
-        while not ready.exists():
-            if bridge.poll() is not None:
-                raise HilError(f"hil run: exited with {bridge.returncode}: {bridge.stderr.read().strip()}")
-            if time.monotonic() > end:
-                raise HilError("hil run: not ready after 180 s")
-            time.sleep(0.05)
+        bridge.start()
+        bridge.wait_until(ready.exists, 180.0, "no ready file")
         print("  bridge up; starting the controller (lift, hold, lower) ...", flush=True)
-        ctl = subprocess.run(hil_command(*ctl_args), capture_output=True, text=True, timeout=600)
+        ctl.start()
+        ctl_rc = ctl.wait(600.0)
     finally:
-        if bridge.poll() is None:
-            bridge.send_signal(signal.SIGINT)
-        try:
-            bridge.communicate(timeout=120)
-        except subprocess.TimeoutExpired:
-            bridge.kill()
-            bridge.communicate()
+        ctl.stop(grace_s=10.0)
+        bridge.stop(grace_s=120.0)
         ready.unlink(missing_ok=True)
         shutil.rmtree(link_dir, ignore_errors=True)
-    if ctl is None or ctl.returncode != 0:
-        raise HilError(f"hil controller: failed: {(ctl.stderr if ctl else '').strip()}")
+    if ctl_rc != 0:
+        raise HilError(ctl.exited())
+    if bridge.returncode != 0:
+        raise HilError(bridge.exited())
     b = json.loads((out / "bridge.json").read_text())
     c = json.loads((out / "controller.json").read_text())
     period = b["period_s"]

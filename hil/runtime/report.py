@@ -6,6 +6,11 @@ from __future__ import annotations
 
 import sys
 
+# the live view's clock is the loop's, k * period: in lockstep and without the real-time
+# set-up it is not the wall clock, and a viewer must not read it as one (hil run, hil demo)
+SIMULATED_TIME_NOTE = ("the view shows simulated time (the loop's cycles), not real time: "
+                       "in lockstep or with --no-rt a second of it is not a second of the clock")
+
 
 def io_line(s: dict) -> str:
     """Where the bus I/O ran, the output latency and the I/O threads' CPU (not in TET)."""

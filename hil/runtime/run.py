@@ -43,7 +43,7 @@ from hil.runtime.bridge import Bridge, BridgeConfig
 from hil.runtime.bus import ManagedBus, bus_config, with_fd
 from hil.runtime.control import DEFAULT_HISTORY_S, Control, ControlServer
 from hil.runtime.ecu_link import BenchLink
-from hil.runtime.report import print_summary
+from hil.runtime.report import SIMULATED_TIME_NOTE, print_summary
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 
@@ -159,6 +159,8 @@ def cmd_run(args) -> int:
             live.on_request(live_requests(br, control, live.params))
             print(f"hil run: live view: Foxglove at {live.url}, the page at {live.page_url}",
                   file=sys.stderr, flush=True)
+            if mode == "fast" or getattr(args, "no_rt", False):
+                print(f"hil run: live view: {SIMULATED_TIME_NOTE}", file=sys.stderr, flush=True)
         if sink is not None:
             br.attach_logger(sink)
         br.events_path = getattr(args, "events_file", None)

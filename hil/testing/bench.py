@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
+import signal
 import sys
 import tempfile
 import time
@@ -37,11 +37,13 @@ import numpy as np
 from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
 from hil.errors import HilError
+from hil.procs import Child
 from hil.runtime.control import ControlClient
 
 MODES = ("fast", "realtime")
 ECUS = ("reference", "none")
 START_TIMEOUT_S = 120.0       # hil run's start: profile, numba cache, bus (a cold cache compiles)
+DIED_WAIT_S = 30.0            # a bridge that refused a request because its run ended: its exit
 
 
 class HilAssertion(AssertionError):
@@ -167,96 +169,75 @@ class HilBench:
         # --hold: lockstep runs only as far as the bench asks; real time starts its loop
         # at the first run_for, so that the test's t = 0 is when it begins
         args += ["--fast", "--hold"] if self.fast else ["--hold"]
-        self.run_err = open(self.out / "bridge.stderr", "w")
-        self.run_proc = subprocess.Popen(_hil(*args), stdout=subprocess.DEVNULL,
-                                         stderr=self.run_err)
+        # supervised (hil.procs): own process groups, dying with this process, a stop
+        # signal to it passed on to them; their stderr kept beside the log
+        self.run_proc = Child("hil run", _hil(*args), log=self.out / "bridge.stderr").start()
         if s.ecu == "reference":
             # started beside the bridge, not after it: in lockstep the bridge holds before
             # cycle 0 until the first advance, and in real time it is safe until the ECU
             # speaks; the ECU waits for the bench's first sensor frame
             self.ecu_err_path = self.out / "ecu.stderr"
-            self.ecu_err = open(self.ecu_err_path, "w")
             # in real time the ECU stand-in asks for SCHED_FIFO (below the bridge's), as an
             # ECU has its own CPU: a normal process answers 1000 ticks a second only when the
             # machine has time for it, and under `nice` or load it has not (docs/ecu_tests.md)
             rt = ["--no-rt"] if self.fast else []
-            self.ecu_proc = subprocess.Popen(
+            self.ecu_proc = Child(
+                "hil controller",
                 _hil("controller", "--profile", s.profile, *bus, *rt, "--linger", "1e6",
                      "--wait", "600", "--record", str(self.out / "ecu.json"),
                      "--ecu-link", str(self.link_path), *s.ecu_args),
-                stdout=subprocess.DEVNULL, stderr=self.ecu_err)
-        end = time.monotonic() + START_TIMEOUT_S
-        while not self.sock_path.exists():
-            if self.run_proc.poll() is not None:
-                raise HilError(f"hil run exited at start (rc {self.run_proc.returncode}): "
-                               f"{self._tail(self.out / 'bridge.stderr')}")
-            if time.monotonic() > end:
-                raise HilError(f"hil run: no control socket after {START_TIMEOUT_S:g} s")
-            time.sleep(0.05)
+                log=self.ecu_err_path).start()
+        self.run_proc.wait_until(self.sock_path.exists, START_TIMEOUT_S, "no control socket")
         self.client = ControlClient(self.sock_path, timeout=None)
         self.k = self._call("read", names=["k"])["k"]
         if self.ecu_proc is not None:
             # ready when it says so: its bus is open, so it hears the first sensor frame
-            while "hil controller:" not in self.ecu_err_path.read_text():
-                if self.ecu_proc.poll() is not None:
-                    raise HilError(f"hil controller exited at start (rc "
-                                   f"{self.ecu_proc.returncode}): {self._tail(self.ecu_err_path)}")
-                if time.monotonic() > end:
-                    raise HilError(f"hil controller: not ready after {START_TIMEOUT_S:g} s")
-                time.sleep(0.02)
+            self.ecu_proc.wait_until(lambda: "hil controller:" in self.ecu_proc.stderr_text(),
+                                     START_TIMEOUT_S, "no start line")
             # and connected to the bench's ECU link: its targets can be set from t = 0 on
-            while not (self._call("read", names=["k"]).get("ecu") or {}).get("connected"):
-                if self.ecu_proc.poll() is not None or time.monotonic() > end:
-                    raise HilError(f"hil controller: no hello on the ECU link "
-                                   f"{self.link_path}: {self._tail(self.ecu_err_path)}")
-                time.sleep(0.02)
+            self.ecu_proc.wait_until(
+                lambda: (self._call("read", names=["k"]).get("ecu") or {}).get("connected"),
+                START_TIMEOUT_S, f"no hello on the ECU link {self.link_path}", poll_s=0.02)
         return self
 
-    @staticmethod
-    def _tail(p: Path, n: int = 5) -> str:
-        try:
-            return " | ".join(p.read_text().strip().splitlines()[-n:])
-        except OSError:
+    def _died(self) -> str:
+        """Why the bridge is gone, once it is (``; hil run exited (rc 1): ... | ValueError:
+        ...``), waiting a little for a bridge that is ending; empty while it runs on."""
+        p = self.run_proc
+        if p is None:
             return ""
+        end = time.monotonic() + DIED_WAIT_S
+        while p.poll() is None and time.monotonic() < end:
+            time.sleep(0.05)
+        return "" if p.poll() is None else f"; {p.exited()}"
 
     def stop_ecu(self) -> None:
         """End the ECU process at once (SIGKILL): the ECU goes silent, as a crashed one."""
         self._silenced.append((self.t, float("inf")))
-        if self.ecu_proc is not None and self.ecu_proc.poll() is None:
+        if self.ecu_proc is not None and self.ecu_proc.running():
             self.ecu_proc.kill()
-            self.ecu_proc.wait()
 
     def close(self) -> None:
         """Stop the bridge (its log is finished and kept) and the ECU."""
         if self._closed:
             return
         self._closed = True
-        if self.client is not None:
-            try:
-                self.client.request({"op": "stop"}, timeout=10)
-            except HilError:
-                pass
-            self.client.close()
-        if self.run_proc is not None:
-            try:
-                self.run_proc.wait(30)
-            except subprocess.TimeoutExpired:
-                self.run_proc.terminate()
-        if self.ecu_proc is not None and self.ecu_proc.poll() is None:
-            self.ecu_proc.terminate()       # the bench has stopped: nothing more to answer
-        for p in (self.run_proc, self.ecu_proc):
-            if p is None:
-                continue
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        for fh in (getattr(self, "run_err", None), getattr(self, "ecu_err", None)):
-            if fh is not None:
-                fh.close()
-        if self._sock_dir is not None:
-            shutil.rmtree(self._sock_dir, ignore_errors=True)
+        try:
+            if self.client is not None:
+                try:
+                    self.client.request({"op": "stop"}, timeout=10)
+                except HilError:
+                    pass
+                self.client.close()
+        finally:
+            if self.run_proc is not None:
+                # told to stop above: wait for it, then SIGTERM, then SIGKILL
+                self.run_proc.stop(grace_s=30.0, term_s=10.0, first=None)
+            if self.ecu_proc is not None:
+                # the bench has stopped: nothing more to answer
+                self.ecu_proc.stop(grace_s=10.0, term_s=10.0, first=signal.SIGTERM)
+            if self._sock_dir is not None:
+                shutil.rmtree(self._sock_dir, ignore_errors=True)
 
     def __enter__(self):
         return self.start()
@@ -268,9 +249,15 @@ class HilBench:
     def _call(self, op: str, **args) -> dict:
         if self.client is None:
             raise HilError("the bench is not started")
-        ack = self.client.request({"op": op, **args})
+        try:
+            ack = self.client.request({"op": op, **args})
+        except HilError as e:               # the socket went away with the bridge
+            raise HilError(f"{op}: {e}{self._died()}") from None
         if not ack.get("ok"):
-            raise HilError(f"{op}: {ack.get('error')}")
+            err = str(ack.get("error"))
+            # a request the run could not take because it ended: say why it ended
+            gone = "run ended" in err or "run has ended" in err
+            raise HilError(f"{op}: {err}{self._died() if gone else ''}")
         if ack.get("k") is not None:
             self.k = max(self.k, int(ack["k"]))
         return ack
