@@ -105,6 +105,10 @@ FORBIDDEN = [
     ("hil.contract", ("hil.runtime", "hil.analysis", "hil.commands", "hil.cli")),
     ("hil.io", ("hil.analysis", "hil.commands", "hil.cli")),
     ("hil.analysis", ("hil.commands", "hil.cli")),
+    # the child processes' supervisor sits beside the error type, under everything that
+    # starts a process (the demo, the plugin's bench, the benchmarks, the entry point)
+    ("hil.procs", ("hil.config", "hil.contract", "hil.runtime", "hil.io", "hil.live",
+                   "hil.ecu", "hil.analysis", "hil.commands", "hil.testing", "hil.cli")),
 ]
 
 

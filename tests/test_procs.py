@@ -240,23 +240,44 @@ def test_runs_until_stopped(hil_bench):
 """
 
 
+LONG_SCENARIO = """
+name: runs long
+duration: 10000
+steps:
+  - expect: {signal: x_fork, band: [-1, 10]}
+"""
+
+
+@pytest.mark.parametrize("how", ["pytest", "hil test"])
 @pytest.mark.parametrize("sig", SIGNALS, ids=["sigterm", "sighup", "sigkill"])
-def test_a_stopped_pytest_run_leaves_no_process_and_its_log_readable(tmp_path, sig):
-    """A pytest run of a `hil_bench` test (the bridge with no end, the reference controller
-    with ``--linger 1e6``) stopped while the test runs. A bench start each: a minute for the
-    three."""
+def test_a_stopped_test_run_leaves_no_process_and_its_log_readable(tmp_path, sig, how):
+    """A pytest run of a `hil_bench` test, or `hil test` of a scenario (the bridge with no
+    end, the reference controller with ``--linger 1e6``), stopped while the test runs. A
+    bench start each: a minute or two for the six."""
     mark = uuid.uuid4().hex
-    (tmp_path / "test_long.py").write_text(textwrap.dedent(LONG_TEST))
-    started = tmp_path / "started"
+    bt = tmp_path / "bt"
     extra = ["-p", "hil"] if os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD") else []
-    p = subprocess.Popen([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *extra,
-                          "--basetemp", str(tmp_path / "bt"), "test_long.py"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                         env={**os.environ, MARK: mark, "HIL_TEST_STARTED": str(started)},
+    if how == "pytest":
+        (tmp_path / "test_long.py").write_text(textwrap.dedent(LONG_TEST))
+        cmd = [PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *extra, "--basetemp",
+               str(bt), "test_long.py"]
+    else:
+        (tmp_path / "long.hil.yaml").write_text(LONG_SCENARIO)
+        cmd = [PY, "-m", "hil.cli", "test", "long.hil.yaml", "-q", "-p", "no:cacheprovider",
+               "--basetemp", str(bt)]
+    started = tmp_path / "started"
+
+    def up() -> bool:
+        # the test's bench is up: its bridge and its controller run, the log is open
+        procs = " ".join(c for _, c in _of_the_run(mark))
+        return ("hil.cli run" in procs and "hil.cli controller" in procs
+                and bool(list(bt.glob("*/hil/run.mcap"))) and (how != "pytest" or started.exists()))
+    p = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, env={**os.environ, MARK: mark, "HIL_TEST_STARTED": str(started)},
                          start_new_session=True)
     try:
-        _wait_for(started.exists, 240.0, "the test did not start", p)
-        time.sleep(0.5)
+        _wait_for(up, 240.0, "the test's bench did not start", p)
+        time.sleep(1.0)
         assert len(_of_the_run(mark)) >= 4          # pytest, bridge, writer, controller
         p.send_signal(sig)
         out, _ = p.communicate(timeout=180)
@@ -270,7 +291,8 @@ def test_a_stopped_pytest_run_leaves_no_process_and_its_log_readable(tmp_path, s
         assert p.returncode == -signal.SIGKILL
     else:
         assert p.returncode == 2 and "Interrupted" in out, out[-2000:]   # pytest: interrupted
-    _check_log(Path(started.read_text()))
+    (log,) = {x.resolve() for x in bt.glob("*/hil/run.mcap")}     # (pytest's "current" links)
+    _check_log(log)
 
 
 # ---- a bench that dies says why ------------------------------------------------------------

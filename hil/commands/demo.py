@@ -6,6 +6,10 @@ limit 0) on a free UDP port. The bridge (``hil run``) writes the MCAP log and it
 JSON; the controller (``hil controller``) its
 counts. The demo prints the timing and an energy summary per phase from the plant's energy
 ledger (cumulative joules, sampled every 10 cycles), and writes ``OUT/demo.json``.
+
+Both processes are supervised by hil.procs: a SIGTERM, SIGHUP or SIGINT to the demo is
+passed on to them and waited for (the log finished), each stops by itself if the demo is
+killed, and their stderr is kept in ``OUT/bridge.stderr`` and ``OUT/controller.stderr``.
 """
 
 from __future__ import annotations
