@@ -75,6 +75,8 @@ def test_the_ready_file_comes_after_the_compile_and_the_first_read(tmp_path, mon
         br.start()
         br.wait_until(ready.exists, 300.0, "no ready file", poll_s=0.001)
         assert _burst(bus, cmd) == N
+        # the file appears whole, with the bridge's pid
+        assert json.loads(ready.read_text()) == {"pid": br.pid}
         try:
             br.wait(1.0)
         except Exception:

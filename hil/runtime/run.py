@@ -179,10 +179,13 @@ def cmd_run(args) -> int:
             server = ControlServer(control, control_path).start()
 
         def progress(_br, k):
-            # --ready-file: written when the loop runs its first cycle (not before its
-            # set-up: a peer started on it finds the bridge sending)
+            # --ready-file: written when the loop has run its first cycle (not before its
+            # set-up: the step compiled and run once, the bus read once; a peer started on
+            # it finds the bridge taking its frames), whole at once: it appears with its text
             if k == 0 and ready:
-                Path(ready).write_text(json.dumps({"pid": os.getpid()}))
+                tmp = Path(f"{ready}.tmp")
+                tmp.write_text(json.dumps({"pid": os.getpid()}))
+                os.replace(tmp, ready)
         summary = br.run(args.duration, progress=progress)
     finally:
         if server is not None:
