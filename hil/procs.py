@@ -98,12 +98,23 @@ _lock = threading.Lock()
 _interrupted: list[int] = []            # the first signal, once one came
 
 
-def _forward(signum, _frame) -> None:
-    for c in list(_running.values()):
+def _forward(signum, frame) -> None:
+    kids = list(_running.values())
+    if not kids:          # none left (ended unseen): the parent's own handling, as before
+        _restore()
+        old = signal.getsignal(signum)
+        if callable(old):
+            return old(signum, frame)
+        if old != signal.SIG_IGN:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+        return None
+    for c in kids:
         c.send(signum)
     if not _interrupted:
         _interrupted.append(signum)
         raise Interrupted(signum)
+    return None
 
 
 def _install() -> None:

@@ -169,6 +169,23 @@ def test_a_child_stops_with_its_parent(tmp_path, sig):
             assert flag.read_text() == "TERM"
 
 
+def test_with_no_child_left_the_parent_handles_its_signals_as_before(tmp_path):
+    code = ("import sys, time\n"
+            "from hil.procs import Child\n"
+            "c = Child('x', [sys.executable, '-c', 'pass']).start()\n"
+            "c.wait(30)\n"
+            "print('ended', flush=True)\n"
+            "time.sleep(60)\n")
+    p = subprocess.Popen([PY, "-c", code], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert p.stdout.readline().strip() == "ended"
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(30) == -signal.SIGTERM         # the default action: not swallowed
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
 def test_error_tail_keeps_the_traceback_line():
     err = ("hil run: forklift on udp_multicast ...\nTraceback (most recent call last):\n"
            '  File "x.py", line 1, in <module>\n    f()\nValueError: could not broadcast\n'
