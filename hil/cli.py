@@ -188,7 +188,13 @@ def _add_bus(p: argparse.ArgumentParser) -> None:
 def _add_live(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", nargs="?", const="", default=None, metavar="HOST:PORT",
                    help="serve the run live: Foxglove WebSocket on HOST:PORT (default 127.0.0.1:8765), "
-                        "the page on PORT+1 (hil.live)")
+                        "the page on PORT+1 (hil.live); steering needs the token in the printed URLs")
+    p.add_argument("--live-write", action="store_true",
+                   help="with --live bound beyond loopback: allow steering (with the token; default read-only)")
+    p.add_argument("--live-allow-origin", action="append", default=[], metavar="ORIGIN",
+                   help="with --live: also accept WebSocket and page requests from this browser origin, "
+                        "e.g. https://lichtblick.example:8080 (repeatable; the page's own and the Foxglove "
+                        "web app's are accepted)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -82,7 +82,7 @@ def test_set_changes_a_tunable_parameter_and_refuses_others(rig):
     assert ok.ack["ok"] and ok.ack["value"] == pytest.approx(0.02) and ok.ack["old"] == 0.05
     assert br.plant.p[bridge_tiny.I_TAU] == pytest.approx(0.02)
     assert not bad.ack["ok"] and "g: not tunable" in bad.ack["error"]
-    assert not neg.ack["ok"] and "must be > 0" in neg.ack["error"]
+    assert not neg.ack["ok"] and neg.ack["error"] == "set: tau: -1 s out of bounds (> 0 s)"
 
 
 def test_pause_link_sends_no_sensor_frames_for_its_cycles(rig):

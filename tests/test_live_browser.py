@@ -1,9 +1,11 @@
 """The live page in a real browser: Debian's chromium and chromium-driver, headless, driven by
 Selenium, against ``hil demo --live`` (the bridge and the reference controller in real time).
 
-The page loads, the plot of p_cyl moves while the demo lifts, and a click on p_cyl's "open
-wire" makes the bench's summary show the fault (applied by the bench, read back from
-/bench/state). A screenshot of the page is kept as a test artifact (``out/live/``) and is
+The page, opened with the URL the demo prints (the run's token in its fragment), loads, the
+plot of p_cyl moves while the demo lifts, a click on p_cyl's "open wire" makes the bench's
+summary show the fault and a payload typed in makes the bench's value the page shows
+(applied by the bench, read back from /bench/state); the same page without the token says
+it is read-only and its buttons are off. A screenshot of the page is kept as a test artifact (``out/live/``) and is
 the one in docs/live.md.
 
 Chromium missing is a failure with a clear message, not a skip: .ci/run installs it.
@@ -12,11 +14,13 @@ Chromium missing is a failure with a clear message, not a skip: .ci/run installs
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -79,7 +83,9 @@ def wait_for(fn, timeout: float, what: str, step: float = 0.1):
 def test_page_plots_the_lift_and_a_click_opens_the_wire(tmp_path):
     port = free_tcp_pair()
     demo = subprocess.Popen([sys.executable, "-m", "hil.cli", "demo", "--live", f"127.0.0.1:{port}",
-                             "--out", str(tmp_path / "demo"), "--hold", "15"],
+                             # a hold long enough for a loaded machine's slow page: the
+                             # clicks come while the fork is held up (the test ends it)
+                             "--out", str(tmp_path / "demo"), "--hold", "120"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             # its own process group, as in a terminal, and Ctrl-C as there: a
                             # pytest started in the background (`cmd &` in a script) has SIGINT
@@ -87,10 +93,22 @@ def test_page_plots_the_lift_and_a_click_opens_the_wire(tmp_path):
                             # KeyboardInterrupt (the demo ran on after Ctrl-C, CI's failure)
                             start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # the demo's output, read as it comes: its live line has the page's URL with the token
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(demo.stdout), daemon=True)
+    reader.start()
     drv = None
     try:
         drv = chromium(tmp_path)
-        url = f"http://127.0.0.1:{port + 1}/"
+
+        def page_line():
+            for line in lines:
+                m = re.search(r"the page at (http://\S+)", line)
+                if m:
+                    return m.group(1)
+        url = wait_for(page_line, 60, "the demo's live line")
+        assert url == f"http://127.0.0.1:{port + 1}/#token=" + url.partition("#token=")[2]
+        assert len(url.partition("#token=")[2]) >= 32, url
 
         def page_up():
             try:
@@ -116,12 +134,27 @@ def test_page_plots_the_lift_and_a_click_opens_the_wire(tmp_path):
         t1, top1 = drv.execute_script(last_t)
         # the plotted series goes on (its newest point is later) and holds the lift (bar)
         assert t1 > t0 + 0.3 and max(top0, top1) > 20, (t0, t1, top0, top1)
-        wait_for(lambda: "p_cyl: open wire" in drv.find_element(By.ID, "st-faults").text, 30,
+        wait_for(lambda: "p_cyl: open wire" in drv.find_element(By.ID, "st-faults").text, 60,
                  "the bench summary showing p_cyl's open wire")
         wait_for(lambda: "fault-on" in (button.get_attribute("class") or ""), 10,
                  "the button showing the fault on")
+        # a parameter: the payload typed into its input; the bench applies it and the page
+        # shows the bench's value (read back from /bench/state)
+        payload = drv.find_element(By.ID, "param-param-load-payload")
+        assert float(payload.get_attribute("value")) == 920.0
+        payload.clear()
+        payload.send_keys("700\n")
+        wait_for(lambda: drv.execute_script("return window.hilLive.params['param.load.payload']") == 700,
+                 30, "the bench's payload at 700 kg")
+        assert "read-only" not in drv.find_element(By.ID, "conn").text
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         drv.save_screenshot(str(ARTIFACTS / "live-page.png"))
+        # the same page without the token (its URL without the fragment): it watches only
+        drv.get("about:blank")
+        drv.get(url.partition("#")[0])
+        wait_for(lambda: "read-only" in drv.find_element(By.ID, "conn").text, 30,
+                 "the page without the token saying read-only")
+        assert not drv.find_element(By.ID, "param-fault-p_cyl-open_wire").is_enabled()
     finally:
         if drv is not None:
             drv.quit()
@@ -133,10 +166,13 @@ def test_page_plots_the_lift_and_a_click_opens_the_wire(tmp_path):
         # demo's output pipe, and killing the demo alone left communicate() waiting forever
         os.killpg(demo.pid, signal.SIGINT)
         try:
-            out, _ = demo.communicate(timeout=120)
+            demo.wait(timeout=120)
+            reader.join(30)
+            out = "".join(lines)
         except subprocess.TimeoutExpired:
             os.killpg(demo.pid, signal.SIGKILL)
-            out, _ = demo.communicate()
-            out += "\n(the demo did not end within 120 s of Ctrl-C: its process group was killed)"
+            demo.wait()
+            reader.join(30)
+            out = "".join(lines) + "\n(the demo did not end within 120 s of Ctrl-C: its process group was killed)"
     assert demo.returncode == 130 and "Traceback" not in out, out
     assert (ARTIFACTS / "live-page.png").stat().st_size > 10_000

@@ -11,6 +11,8 @@ ledger (cumulative joules, sampled every 10 cycles), and writes ``OUT/demo.json`
 from __future__ import annotations
 
 import json
+import os
+import secrets
 import shutil
 import signal
 import socket
@@ -23,6 +25,7 @@ from pathlib import Path
 from hil.config.profile import load_profile
 from hil.errors import HilError
 from hil.live.feed import parse_live
+from hil.live.guard import TOKEN_ENV, check_origin_text, is_loopback
 from hil.runtime.report import interruptions_line, io_line
 
 
@@ -78,8 +81,16 @@ def cmd_demo(args) -> int:
                 "--trace-every", "10", "--ready-file", str(ready), "--log", str(log_path)]
     if args.fast:
         run_args.append("--fast")
+    live_env = None
     if getattr(args, "live", None) is not None:
         run_args += ["--live", args.live] if args.live else ["--live"]
+        if getattr(args, "live_write", False):
+            run_args.append("--live-write")
+        for o in getattr(args, "live_allow_origin", None) or ():
+            run_args += ["--live-allow-origin", o]
+        # the run's token, made here so this line can print it; handed to the bridge in
+        # its environment (a command line is readable by every user of the machine)
+        live_env = {**os.environ, TOKEN_ENV: secrets.token_urlsafe(24)}
     # the controller's side channel (hil.runtime.ecu_link): its targets are parameters of
     # the bench (hil ctl, the live view), its input-fault stop an event of the run; a
     # socket path of its own (a Unix socket's path has at most 107 bytes)
@@ -97,12 +108,22 @@ def cmd_demo(args) -> int:
     if getattr(args, "live", None) is not None:
         try:
             host, lport = parse_live(args.live)
+            for o in getattr(args, "live_allow_origin", None) or ():
+                check_origin_text(o)
         except ValueError as e:
             raise HilError(f"--live: {e}") from None
-        print(f"  live view: Foxglove at ws://{host}:{lport}, the page at http://{host}:{lport + 1}/",
-              flush=True)
+        where = f"[{host}]" if ":" in host else host
+        if is_loopback(host) or getattr(args, "live_write", False):
+            tok = live_env[TOKEN_ENV]
+            print(f"  live view, steering with the token in these URLs, read-only without it: "
+                  f"Foxglove at ws://{where}:{lport}/?token={tok}, the page at "
+                  f"http://{where}:{lport + 1}/#token={tok}", flush=True)
+        else:
+            print(f"  live view, read-only (bound beyond loopback; --live-write to steer with a "
+                  f"token): Foxglove at ws://{where}:{lport}/, the page at http://{where}:{lport + 1}/",
+                  flush=True)
     t0 = time.monotonic()
-    bridge = subprocess.Popen(hil_command(*run_args), stderr=subprocess.PIPE, text=True)
+    bridge = subprocess.Popen(hil_command(*run_args), stderr=subprocess.PIPE, text=True, env=live_env)
     ctl = None
     try:
         end = time.monotonic() + 180

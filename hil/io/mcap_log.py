@@ -140,6 +140,7 @@ class McapLogger:
         root = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        env.update(self._child_env())
         cmd = self._child_command()
         try:                        # keep the writer off the loop's CPU when it is pinned
             aff = sorted(os.sched_getaffinity(0))
@@ -170,6 +171,11 @@ class McapLogger:
         self._send_control({"op": "init", **self._init_payload()})
         atexit.register(self.close)
         return self
+
+    def _child_env(self) -> dict[str, str]:
+        """What the child's environment adds (a subclass's secret: never on its command
+        line, which every user of the machine can read)."""
+        return {}
 
     def _child_command(self) -> list[str]:
         """The child process that reads the batches (a subclass may feed another reader of

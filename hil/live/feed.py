@@ -21,11 +21,13 @@ in the loop.
 from __future__ import annotations
 
 import json
+import secrets
 import sys
 import threading
 
 from hil.errors import HilError
 from hil.io.mcap_log import McapLogger
+from hil.live.guard import TOKEN_ENV, is_loopback
 from hil.live.params import ecu_state, tunable_values
 
 DEFAULT_HOST = "127.0.0.1"
@@ -59,7 +61,8 @@ class LiveFeed(McapLogger):
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
                  http_port: int | None = None, profile=None, dbc_text: str | None = None,
-                 params: dict | None = None, name: str = "hil", **kw):
+                 params: dict | None = None, name: str = "hil", token: str | None = None,
+                 write: bool = False, allow_origins=(), **kw):
         kw.setdefault("max_pending_bytes", LIVE_PENDING_BYTES)
         kw.setdefault("fsync", False)
         super().__init__(f"live-{host}-{port}", profile=profile, dbc_text=dbc_text,
@@ -72,15 +75,28 @@ class LiveFeed(McapLogger):
         self.ws_port: int | None = None
         self.http_port: int | None = None
         self._on_request = None
+        self._on_event = None
         self._reader: threading.Thread | None = None
         self.requests = 0
+        # who may steer (hil.live.guard): with the run's token, on loopback or --live-write
+        self.token = token or secrets.token_urlsafe(24)
+        self.write = bool(write)
+        self.allow_origins = list(allow_origins)
+        self.steering = is_loopback(host) or self.write
 
     def _child_command(self) -> list[str]:
         cmd = [sys.executable, "-m", "hil.live.server", "--host", self.host,
                "--port", str(self.port), "--name", self.server_name]
         if self.http_port_wanted is not None:
             cmd += ["--http-port", str(self.http_port_wanted)]
+        if self.write:
+            cmd.append("--write")
+        for o in self.allow_origins:
+            cmd += ["--allow-origin", o]
         return cmd
+
+    def _child_env(self) -> dict[str, str]:
+        return {TOKEN_ENV: self.token}
 
     def start(self) -> "LiveFeed":
         # the live server needs no folder: McapLogger.start makes the log's parent (".")
@@ -93,6 +109,7 @@ class LiveFeed(McapLogger):
         try:
             where = json.loads(line)
             self.ws_port, self.http_port = int(where["ws_port"]), int(where["http_port"])
+            self.steering = bool(where["steering"])
         except (ValueError, KeyError, TypeError):
             self.close()
             raise OSError(f"live server: unexpected answer {line!r}") from None
@@ -104,13 +121,44 @@ class LiveFeed(McapLogger):
     def on_request(self, fn) -> None:
         self._on_request = fn
 
+    def on_event(self, fn) -> None:
+        """``fn(dict)`` for each refusal the server reports (a foreign Origin or Host, a
+        change without the token), in the feed's reader thread."""
+        self._on_event = fn
+
+    @property
+    def _where(self) -> str:
+        return f"[{self.host}]" if ":" in self.host else self.host
+
     @property
     def url(self) -> str:
-        return f"ws://{self.host}:{self.ws_port}"
+        """The WebSocket URL without the token: it watches."""
+        return f"ws://{self._where}:{self.ws_port}/"
 
     @property
     def page_url(self) -> str:
-        return f"http://{self.host}:{self.http_port}/"
+        return f"http://{self._where}:{self.http_port}/"
+
+    @property
+    def steer_url(self) -> str:
+        """The WebSocket URL that steers (the token in its query), or :attr:`url` when
+        nobody steers."""
+        return self.url + (f"?token={self.token}" if self.steering else "")
+
+    @property
+    def steer_page_url(self) -> str:
+        """The page's URL with the token in its fragment (the browser never sends it; the
+        page passes it on to its WebSocket), or :attr:`page_url`."""
+        return self.page_url + (f"#token={self.token}" if self.steering else "")
+
+    def start_line(self) -> str:
+        """What ``hil run`` says of the live view: where, and whether it steers."""
+        where = f"Foxglove at {self.steer_url}, the page at {self.steer_page_url}"
+        if not self.steering:
+            return (f"live view, read-only (bound beyond loopback; --live-write to steer "
+                    f"with a token): {where}")
+        beyond = "" if is_loopback(self.host) else ", bound beyond loopback (--live-write)"
+        return f"live view, steering with the token in these URLs, read-only without it{beyond}: {where}"
 
     def _read_requests(self) -> None:
         """Client requests, one JSON line each, until the server's stats line (its last)."""
@@ -122,6 +170,14 @@ class LiveFeed(McapLogger):
             try:
                 obj = json.loads(line)
             except ValueError:
+                continue
+            if isinstance(obj, dict) and obj.get("op") == "event":
+                fn = self._on_event
+                if fn is not None:
+                    try:
+                        fn(obj.get("event") or {})
+                    except Exception as e:          # must not end the reader
+                        print(f"hil: live: event {obj.get('event')!r}: {e}", file=sys.stderr)
                 continue
             if not isinstance(obj, dict) or obj.get("op") != "request":
                 # the stats line: leave it for close() (McapLogger._read_child reads it)

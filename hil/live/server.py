@@ -10,6 +10,9 @@ protocol of hil.io.mcap_writer: length-prefixed pickled batches) and serves them
   (faults, tunable plant parameters, controller targets; hil.live.params) with Foxglove's
   parameter capability; the reference controller's targets (``ecu.<NAME>``) join them
   once it has connected to the bench (hil.runtime.ecu_link);
+  the port is hil.live.guard's front: Origin and Host checked, then the connection passed
+  to the SDK's watching server (no parameters) or, with the run's token (the environment's
+  ``HIL_LIVE_TOKEN``; ``?token=`` in the URL), its steering server;
 - over HTTP on ``--http-port`` (default: the WebSocket port + 1): the page
   (hil/live/static/index.html, with uPlot) and ``/live.json`` (where the WebSocket is, the
   profile, the channels and parameters).
@@ -26,7 +29,8 @@ A client's parameter change is not applied here: it goes to the bridge as a JSON
 stdout (``{"op": "request", "request": {...}}``) and is applied there at a cycle boundary
 (the control path, hil.runtime.control); the values clients see are the bench's, published
 when ``/bench/state`` shows them changed. Its first two stdout lines are ``ready`` and
-``{"ws_port": .., "http_port": ..}``, its last its stats (JSON). It ignores SIGINT, SIGTERM
+``{"ws_port": .., "http_port": .., "steering": ..}``, its last its stats (JSON); a
+refused connection or change is a line ``{"op": "event", "event": {...}}``. It ignores SIGINT, SIGTERM
 and SIGHUP and ends when its stdin closes, as the MCAP writer does.
 """
 
@@ -37,6 +41,7 @@ import http.server
 import json
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -52,6 +57,7 @@ from hil.io.mcap_records import (EVENT_SCHEMA, FRAME_SCHEMA, LOG_LEVELS, LOG_NAM
                                  event_level, event_message, frame_json, infer_schema,
                                  record_encoder, take_batches)
 from hil.io.mcap_writer import _writer_priority
+from hil.live.guard import TOKEN_ENV, TOKEN_PARAM, Front, Policy, internal_address
 from hil.live.params import ecu_parameters, values_from_state
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -62,6 +68,7 @@ PAGE_TOPIC = "/plant/state/plot"
 PAGE_RATE_HZ = 50.0
 # foxglove.LogLevel by its number (hil.io.mcap_records.event_level), the SDK's enum
 _LEVEL = {v: getattr(LogLevel, n.capitalize()) for n, v in LOG_LEVELS.items()}
+REFUSALS_LOGGED = 50     # refused connections and changes booked as events; the rest counted
 
 
 class Out:
@@ -80,10 +87,14 @@ class Out:
 
 
 class Listener(foxglove.websocket.ServerListener):
-    """Parameters: read from the bench's last state; a change goes to the bridge."""
+    """Parameters of the steering server: read from the bench's last state; a change goes
+    to the bridge, from a client the front vouched for (hil.live.guard: its first request
+    carried the run's token) and from no other."""
 
-    def __init__(self, live: "Live"):
+    def __init__(self, live: "Live", policy: Policy):
         self.live = live
+        self.policy = policy
+        self.steering: set[int] = set()     # the ids of the clients that gave the token
 
     def on_get_parameters(self, client, param_names, request_id=None):
         vals = self.live.param_values()
@@ -91,10 +102,23 @@ class Listener(foxglove.websocket.ServerListener):
         return [Parameter(n, value=vals[n]) for n in names if n in vals]
 
     def on_set_parameters(self, client, parameters, request_id=None):
+        cid = getattr(client, "id", None)
+        changes = []
         for p in parameters:
+            if p.name == TOKEN_PARAM:
+                if self.policy.token_ok(p.get_value()):
+                    self.steering.add(cid)
+            else:
+                changes.append(p)
+        if changes and cid not in self.steering:
+            self.live.refused({"server": "websocket", "client": cid,
+                               "name": ",".join(p.name for p in changes),
+                               "error": "a change without the run's token: refused"})
+            changes = []
+        for p in changes:
             self.live.out.say({"op": "request", "request": {
                 "op": "set_parameter", "name": p.name, "value": p.get_value(),
-                "client": getattr(client, "id", None)}})
+                "client": cid}})
         # the bench's values until the change is applied (then published to everyone)
         vals = self.live.param_values()
         return [Parameter(p.name, value=vals[p.name]) for p in parameters if p.name in vals]
@@ -113,13 +137,27 @@ class Live:
         self.params: dict = {}               # hil.live.params.describe(): name -> spec
         self._values: dict = {}
         self._lock = threading.Lock()
-        self.server = None
+        self.server = None                   # the steering SDK server (None: nobody steers)
+        self.servers: list = []              # every SDK server (watching, steering)
+        self.front: Front | None = None
+        self.refusals = 0
         self.received = 0
         self.published = 0
         self.last_t_ns = 0
         self.state: dict = {}
         self.page_every = 1
         self._n_state = 0
+
+    # -- refusals
+    def refused(self, info: dict) -> None:
+        """A refused connection or change: an event of the bench (``live_refused``), the
+        first REFUSALS_LOGGED of them; all are counted (the stats' ``refused``)."""
+        self.refusals += 1
+        if self.refusals <= REFUSALS_LOGGED:
+            self.out.say({"op": "event", "event": {
+                **{k: v for k, v in info.items() if v is not None},
+                **({"note": "further refusals are counted only"}
+                   if self.refusals == REFUSALS_LOGGED else {})}})
 
     # -- parameters
     def param_values(self) -> dict:
@@ -214,7 +252,7 @@ class Live:
                 self.record(*r)
 
     def page_info(self) -> dict:
-        return {"ws_port": self.server.port if self.server else None,
+        return {"ws_port": self.front.port if self.front else None,
                 "profile": self.meta.get("profile"), "rig": self.meta.get("rig"),
                 "channels": [c for c in self.meta.get("channels", "").split(",") if c],
                 "inputs": [c for c in self.meta.get("inputs", "").split(",") if c],
@@ -223,11 +261,37 @@ class Live:
                 "faults": self.params.get("faults", {})}
 
 
-def http_server(live: Live, host: str, port: int) -> http.server.ThreadingHTTPServer:
-    """The page and /live.json, in a daemon thread."""
+def http_server(live: Live, policy: Policy, host: str, port: int) -> http.server.ThreadingHTTPServer:
+    """The page and /live.json, in a daemon thread; a request with a foreign Host or Origin
+    (hil.live.guard.Policy) gets 403 and is reported."""
 
     class Handler(http.server.SimpleHTTPRequestHandler):
+        def _refused(self) -> bool:
+            headers = {}
+            for name, value in self.headers.items():
+                headers.setdefault(name.lower(), []).append(value)
+            why = policy.refusal(headers, policy.http_port)
+            if why is None:
+                return False
+            body = f"403 Forbidden: {why}\n".encode()
+            self.send_response(403)
+            self.send_header("Content-Type", "text/plain; charset=utf-8")
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Connection", "close")
+            self.end_headers()
+            self.wfile.write(body)
+            live.refused({"server": "http", "peer": f"{self.client_address[0]}:{self.client_address[1]}",
+                          "error": why, "origin": self.headers.get("Origin"),
+                          "host_header": self.headers.get("Host"), "path": self.path[:200]})
+            return True
+
+        def do_HEAD(self):
+            if not self._refused():
+                super().do_HEAD()
+
         def do_GET(self):
+            if self._refused():
+                return
             if self.path.split("?")[0] == "/live.json":
                 body = json.dumps(live.page_info()).encode()
                 self.send_response(200)
@@ -242,7 +306,12 @@ def http_server(live: Live, host: str, port: int) -> http.server.ThreadingHTTPSe
         def log_message(self, *a):      # no access log on stderr (the bridge's terminal)
             pass
 
-    srv = http.server.ThreadingHTTPServer((host, port), partial(Handler, directory=str(STATIC)))
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+
+    class Server(http.server.ThreadingHTTPServer):
+        address_family = family
+
+    srv = Server((host, port), partial(Handler, directory=str(STATIC)))
     srv.daemon_threads = True
     threading.Thread(target=srv.serve_forever, name="live-http", daemon=True).start()
     return srv
@@ -267,6 +336,9 @@ def main(argv=None) -> int:
     ap.add_argument("--http-port", type=int, default=None)
     ap.add_argument("--name", default="hil")
     ap.add_argument("--avoid-cpu", type=int, default=None)
+    ap.add_argument("--write", action="store_true",
+                    help="steering with the token also when bound beyond loopback")
+    ap.add_argument("--allow-origin", action="append", default=[])
     a = ap.parse_args(argv)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
@@ -274,22 +346,42 @@ def main(argv=None) -> int:
     out = Out()
     live = Live(out)
     foxglove.set_log_level("ERROR")
+    # the run's token comes in the environment (never on a command line others can read)
+    policy = Policy(a.host, os.environ.get(TOKEN_ENV) or None, a.write, a.allow_origin)
     try:
-        live.server = foxglove.start_server(
-            name=a.name, host=a.host, port=a.port, capabilities=[Capability.Parameters],
-            server_listener=Listener(live), message_backlog_size=BACKLOG)
-        http_port = a.http_port if a.http_port is not None else (a.port + 1 if a.port else 0)
-        httpd = http_server(live, a.host, http_port)
+        # the SDK's servers, on a loopback address of their own; the public port is the
+        # front's (hil.live.guard: Origin, Host and token checked there)
+        inner = internal_address()
+        watch = foxglove.start_server(name=a.name, host=inner, port=0,
+                                      message_backlog_size=BACKLOG)
+        live.servers.append(watch)
+        steer = None
+        if policy.steering:
+            steer = live.server = foxglove.start_server(
+                name=a.name, host=inner, port=0, capabilities=[Capability.Parameters],
+                server_listener=Listener(live, policy), message_backlog_size=BACKLOG)
+            live.servers.append(steer)
+        front = live.front = Front(policy, a.host, a.port, (inner, watch.port),
+                                   (inner, steer.port) if steer else None, on_refused=live.refused)
+        policy.ws_port = front.port
+        http_port = a.http_port if a.http_port is not None else (front.port + 1 if a.port else 0)
+        httpd = http_server(live, policy, a.host, http_port)
+        policy.http_port = httpd.server_address[1]
+        front.start()
     except Exception as e:             # the port is taken, the host is not ours
         out.say({"error": str(e) or type(e).__name__})
         return 1
     out.say("ready")
-    out.say({"ws_port": live.server.port, "http_port": httpd.server_address[1]})
+    out.say({"ws_port": front.port, "http_port": httpd.server_address[1],
+             "steering": policy.steering})
     rest = pump(live, sys.stdin.buffer.fileno())
     httpd.shutdown()
-    live.server.stop()
+    front.stop()
+    for srv in live.servers:
+        srv.stop()
     out.say({"written": live.published, "received": live.received, "topics": len(live.channels) + 1,
              "end_s": live.last_t_ns * 1e-9, "cpu_s": time.process_time(),
+             "connections": front.connections, "refused": live.refusals,
              **({"trailing_bytes_lost": rest} if rest else {})})
     return 0
 

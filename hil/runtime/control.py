@@ -74,6 +74,7 @@ import os
 import re
 import socket
 import socketserver
+import stat
 import threading
 from pathlib import Path
 
@@ -88,6 +89,8 @@ OPS = ("fault", "clear", "set", "force", "release", "pause_link", "read", "histo
        "advance", "stop")
 DEFAULT_HISTORY_S = 120.0   # simulated seconds of per-cycle values kept for ``history``
 ECU_PREFIX = "ecu."         # ``set ecu.NAME``: a target of the reference controller
+# the longest pause_link of a run without a duration (with one: the run's duration)
+MAX_PAUSE_S = 3600.0
 
 
 class Request:
@@ -134,6 +137,7 @@ class Control:
         self._waiting: list[tuple[int, Request]] = []   # advance requests not reached yet
         self.bridge = None
         self.hist = None
+        self.run_s: float | None = None   # the run's duration (simulated s), None: until stopped
 
     # ---- the caller's side (any thread) ----------------------------------------------
     def submit(self, msg: dict) -> Request:
@@ -159,6 +163,15 @@ class Control:
         self.outputs = {n: i for i, n in enumerate(m.outputs)}
         self.inputs = {n: i for i, n in enumerate(m.inputs)}
         self.sensor_names = list(bridge.chan_used)
+        # each input's declared range: its command signals' DBC range (the ECU's own limits,
+        # what the bridge clamps a command to); a force is held within it
+        self.input_range: dict[str, tuple[float, float]] = {}
+        self.input_unit: dict[str, str] = {}
+        for f in getattr(getattr(bridge, "contract", None), "commands", ()):
+            for s in f.by_kind("input"):
+                lo, hi = self.input_range.get(s.ref, (s.minimum, s.maximum))
+                self.input_range[s.ref] = (min(lo, s.minimum), max(hi, s.maximum))
+                self.input_unit.setdefault(s.ref, s.unit)
         n_out, n_in, n_ch = len(m.outputs), len(m.inputs), len(self.sensor_names)
         # columns: outputs | u | cmd | sensor | state
         self._c_u = n_out
@@ -293,9 +306,7 @@ class Control:
                            f"{', '.join(tun) or 'none'})")
         decl = br.model.params.get(name)
         value = _si_value(self._arg(msg, "value"), decl.unit, f"set: {name}")
-        problem = decl.check(value)
-        if problem:
-            raise HilError(f"set: {name}: {problem}")
+        check_bounds(f"set: {name}", value, decl.unit, decl.min, decl.max, decl.positive)
         i = br.model.params.index(name)
         old = float(br.plant.p[i])
         br.plant.p[i] = value
@@ -319,12 +330,9 @@ class Control:
             have = ", ".join(ECU_PREFIX + n for n in link.targets) or "none yet"
             raise HilError(f"set: {name}: not a target of the ECU (targets: {have})")
         value = _si_value(self._arg(msg, "value"), spec["unit"], f"set: {name}")
-        if (spec.get("positive") and value <= 0) or \
-                (spec.get("lo") is not None and value < spec["lo"]) or \
-                (spec.get("hi") is not None and value > spec["hi"]):
-            lo = "> 0" if spec.get("positive") else f">= {spec.get('lo')}"
-            raise HilError(f"set: {name}: {value:g} {spec['unit']} out of bounds ({lo}"
-                           + (f", <= {spec['hi']:g}" if spec.get("hi") is not None else "") + ")")
+        check_bounds(f"set: {name}", value, spec["unit"],
+                     -math.inf if spec.get("lo") is None else spec["lo"],
+                     math.inf if spec.get("hi") is None else spec["hi"], bool(spec.get("positive")))
         why = link.send({"op": "set", "name": target, "value": value, "k": k})
         if why:
             raise HilError(f"set: {name}: {why}")
@@ -341,6 +349,8 @@ class Control:
     def _op_force(self, msg, k):
         name = self._input(msg, "force")
         value = _si_value(self._arg(msg, "value"), None, f"force: {name}")
+        lo, hi = self.input_range.get(name, (-math.inf, math.inf))
+        check_bounds(f"force: {name}", value, self.input_unit.get(name, "(SI)"), lo, hi)
         self.bridge.forced[self.inputs[name]] = value
         self._event("force", k, input=name, value=value)
         return {"input": name, "value": value}
@@ -360,8 +370,10 @@ class Control:
     def _op_pause_link(self, msg, k):
         br = self.bridge
         s = _si_value(self._arg(msg, "seconds"), "s", "pause_link")
-        if not (math.isfinite(s) and s >= 0):
-            raise HilError(f"pause_link: {s!r}: must be a finite number of seconds >= 0")
+        run_s = self.run_s
+        check_bounds("pause_link", s, "s", 0.0, MAX_PAUSE_S if run_s is None else run_s,
+                     why=("the stated maximum for a run without a duration" if run_s is None
+                          else "the run's duration"))
         n = int(round(s / br.period_s))
         br.tx_paused_until = k + n
         self._event("pause_link", k, seconds=s, until_k=k + n)
@@ -455,6 +467,20 @@ class Control:
         return {}
 
 
+def check_bounds(where: str, value: float, unit: str, lo: float = -math.inf,
+                 hi: float = math.inf, positive: bool = False, why: str = "") -> None:
+    """The one bounds check of a write (set, force, pause_link; by the socket, the live view
+    and the pytest plugin alike): a HilError naming the bounds when ``value`` is outside
+    ``[lo, hi]`` (``positive``: ``> 0``), or is not finite."""
+    if math.isfinite(value) and (value > 0 or not positive) and lo <= value <= hi:
+        return
+    low = "> 0" if positive and lo <= 0 else (f">= {lo:g}" if math.isfinite(lo) else "")
+    high = f"<= {hi:g}" if math.isfinite(hi) else ""
+    bounds = ", ".join(b for b in (low, high) if b) or "finite"
+    raise HilError(f"{where}: {value:g} {unit} out of bounds ({bounds} {unit}"
+                   f"{f'; {why}' if why else ''})")
+
+
 _NUM = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S*)\s*$")
 
 
@@ -513,8 +539,23 @@ class _Server(socketserver.ThreadingMixIn, socketserver.UnixStreamServer):
     allow_reuse_address = True
 
 
+def _check_folder(path: Path) -> None:
+    """The socket's folder: one where no other user can put another socket in its place
+    (not writable by all, unless sticky as /tmp is: there only the owner may rename or
+    remove it)."""
+    folder = path.parent
+    try:
+        st = folder.stat()
+    except OSError as e:
+        raise HilError(f"--control: {path}: {folder}: {e.strerror or e}") from None
+    if st.st_mode & stat.S_IWOTH and not st.st_mode & stat.S_ISVTX:
+        raise HilError(f"--control: {path}: its folder {folder} is writable by every user "
+                       f"(another could replace the socket): use a folder of your own")
+
+
 class ControlServer:
     """``hil run --control PATH``: :class:`Control` on a Unix stream socket, JSON lines.
+    The socket is the owner's only (mode 0600): whoever can write to it can steer the bench.
 
     Its threads are started before the loop's real-time set-up, so they keep the normal
     scheduling class and run in the loop's slack; the loop never waits for them."""
@@ -532,10 +573,18 @@ class ControlServer:
         tmp = self.path.with_name(f".{os.getpid()}.sock")
         if len(os.fsencode(tmp)) > len(os.fsencode(self.path)):
             tmp = self.path     # never a longer path than the one asked for (107 bytes at most)
+        _check_folder(self.path)
         try:
             if tmp.is_socket():
                 tmp.unlink()
-            self.server = _Server(str(tmp), _Handler)
+            # owner-only from its first moment (whoever can write to it steers the bench):
+            # created under umask 0177, i.e. mode 0600, and listening only then
+            old_mask = os.umask(0o177)
+            try:
+                self.server = _Server(str(tmp), _Handler)
+            finally:
+                os.umask(old_mask)
+            os.chmod(tmp, 0o600)
         except OSError as e:
             raise HilError(f"--control: {path}: {e.strerror or e}") from None
         try:

@@ -38,6 +38,7 @@ from hil.contract.dbc import contract_for, profile_channels
 from hil.errors import HilError
 from hil.io.mcap_log import McapLogger
 from hil.live.feed import LiveFeed, Tee, parse_live
+from hil.live.guard import TOKEN_ENV, check_origin_text
 from hil.live.params import describe as describe_params, to_request
 from hil.runtime.bridge import Bridge, BridgeConfig
 from hil.runtime.bus import ManagedBus, bus_config, with_fd
@@ -57,16 +58,21 @@ def open_logger(path: str | None, profile, contract) -> McapLogger | None:
     return lg
 
 
-def open_live(text: str | None, profile, contract, channels, br) -> LiveFeed | None:
-    """The live server (``--live [HOST:PORT]``), started, or None without ``--live``."""
+def open_live(text: str | None, profile, contract, channels, br, write: bool = False,
+              allow_origins=()) -> LiveFeed | None:
+    """The live server (``--live [HOST:PORT]``), started, or None without ``--live``.
+    Steering needs the run's token (made here, or handed over by ``hil demo`` in the
+    environment's HIL_LIVE_TOKEN); beyond loopback also ``--live-write``."""
     if text is None:
         return None
     try:
         host, port = parse_live(text)
+        origins = [check_origin_text(o) for o in allow_origins or ()]
     except ValueError as e:
         raise HilError(f"--live: {e}") from None
     live = LiveFeed(host, port, profile=profile, dbc_text=contract.dbc_text(),
-                    params=describe_params(channels or {}, br), name=f"hil {profile.name}")
+                    params=describe_params(channels or {}, br), name=f"hil {profile.name}",
+                    token=os.environ.get(TOKEN_ENV) or None, write=write, allow_origins=origins)
     try:
         live.start()
     except (HilError, OSError) as e:
@@ -132,6 +138,8 @@ def cmd_run(args) -> int:
     control = (Control(history_s=(DEFAULT_HISTORY_S if hist_s is None else hist_s) if control_path
                        else 0.0, hold=hold and mode == "fast", hold_start=hold and mode != "fast")
                if control_path or live_wanted or ecu_link_path else None)
+    if control is not None:
+        control.run_s = args.duration       # a pause of the link is bounded by the run's
     server = None
     link = None
     bridge_ref = {}
@@ -151,14 +159,17 @@ def cmd_run(args) -> int:
             # the reference controller's targets and fault reports (hil.runtime.ecu_link)
             link = br.ecu_link = BenchLink(ecu_link_path, on_event=br.event).start()
         logger = open_logger(args.log, prof, contract)
-        live = open_live(getattr(args, "live", None), prof, contract, channels, br)
+        live = open_live(getattr(args, "live", None), prof, contract, channels, br,
+                         write=bool(getattr(args, "live_write", False)),
+                         allow_origins=getattr(args, "live_allow_origin", None) or ())
         sink = logger
         if live is not None:
             sink = Tee(logger, live)
             sink.bridge = br
             live.on_request(live_requests(br, control, live.params))
-            print(f"hil run: live view: Foxglove at {live.url}, the page at {live.page_url}",
-                  file=sys.stderr, flush=True)
+            # a refused connection (foreign Origin or Host) or change (no token): an event
+            live.on_event(lambda ev: br.event("live_refused", **ev))
+            print(f"hil run: {live.start_line()}", file=sys.stderr, flush=True)
         if sink is not None:
             br.attach_logger(sink)
         br.events_path = getattr(args, "events_file", None)
@@ -193,7 +204,8 @@ def cmd_run(args) -> int:
     live_stats = summary_log.pop("live", None)
     summary["log"] = {"path": args.log, **summary_log} if logger is not None else None
     if live is not None:
-        summary["live"] = {"url": live.url, "page": live.page_url, **(live_stats or {})}
+        summary["live"] = {"url": live.url, "page": live.page_url, "steering": live.steering,
+                           **(live_stats or {})}
     if link is not None:
         # what the reference controller reported: its targets, the changes it applied, the
         # input fault its detection latched (also events ecu_param / ecu_fault)

@@ -28,7 +28,10 @@ PARAMS = ParamTable(
     + C.poppet("valve")
     + C.relief("relief")
     + C.cylinder_single("cyl")
-    + [Param("load.payload", "kg", "payload m", min=0.0),
+    # the payload's upper bound is chosen, not physical: room for overload tests (5 t puts
+    # ~250 bar on the cylinder, over the 200 bar relief) and a refusal of a mistyped figure
+    # (99999 kg would put the poppet-held cylinder at thousands of bar)
+    + [Param("load.payload", "kg", "payload m", min=0.0, max=10000.0),
        Param("load.tare", "kg", "tare of the moving fork system", min=0.0),
        Param("load.piston", "kg", "piston mass mp", min=0.0),
        Param("load.extra", "kg", "further lifted equivalent mass at the piston (see profile)", min=0.0),

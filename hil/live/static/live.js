@@ -165,8 +165,13 @@ function onEvent(rec) {
 const HANDLERS = {"/plant/state/plot": onPlant, "/bench/state": onState, "/events": onEvent};
 const decoder = new TextDecoder();
 
+// the run's token, from this page's URL fragment (http://HOST:PORT/#token=...: a browser
+// never sends a fragment), passed on in the WebSocket's URL; without it the bench is read-only
+const TOKEN = new URLSearchParams(location.hash.slice(1)).get("token");
+
 function connect() {
-  const ws = live.ws = new WebSocket(`ws://${location.hostname}:${live.info.ws_port}`,
+  const query = TOKEN ? "?token=" + encodeURIComponent(TOKEN) : "";
+  const ws = live.ws = new WebSocket(`ws://${location.hostname}:${live.info.ws_port}/${query}`,
                                      ["foxglove.sdk.v1", "foxglove.websocket.v1"]);
   ws.binaryType = "arraybuffer";
   ws.onopen = () => {
@@ -185,7 +190,15 @@ function connect() {
   ws.onmessage = (ev) => {
     if (typeof ev.data === "string") {
       const m = JSON.parse(ev.data);
-      if (m.op === "advertise") {
+      if (m.op === "serverInfo") {
+        // a server that offers no parameters: this page watches, it does not steer
+        live.steering = (m.capabilities || []).includes("parameters");
+        if (!live.steering) {
+          document.getElementById("conn").textContent += ", read-only" +
+            (TOKEN ? "" : " (no token in this page's URL)");
+          for (const e of document.querySelectorAll("[data-param]")) e.disabled = true;
+        }
+      } else if (m.op === "advertise") {
         const subs = [];
         for (const c of m.channels) {
           live.channels[c.id] = c;
