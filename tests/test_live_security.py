@@ -11,7 +11,9 @@ spoken to with the ``websockets`` library (not the project's own client) and pla
   range, the run's duration) through the control socket and through the live view alike;
 - the control socket is the owner's only (mode 0600) in a folder nobody else can write.
 
-The run is started once for the module (a few seconds: the compiled plant is cached)."""
+The loopback run is started once for the module, the two bound to 0.0.0.0 once each: three
+starts of ``hil run`` (a few seconds each, the compiled plant cached) and the waits for
+answers that must not come make the file take about a minute."""
 
 from __future__ import annotations
 
@@ -36,7 +38,7 @@ from websockets.exceptions import InvalidStatus
 
 from hil.errors import HilError
 from hil.live.guard import FOXGLOVE_APP, Policy, check_origin_text
-from hil.runtime.control import Control, ControlServer, check_bounds
+from hil.runtime.control import Control, ControlClient, ControlServer, check_bounds
 
 ROOT = Path(__file__).resolve().parents[1]
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
@@ -145,9 +147,8 @@ class Run:
             time.sleep(0.05)
 
     def read(self) -> dict:
-        p = hil("ctl", "--socket", str(self.sock), "read")
-        assert p.returncode == 0, p.stderr
-        return json.loads(p.stdout)
+        with ControlClient(self.sock, timeout=30) as c:
+            return c.call("read")
 
     def evs(self, kind: str) -> list[dict]:
         if not self.events.exists():
@@ -156,7 +157,8 @@ class Run:
 
     def stop(self):
         if self.p.poll() is None:
-            hil("ctl", "--socket", str(self.sock), "stop")
+            with ControlClient(self.sock, timeout=30) as c:
+                c.request({"op": "stop"})
             try:
                 self.p.wait(30)
             except subprocess.TimeoutExpired:
