@@ -90,6 +90,15 @@ def test_check_bounds_names_the_bounds_in_one_line():
         check_bounds("force: u", float("inf"), "-")
 
 
+def test_live_options_without_live_and_a_bad_origin_are_one_line_exit_2():
+    p = hil("run", "--profile", "forklift", "--bus", "virtual", "--duration", "0.1", "--live-write")
+    assert p.returncode == 2 and p.stderr == "hil: --live-write, --live-allow-origin: only with --live\n"
+    p = hil("run", "--profile", "forklift", "--bus", "virtual", "--duration", "0.1", "--no-rt",
+            "--live", "127.0.0.1:0", "--live-allow-origin", "app.foxglove.dev")
+    assert p.returncode == 2 and p.stderr.splitlines()[-1].startswith(
+        "hil: --live: 'app.foxglove.dev': expected an origin, SCHEME://HOST[:PORT]"), p.stderr
+
+
 # ---------------------------------------------------------------- the control socket
 def test_control_socket_is_the_owners_only_and_its_folder_checked(tmp_path):
     old = os.umask(0o000)             # even under the most permissive umask

@@ -108,6 +108,9 @@ def mode_of(args) -> tuple[str, float]:
 
 
 def cmd_run(args) -> int:
+    if getattr(args, "live", None) is None and (getattr(args, "live_write", False)
+                                                or getattr(args, "live_allow_origin", None)):
+        raise HilError("--live-write, --live-allow-origin: only with --live")
     prof = load_profile(args.profile)
     bridge_sec = prof.bridge
     channels = profile_channels(prof)
