@@ -135,7 +135,7 @@ class Run:
         end = time.monotonic() + 180
         self.line = ""
         for line in self.p.stderr:
-            if "live view" in line:
+            if "live view" in line and "Foxglove at" in line:   # not the simulated-time note
                 self.line = line
             if self.line and " period " in line:        # the second line: the loop starts
                 break
