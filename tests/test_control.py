@@ -293,3 +293,60 @@ def test_the_socket_path_appears_only_once_it_listens(rig, tmp_path, monkeypatch
         assert path.is_socket() and sorted(p.name for p in tmp_path.iterdir()) == ["control.sock"]
     finally:
         srv.close()
+
+
+@pytest.mark.parametrize("history_s", [1.0, 0.0])
+def test_a_channel_carried_in_two_forms_is_recorded_and_read_under_its_own_names(history_s):
+    """forklift_ecu carries p_pump as volts and as counts (and p_cyl twice as a value): the
+    cycle's channel list has a slot per form, one more than there are channels. The record
+    of the control path used to crash at cycle 1 (shape (7,) into (6,)), and ``read``
+    without a history labelled the slots by channel (``sensor.x_fork`` gave another
+    channel's value). Every name is checked against the frames on the bus, decoded by the
+    ECU's DBC (cantools), with the fork's transducer offset by 0.3 m and the cylinder's by
+    20 bar, so that no other channel can stand in for them."""
+    import can
+    prof = load_profile("forklift_ecu")
+    chans = profile_channels(prof)
+    from hil.contract.dbc import contract_for
+    c = contract_for(prof, channels=chans, warn=None)
+    chan = f"t-{uuid.uuid4().hex[:8]}"
+    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
+    bus.open()
+    ecu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+    ctl = Control(history_s=history_s)
+    try:
+        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
+                    channels=chans, mode="fast", rt=False, control=ctl)
+        ctl.submit({"op": "fault", "channel": "x_fork", "kind": "offset", "value": "0.3 m"})
+        ctl.submit({"op": "fault", "channel": "p_cyl", "kind": "offset", "value": "20 bar"})
+        for _ in range(101):                # cycles 0..100: every frame is sent in cycle 100
+            br.step_cycle()
+        rd = ctl.submit({"op": "read"})
+        names = ["sensor.x_fork", "sensor.p_pump.volts", "sensor.p_pump.counts", "sensor.p_cyl"]
+        hist = ctl.submit({"op": "history", "since": 100, "names": ["k", *names]})
+        br.step_cycle()
+        vals = rd.wait(0)["values"]
+        last = {}
+        while (m := ecu.recv(0)) is not None:
+            last[m.arbitration_id] = m
+        db = c.frame("HIL_LIFT_SENS").source_message, c.frame("HIL_PUMP_DIAG").source_message
+        sens = db[0].decode(last[db[0].frame_id].data, decode_choices=False)
+        diag = db[1].decode(last[db[1].frame_id].data, decode_choices=False)
+        assert vals["sensor.x_fork"] == vals["sensor.x_fork.value"] == \
+            pytest.approx(sens["ForkPos"] / 1e3, abs=1e-4)          # DBC mm, read in m
+        assert vals["sensor.x_fork"] == pytest.approx(0.3, abs=2e-3)
+        assert vals["sensor.p_pump.volts"] == pytest.approx(sens["PumpPress_mV"] / 1e3, abs=1e-3)
+        assert vals["sensor.p_pump.counts"] == diag["PumpPress_cnt"]
+        assert vals["sensor.p_pump"] == vals["sensor.p_pump.counts"]   # counts first
+        assert vals["sensor.p_cyl"] == pytest.approx(sens["CylPress"] * 1e5, abs=1e4)  # 0.1 bar
+        ack = hist.wait(0)
+        if history_s:
+            cols = ack["columns"]
+            assert cols["k"] == [100]
+            for n in names:
+                assert cols[n] == [vals[n]], n
+        else:
+            assert not ack["ok"] and "keeps none" in ack["error"]
+    finally:
+        ecu.shutdown()
+        bus.close()

@@ -112,3 +112,57 @@ def test_lockstep_runs_are_the_same_to_the_last_bit(tmp_path):
     # and the fault shows at its cycle: 50 bar are ~2700 counts (the sensor's 1 ms lag: most of it at once)
     d = abs(float(runs[0]["sensor.p_cyl"][600]) - float(runs[0]["sensor.p_cyl"][599]))
     assert d > 1000
+
+
+def test_a_test_whose_ecu_did_not_take_part_is_an_error_not_a_pass(pytester):
+    """Expectations such as "the speed command stays 0" hold when nobody commands anything:
+    a test whose ECU never connected (no ECU on the bus), or fell silent while the test did
+    not silence it (the ECU process killed behind the bench's back, not by stop_ecu), is an
+    error in the terminal and in JUnit XML, not a pass; a Python test and a scenario alike.
+    A test that says no ECU is expected passes; a stop_ecu is the test's own doing."""
+    pytester.makepyfile(test_v="""
+        import pytest
+
+        @pytest.mark.hil(ecu="none")
+        def test_nobody_commands(hil_bench):
+            hil_bench.run_for(0.1)
+            hil_bench.assert_in_band("cmd.speed_ref", 0.0, 0.0)
+
+        @pytest.mark.hil(ecu="none", ecu_expected=False)
+        def test_no_ecu_expected(hil_bench):
+            hil_bench.run_for(0.1)
+            hil_bench.assert_in_band("cmd.speed_ref", 0.0, 0.0)
+
+        def test_the_ecu_dies_behind_the_bench(hil_bench):
+            hil_bench.run_for(0.4)
+            hil_bench.ecu_proc.kill()
+            hil_bench.run_for(0.2)
+            hil_bench.assert_in_band("u.speed_ref", 0.0, 0.0, 0.58, 0.6)   # the safe state
+
+        def test_the_test_stops_its_ecu(hil_bench):
+            hil_bench.run_for(0.4)
+            hil_bench.stop_ecu()
+            hil_bench.run_for(0.2)
+            hil_bench.assert_in_band("u.speed_ref", 0.0, 0.0, 0.58, 0.6)
+    """)
+    (pytester.path / "nobody.hil.yaml").write_text("""
+name: speed command stays 0 after the fault
+ecu: none
+duration: 0.1
+steps:
+  - {at: 0.05, fault: {channel: p_cyl, kind: open_wire}}
+  - expect: {signal: cmd.speed_ref, band: [0, 0], from: 0.05, to: 0.1}
+""")
+    r = pytester.runpytest_subprocess("--junitxml=report.xml", "-p", "no:cacheprovider", "-rA")
+    r.assert_outcomes(passed=2, errors=3)
+    out = r.stdout.str()
+    assert "the ECU under test never connected: no valid command frame in 0.100 s " \
+           "(FL_Cmd 0 received)" in out
+    assert out.count("the ECU under test never connected") == 2          # test and scenario
+    assert "the ECU under test fell silent: the bench's watchdog fired at t=0.4" in out
+    cases = {tc.get("name"): tc for tc in ET.parse(pytester.path / "report.xml").iter("testcase")}
+    for name in ("test_nobody_commands", "test_the_ecu_dies_behind_the_bench",
+                 "speed command stays 0 after the fault"):
+        assert cases[name].find("error") is not None, name
+    for name in ("test_no_ecu_expected", "test_the_test_stops_its_ecu"):
+        assert cases[name].find("error") is None and cases[name].find("failure") is None, name

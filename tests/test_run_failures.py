@@ -255,3 +255,84 @@ def test_two_bridges_in_cycle_mode_tell_echo_from_the_other_bench(capsys):
     finally:
         for bus in buses:
             bus.close()
+
+
+def _hil_main_in_process(argv):
+    """``hil.cli.main`` in this process (python-can's virtual bus lives inside one process),
+    its stop signals given back afterwards."""
+    from hil.cli import main
+    saved = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP,
+                                             signal.SIGUSR1)}
+    try:
+        return main(argv)
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
+
+
+def test_a_run_whose_every_command_is_rejected_fails_with_the_frame_the_reason_and_the_cause(
+        tmp_path, capsys):
+    """An ECU on forklift_fd (AUTOSAR E2E profile 5, data id 0x0C1 in the mapping) whose
+    software protects its commands with another data id (0x0A51): every one of its 250
+    frames fails its CRC. The run used to exit 0 with ``rejected {'crc': 250}`` in its
+    summary; it ends with one line naming the frame, the reason and the likely cause, and
+    exit 3. Real time for 1.5 s on the virtual bus, in this process."""
+    from hil.config.profile import load_profile
+    from hil.contract import e2e
+    from hil.contract.dbc import contract_for, profile_channels
+    from hil.contract.endpoint import Endpoint
+    from hil.runtime.run import EXIT_ALL_REJECTED
+    prof = load_profile("forklift_fd")
+    c = contract_for(prof, channels=profile_channels(prof), warn=None)
+    f = c.frame("LIFT_CTRL_FD")
+    ep = Endpoint(f)
+    ep._sender = e2e.SchemeSender(e2e.Profile5(0x0A51))      # the ECU's own data id
+    chan = f"t-{uuid.uuid4().hex[:8]}"
+    ecu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+    sent = []
+
+    def the_ecu():
+        # from the bench's first sensor frame on, one command every 2 ms
+        end = time.monotonic() + 60.0
+        while ecu.recv(0.1) is None and time.monotonic() < end:
+            pass
+        for _ in range(250):
+            ecu.send(can.Message(arbitration_id=f.frame_id, is_extended_id=f.extended,
+                                 is_fd=True, bitrate_switch=True,
+                                 data=ep.send({"PumpMotSpdReq": 0.0, "LiftValveReq": 0.0})))
+            sent.append(1)
+            time.sleep(0.002)
+    t = threading.Thread(target=the_ecu, daemon=True)
+    summary = tmp_path / "s.json"
+    try:
+        t.start()
+        rc = _hil_main_in_process(["run", "--profile", "forklift_fd", "--bus", "virtual",
+                                   "--channel", chan, "--duration", "1.5", "--no-rt",
+                                   "--bus-io", "cycle", "--summary", str(summary)])
+        t.join(30)
+    finally:
+        ecu.shutdown()
+    err = capsys.readouterr().err
+    assert len(sent) == 250
+    fr = json.loads(summary.read_text())["frames"]
+    assert fr["rejected"] == {"crc": 250} and fr["commands_valid"] == 0
+    assert rc == EXIT_ALL_REJECTED == 3, err
+    lines = _hil_lines(err)
+    assert lines == ["hil: error: every LIFT_CTRL_FD rejected: crc (250 frames); profile5 data "
+                     "id 0x00C1 in the mapping"], err
+    assert "heard no ECU frame" not in err
+
+
+def test_a_run_on_the_virtual_bus_that_heard_no_ecu_says_so(tmp_path, capsys):
+    """`hil run --bus virtual` beside an ECU process hears nothing (python-can's virtual bus
+    lives inside one process): the run says so in one line and points to udp_multicast;
+    a run that hears its ECU on it does not."""
+    chan = f"t-{uuid.uuid4().hex[:8]}"
+    rc = _hil_main_in_process(["run", "--profile", "forklift", "--bus", "virtual", "--channel",
+                               chan, "--duration", "0.2", "--fast", "--no-rt"])
+    err = capsys.readouterr().err
+    said = [ln for ln in err.splitlines() if "heard no ECU frame" in ln]
+    assert rc == 0
+    assert said == [f"hil run: heard no ECU frame on the virtual bus {chan}: python-can's "
+                    f"virtual bus lives inside one process, an ECU in another process is never "
+                    f"heard; use --bus udp_multicast (the profile's default loopback bus)"], err

@@ -150,6 +150,10 @@ class Scheme:
     def write(self, payload: bytearray, counter: int) -> bytearray:
         return payload
 
+    def crc_cause(self) -> str:
+        """What a receiver that rejects every frame for its CRC most likely disagrees on."""
+        return "no CRC in this scheme"
+
 
 class Ours(Scheme):
     """CRC-8/SAE-J1850 over the frame id and bytes 1.. in byte 0; counter byte 1 bits 0..3."""
@@ -168,6 +172,10 @@ class Ours(Scheme):
 
     def write(self, payload, counter):
         return protect(self.frame_id, payload, counter)
+
+    def crc_cause(self) -> str:
+        return (f"CRC-8/SAE-J1850 in byte 0 over the data id 0x{self.frame_id:04X} (the frame "
+                f"id) and bytes 1..: the ECU's CRC, its data id or its byte 0 differ")
 
 
 class Profile2(Scheme):
@@ -188,6 +196,12 @@ class Profile2(Scheme):
 
     def counter(self, data) -> int:
         return data[1] & 0x0F
+
+    def crc_cause(self) -> str:
+        ids = sorted(set(self.data_ids))
+        shown = (f"0x{ids[0]:02X}" if len(ids) == 1 else
+                 "[" + ", ".join(f"0x{d:02X}" for d in self.data_ids) + "]")
+        return f"profile2 data id{'s' if len(ids) > 1 else ''} {shown} in the mapping"
 
     def write(self, payload, counter):
         counter %= 16
@@ -213,6 +227,9 @@ class Profile5(Scheme):
 
     def counter(self, data) -> int:
         return data[2]
+
+    def crc_cause(self) -> str:
+        return f"profile5 data id 0x{self.data_id:04X} in the mapping"
 
     def write(self, payload, counter):
         payload[2] = counter % 256

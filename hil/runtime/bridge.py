@@ -109,6 +109,41 @@ def _channel_conversion(ch, forms):
     return several
 
 
+def reject_cause(f, why: str, max_delta: int = 1) -> str:
+    """The likely cause of a command frame rejected for ``why`` (hil.contract.endpoint's
+    verdicts), as a person fixing the ECU or the mapping reads it."""
+    if why == "crc":
+        return f.e2e_scheme.crc_cause()
+    if why == "counter_stale":
+        return "the ECU's alive counter does not advance from one frame to the next"
+    if why == "counter_jump":
+        return f"the ECU's alive counter steps by more than counter_max_delta ({max_delta})"
+    if why == "dlc":
+        return f"the ECU sends another length than the DBC's {f.dlc} bytes"
+    if why == "id_type":
+        return ("the ECU sends it with an 11-bit id, the DBC has a 29-bit one" if f.extended
+                else "the ECU sends it with a 29-bit id, the DBC has an 11-bit one")
+    if why == "fd":
+        return ("the ECU sends it as a classic frame, the DBC has CAN FD" if f.is_fd
+                else "the ECU sends it as CAN FD, the DBC has a classic frame")
+    if why == "remote":
+        return "the ECU sends remote frames under the command's id"
+    return "its payload does not decode by the DBC"
+
+
+def all_rejected_lines(commands: list[dict]) -> list[str]:
+    """One line per command frame the ECU sent that was never accepted (received, none
+    valid): the frame, the reasons and their likely causes (``commands``: as
+    :meth:`Bridge.commands_report` gives them)."""
+    out = []
+    for c in commands:
+        if c["received"] and not c["valid"] and c["rejected"]:
+            why = sorted(c["rejected"], key=lambda w: -c["rejected"][w])
+            out.append(f"every {c['frame']} rejected: " + "; ".join(
+                f"{w} ({c['rejected'][w]} frames); {c['causes'].get(w, '')}" for w in why))
+    return out
+
+
 class Bridge:
     """One bridge: contract + plant + channels + bus + pacing. ``run()`` is the loop."""
 
@@ -154,6 +189,8 @@ class Bridge:
                            for f in contract.commands}
         self._cmd_timeout = {fid: cfg.watchdog_cycles * n for fid, n in self._cmd_every.items()}
         self._cmd_seen = {fid: 0 for fid in self._cmd_every}
+        self.cmd_first_k: dict[int, int] = {}   # each command frame's first valid one (cycle)
+        self.cmd_last_k: dict[int, int] = {}    # and its latest
         self._cmd_since = {fid: 0 for fid in self._cmd_every}
         # lockstep: the ECU answers the tick frame of cycle k in cycle k + 1 when its
         # command is due, i.e. when the tick value is a multiple of the command's cycle
@@ -214,6 +251,23 @@ class Bridge:
                 out[name] = out.get(name, 0) + n
         return out
 
+    def commands_report(self) -> list[dict]:
+        """Each command frame as the bridge heard it: frames received, valid, rejected by
+        reason (with the likely cause of each, hil.contract.e2e), the cycles of its first and
+        latest valid frame (None: never). The ECU has connected at its first valid command;
+        the plugin's verdict (hil.testing) and the end of ``hil run`` read this."""
+        out = []
+        for fid, rx in self.cmd_rx.items():
+            f = rx.frame
+            out.append({"frame": f.name, "id": f"0x{fid:X}", "received": self.frames_in_by_id.get(fid, 0),
+                        "valid": rx.valid, "resync": rx.resyncs, "rejected": dict(rx.rejected),
+                        "causes": {why: reject_cause(f, why, self.cfg.counter_max_delta)
+                                   for why in rx.rejected},
+                        "first_valid_k": self.cmd_first_k.get(fid),
+                        "last_valid_k": self.cmd_last_k.get(fid),
+                        "timeout_s": self._cmd_timeout[fid] * self.period_s})
+        return out
+
     # ---- set-up of the transmit side -------------------------------------------------
     def _build_tx(self) -> None:
         outs = self.model.outputs
@@ -272,6 +326,8 @@ class Bridge:
         # the channels the frames carry, by name: (channel, output index, first slot)
         chan_used = {name: chan_used[name] for name in forms}
         self.chan_used = chan_used
+        # where each (channel, form) is in the cycle's list (the control path's names)
+        self.chan_slots = dict(slot)
         # per cycle: one conversion per channel, in slot order, into a reused list
         self._chan_plan = tuple((_channel_conversion(ch, forms[name]), idx, len(forms[name]))
                                 for name, (ch, idx, _i) in chan_used.items())
@@ -360,6 +416,9 @@ class Bridge:
                                   name=rx.frame.name if ok else None,
                                   signals=dict(rx.values) if ok else None)
         if ok:
+            if fid not in self.cmd_first_k:
+                self.cmd_first_k[fid] = k      # the ECU connected: its first valid command
+            self.cmd_last_k[fid] = k
             vals = rx.values
             cmd_u = self.cmd_u
             for name, idx in self._cmd_idx[fid]:
@@ -848,6 +907,7 @@ class Bridge:
                        "after_last_cycle": self.after_last_cycle,
                        "last_read_monotonic_ns": self.last_read_ns,
                        "commands_valid": sum(rx.valid for rx in self.cmd_rx.values()),
+                       "commands_by_frame": self.commands_report(),
                        "in_by_id": {f"0x{k:X}": v for k, v in sorted(self.frames_in_by_id.items())},
                        "out_by_id": {f"0x{k:X}": v for k, v in sorted(self.frames_out_by_id.items())},
                        "rejected": st["rejected"], "rejected_total": sum(st["rejected"].values()),

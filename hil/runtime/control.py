@@ -44,11 +44,15 @@ advance     cycles | seconds | until_k   acknowledged once the bridge has run th
 stop                                     end the run after this cycle
 ==========  ===========================  ====================================================
 
-``read`` also gives ``ecu`` with an ECU link (hil.runtime.ecu_link): whether the reference
+``read`` also gives ``commands``, each command frame as the bridge heard it (received,
+valid, rejected by reason with the likely causes, the cycles of its first and latest valid
+frame, its watchdog time: hil.runtime.bridge.Bridge.commands_report), and ``ecu`` with an ECU link (hil.runtime.ecu_link): whether the reference
 controller has connected, its cycle, its targets (SI) and the input faults it reported.
 
 Names (read, history): a plant output (``p_cyl``, ``x_fork``, ``E_el``: the true value),
-``sensor.CH`` (what the channel sends: counts or volts, faults included), ``u.IN`` (the input
+``sensor.CH`` (what the channel sends: counts or volts, faults included; a channel the
+contract carries in several forms: its counts, else its volts, else its value, and each form
+as ``sensor.CH.counts``, ``sensor.CH.volts``, ``sensor.CH.value``), ``u.IN`` (the input
 applied to the plant), ``cmd.IN`` (the ECU's latest valid command), ``state`` (0 running, 1
 safe), ``k`` and ``t``.
 
@@ -158,8 +162,8 @@ class Control:
         m = bridge.model
         self.outputs = {n: i for i, n in enumerate(m.outputs)}
         self.inputs = {n: i for i, n in enumerate(m.inputs)}
-        self.sensor_names = list(bridge.chan_used)
-        n_out, n_in, n_ch = len(m.outputs), len(m.inputs), len(self.sensor_names)
+        self.sensor_slots = sensor_slots(bridge.chan_slots)
+        n_out, n_in, n_ch = len(m.outputs), len(m.inputs), len(bridge._chan_vals)
         # columns: outputs | u | cmd | sensor | state
         self._c_u = n_out
         self._c_cmd = n_out + n_in
@@ -384,6 +388,7 @@ class Control:
                                          "targets": {n: t.get("value") for n, t in link.targets.items()},
                                          "faults": list(link.faults)}
         return {"values": vals, "faults": faults, "forced": forced, "ecu": ecu,
+                "commands": br.commands_report(),
                 "period_s": br.period_s, "held": self.hold_k is not None and k >= self.hold_k,
                 "link_paused": br.tx_paused_until > k,
                 "tunable": {n: float(br.plant.p[br.model.params.index(n)]) for n in br.tunable}}
@@ -396,14 +401,15 @@ class Control:
         out.update({n: float(y[i]) for n, i in self.outputs.items()})
         out.update({f"u.{n}": float(br.u[i]) for n, i in self.inputs.items()})
         out.update({f"cmd.{n}": float(br.cmd_u[i]) for n, i in self.inputs.items()})
-        out.update({f"sensor.{n}": float(v) for n, v in zip(self.sensor_names, br._chan_vals)})
+        cv = br._chan_vals
+        out.update({n: float(cv[i]) for n, i in self.sensor_slots.items()})
         return out
 
     def columns(self) -> dict[str, int]:
         cols = dict(self.outputs)
         cols.update({f"u.{n}": self._c_u + i for n, i in self.inputs.items()})
         cols.update({f"cmd.{n}": self._c_cmd + i for n, i in self.inputs.items()})
-        cols.update({f"sensor.{n}": self._c_sens + i for i, n in enumerate(self.sensor_names)})
+        cols.update({n: self._c_sens + i for n, i in self.sensor_slots.items()})
         cols["state"] = self._c_state
         return cols
 
@@ -453,6 +459,26 @@ class Control:
         self.hold_k = None
         self._event("stop", k)
         return {}
+
+
+SENSOR_FORMS = ("counts", "volts", "value")   # ``sensor.CH``: the first of these carried
+
+
+def sensor_slots(chan_slots: dict) -> dict[str, int]:
+    """The ``sensor.*`` names of the bridge's per-cycle channel list (``chan_slots``:
+    (channel, form) -> index): ``sensor.CH.FORM`` for every form a frame carries, and
+    ``sensor.CH`` for the channel's first of counts, volts, value (a contract that carries
+    a channel in two forms, a value and the transmitter's volts, has one slot for each)."""
+    out: dict[str, int] = {}
+    by_ch: dict[str, dict[str, int]] = {}
+    for (ch, form), i in chan_slots.items():
+        by_ch.setdefault(ch, {})[form] = i
+    for ch, forms in by_ch.items():
+        first = min(forms, key=lambda f: SENSOR_FORMS.index(f) if f in SENSOR_FORMS else 99)
+        out[f"sensor.{ch}"] = forms[first]
+        for form, i in forms.items():
+            out[f"sensor.{ch}.{form}"] = i
+    return out
 
 
 _NUM = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S*)\s*$")

@@ -21,7 +21,10 @@ fault buttons are requests of the same control path (without ``--control``: no s
 
 The run fails (``hil: ...``, exit 2, after the summary) when it could not do what it was
 asked: another bench was sending this bridge's sensor frames (the bridge stopped), or the
-log could not be written to its end (the file holds what was written before).
+log could not be written to its end (the file holds what was written before). A run in
+which the ECU sent a command frame and the bridge accepted none of them (every one rejected:
+a wrong E2E data id, another DLC) ends with one line per such frame, its reasons and their
+likely causes, and exits 3 (:data:`EXIT_ALL_REJECTED`).
 """
 
 from __future__ import annotations
@@ -39,13 +42,14 @@ from hil.errors import HilError
 from hil.io.mcap_log import McapLogger
 from hil.live.feed import LiveFeed, Tee, parse_live
 from hil.live.params import describe as describe_params, to_request
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge, BridgeConfig, all_rejected_lines
 from hil.runtime.bus import ManagedBus, bus_config, with_fd
 from hil.runtime.control import DEFAULT_HISTORY_S, Control, ControlServer
 from hil.runtime.ecu_link import BenchLink
 from hil.runtime.report import print_summary
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+EXIT_ALL_REJECTED = 3       # the ECU sent a command frame of which the bridge accepted none
 
 
 def open_logger(path: str | None, profile, contract) -> McapLogger | None:
@@ -210,7 +214,31 @@ def cmd_run(args) -> int:
         raise HilError(f"{args.log}: -: the log failed ({summary_log['error']}); "
                        f"it holds {summary_log.get('written', 0)} messages up to "
                        f"t={summary_log.get('end_s', 0.0):.3f} s")
-    return 0
+    return ecu_verdict(summary, bcfg)
+
+
+def ecu_verdict(summary: dict, bcfg) -> int:
+    """The end of a run as far as the ECU is concerned, one line each on stderr: a command
+    frame the ECU sent and the bridge never accepted (every one rejected: its reasons and
+    their likely causes) is a failed run, exit :data:`EXIT_ALL_REJECTED`; a run on
+    python-can's virtual bus that heard no ECU frame says why (that bus lives inside one
+    process) and still exits 0."""
+    fr = summary["frames"]
+    lines = all_rejected_lines(fr.get("commands_by_frame", ()))
+    for line in lines:
+        _say(f"hil: error: {line}")
+    if bcfg.interface == "virtual" and not fr["commands_in"] and not fr["unknown_ids"]:
+        _say(f"hil run: heard no ECU frame on the virtual bus {bcfg.channel}: python-can's "
+             f"virtual bus lives inside one process, an ECU in another process is never "
+             f"heard; use --bus udp_multicast (the profile's default loopback bus)")
+    return EXIT_ALL_REJECTED if lines else 0
+
+
+def _say(line: str) -> None:
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except OSError:
+        pass
 
 
 def _close_log(logger, br, period_ns: int) -> dict:

@@ -37,6 +37,7 @@ import numpy as np
 from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
 from hil.errors import HilError
+from hil.runtime.bridge import all_rejected_lines
 from hil.runtime.control import ControlClient
 
 MODES = ("fast", "realtime")
@@ -88,6 +89,7 @@ class BenchSpec:
     ecu_args: list[str] = field(default_factory=list)
     mode: str = "fast"
     run_args: list[str] = field(default_factory=list)
+    ecu_expected: bool = True      # False: no ECU is expected to speak (no ECU verdict)
 
     def check(self) -> None:
         if self.mode not in MODES:
@@ -432,6 +434,43 @@ class HilBench:
                                f"t={after:g} s\n{_around(s, after + within, None, None)}")
         return float(w.t[ok[0]] - after)
 
+    # ---- did the ECU take part? ---------------------------------------------------------
+    def commands(self) -> list[dict]:
+        """Each command frame as the bridge heard it so far: ``received``, ``valid``,
+        ``rejected`` by reason and their ``causes``, ``first_valid_k`` (None: never),
+        ``last_valid_k``, ``timeout_s`` (hil.runtime.bridge.Bridge.commands_report)."""
+        cmds = self._call("read", names=["k"]).get("commands") or []
+        self._watchdog_s = max((c.get("timeout_s") or 0.0 for c in cmds), default=None)
+        return cmds
+
+    def ecu_verdict(self) -> str | None:
+        """Why the ECU under test did not take part (one line), or None when it did or
+        when the test expects no ECU (``ecu_expected=False``). An expectation such as "the
+        speed command stays 0 after the fault" holds when nobody commands anything, so a
+        test whose ECU never connected (connected: its first valid command frame), whose
+        command frames were all rejected, or whose ECU fell silent (the bench's watchdog)
+        without a ``stop_ecu`` or ``pause_link`` before it is an error, not a pass."""
+        if not self.spec.ecu_expected:
+            return None
+        cmds = self.commands()
+        rejected = all_rejected_lines(cmds)
+        hint = ("; a test without an ECU says so (@pytest.mark.hil(ecu_expected=False), "
+                "scenario key ecu_expected: false)")
+        if not any(c["first_valid_k"] is not None for c in cmds):
+            heard = ", ".join(f"{c['frame']} {c['received']} received" for c in cmds)
+            return (f"the ECU under test never connected: no valid command frame in "
+                    f"{self.t:.3f} s ({heard})" + "".join(f"; {r}" for r in rejected) + hint)
+        if rejected:
+            return "the ECU under test: " + "; ".join(rejected)
+        lost = self.lost_real_time()
+        if lost:
+            ts = ", ".join(f"{e['t']:.3f}" for e in lost[:8]) + (" ..." if len(lost) > 8 else "")
+            note = ("" if self.fast else " (in real time this may be the machine's: it did not "
+                    "run the bridge and the ECU in time; lockstep, --hil-mode fast, tells)")
+            return (f"the ECU under test fell silent: the bench's watchdog fired at t={ts} s "
+                    f"without the test silencing it (stop_ecu, pause_link){note}")
+        return None
+
     # ---- real time: what a failure may owe to the machine --------------------------------
     def lost_real_time(self) -> list[dict]:
         """The watchdog events the test did not cause (no ``stop_ecu``, no ``pause_link``
@@ -439,7 +478,9 @@ class HilBench:
         lockstep the bench waits for every answer, so there are none unless the ECU failed;
         in real time a machine that does not give the bridge and the ECU their CPU in time
         causes them as well (docs/ecu_tests.md, real time)."""
-        wd = self.profile.bridge.watchdog_cycles * self.period_s
+        # the longest command watchdog (a 10 ms command frame times out after 10 x
+        # watchdog_cycles bench cycles), as the bridge reported it
+        wd = getattr(self, "_watchdog_s", None) or self.profile.bridge.watchdog_cycles * self.period_s
         out = []
         for e in self.events("watchdog"):
             t_last = e.get("last_valid_k", e["k"]) * self.period_s

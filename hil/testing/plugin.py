@@ -8,8 +8,13 @@ reference controller is started as the ECU; none: the ECU under test is on the b
 ``--no-fault-detection``), ``--hil-mode fast|realtime`` (default fast, lockstep).
 
 The marker ``@pytest.mark.hil(profile=..., mode=..., ecu=..., ecu_args=[...],
-run_args=[...])`` overrides them for one test (a test that needs real time says
-``mode="realtime"``).
+run_args=[...], ecu_expected=...)`` overrides them for one test (a test that needs real time
+says ``mode="realtime"``; one that runs the bench without an ECU, ``ecu_expected=False``).
+
+The ECU verdict: a test whose ECU under test never connected (no valid command frame), had
+every frame of a command rejected, or fell silent (the bench's watchdog) without a
+``stop_ecu`` or ``pause_link`` before it is an error (at teardown), not a pass; a failed
+test gets the same line in its report.
 
 On a failing test the report names the MCAP log and attaches a PNG of the signals the test
 asserted on: as ``user_properties`` ``hil_log`` and ``hil_plot`` (``--junitxml`` writes them
@@ -23,7 +28,8 @@ from __future__ import annotations
 import pytest
 
 from hil.testing.bench import ECUS, MODES, HilBench
-from hil.testing.report import BENCH_ATTR, attach_report, spec_for
+from hil.testing.report import (BENCH_ATTR, NO_ECU_ATTR, attach_report, judge_ecu,
+                                raise_no_ecu, spec_for)
 from hil.testing.scenario import ScenarioFile
 
 
@@ -52,7 +58,10 @@ def pytest_configure(config):
 @pytest.fixture
 def hil_bench(request, tmp_path):
     """A started :class:`hil.testing.bench.HilBench` in the test's tmp folder; stopped after
-    the test, its log kept there."""
+    the test, its log kept there. A test whose ECU did not take part (never connected, every
+    command rejected, silent while the test did not silence it) is an error at teardown,
+    not a pass (:meth:`HilBench.ecu_verdict`; ``ecu_expected=False`` in the marker: no ECU
+    is expected)."""
     spec = spec_for(request.config, request.node.get_closest_marker("hil"))
     bench = HilBench(spec, tmp_path / "hil")
     setattr(request.node, BENCH_ATTR, bench)
@@ -61,6 +70,7 @@ def hil_bench(request, tmp_path):
         yield bench
     finally:
         bench.close()
+    raise_no_ecu(request.node)
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -68,9 +78,19 @@ def pytest_runtest_makereport(item, call):
     outcome = yield
     rep = outcome.get_result()
     bench = getattr(item, BENCH_ATTR, None)
-    if bench is None or rep.when != "call" or not rep.failed:
+    if bench is None or rep.when != "call":
         return
-    attach_report(item, rep, bench)
+    judge_ecu(item, rep, bench)
+    if rep.failed:
+        attach_report(item, rep, bench)
+
+
+def pytest_report_teststatus(report, config):
+    """The call of a test whose ECU did not take part is not counted as passed: its
+    teardown reports the error (hil.testing.report.judge_ecu)."""
+    if report.when == "call" and report.passed and getattr(report, NO_ECU_ATTR, None):
+        return "", "", ""
+    return None
 
 
 def pytest_collect_file(parent, file_path):

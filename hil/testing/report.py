@@ -7,9 +7,12 @@ import re
 
 import pytest
 
+from hil.errors import HilError
 from hil.testing.bench import BenchSpec, HilBench
 
 BENCH_ATTR = "_hil_bench"      # the item's bench, for the report hook
+NO_ECU_ATTR = "_hil_no_ecu"    # why the ECU did not take part (item and call report)
+VERDICT_ATTR = "_hil_verdict"  # the verdict taken before the bench was closed (scenarios)
 
 
 def spec_for(config, marker=None, **over) -> BenchSpec:
@@ -17,7 +20,8 @@ def spec_for(config, marker=None, **over) -> BenchSpec:
     opt = config.getoption
     kw = dict(profile=opt("--hil-profile"), bus=opt("--hil-bus"), channel=opt("--hil-channel"),
               bus_opts=list(opt("--hil-bus-opt")), ecu=opt("--hil-ecu"),
-              ecu_args=list(opt("--hil-ecu-arg")), mode=opt("--hil-mode"), run_args=[])
+              ecu_args=list(opt("--hil-ecu-arg")), mode=opt("--hil-mode"), run_args=[],
+              ecu_expected=True)
     for src in ((marker.kwargs if marker is not None else {}), over):
         for k, v in src.items():
             if v is None:
@@ -29,6 +33,35 @@ def spec_for(config, marker=None, **over) -> BenchSpec:
             else:
                 raise pytest.UsageError(f"hil marker: unknown argument {k!r}")
     return BenchSpec(**kw)
+
+
+def judge_ecu(item, rep, bench: HilBench) -> None:
+    """After the call of an ECU test: did the ECU take part (HilBench.ecu_verdict)? A
+    passed call whose ECU did not is booked on the item and its report, and the teardown
+    raises it (:func:`raise_no_ecu`: an error, not a pass); a failed one gets the line in
+    its report."""
+    if hasattr(item, VERDICT_ATTR):
+        why = getattr(item, VERDICT_ATTR)
+    else:
+        try:
+            why = bench.ecu_verdict()
+        except HilError as e:       # the bench is gone: its own failure says why
+            why = None if rep.failed else f"the ECU verdict could not be taken: {e}"
+    if not why:
+        return
+    if rep.failed:
+        rep.sections.append(("hil ECU", why))
+        return
+    setattr(item, NO_ECU_ATTR, why)
+    setattr(rep, NO_ECU_ATTR, why)
+
+
+def raise_no_ecu(item) -> None:
+    """At teardown: the ECU verdict booked by :func:`judge_ecu`, as an error (pytest's
+    error of the test's teardown, one line; in JUnit XML an ``<error>``)."""
+    why = getattr(item, NO_ECU_ATTR, None)
+    if why:
+        pytest.fail(f"hil: {why}", pytrace=False)
 
 
 def attach_report(item, rep, bench: HilBench) -> None:

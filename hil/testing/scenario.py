@@ -10,6 +10,7 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
     mode: fast                                   # fast (lockstep) | realtime
     ecu: reference                               # reference | none (the ECU under test)
     ecu_args: []                                 # for the reference controller
+    ecu_expected: true                           # false: no ECU speaks (no ECU verdict)
     duration: 6.0                                # how long the scenario runs
     steps:
       # stimulus: at a time, one action
@@ -49,10 +50,11 @@ import pytest
 from hil.config.yamlfile import read_yaml
 from hil.errors import HilError
 from hil.testing.bench import ECUS, MODES, HilAssertion, HilBench
-from hil.testing.report import BENCH_ATTR, spec_for
+from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
 
 ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play")
-TOP = ("name", "profile", "mode", "ecu", "ecu_args", "duration", "steps", "description")
+TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "duration", "steps",
+       "description")
 
 
 class ScenarioError(HilError):
@@ -103,6 +105,10 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{f}: mode: {marker['mode']!r} must be {' or '.join(MODES)}")
     if marker.get("ecu", "reference") not in ECUS:
         raise ScenarioError(f"{f}: ecu: {marker['ecu']!r} must be {' or '.join(ECUS)}")
+    if "ecu_expected" in raw:
+        if not isinstance(raw["ecu_expected"], bool):
+            raise ScenarioError(f"{f}: ecu_expected: {raw['ecu_expected']!r} must be true or false")
+        marker["ecu_expected"] = raw["ecu_expected"]
     if "ecu_args" in raw:
         if not isinstance(raw["ecu_args"], list):
             raise ScenarioError(f"{f}: ecu_args: expected a list of arguments")
@@ -285,9 +291,19 @@ class ScenarioItem(pytest.Item):
         setattr(self, BENCH_ATTR, bench)
         try:
             bench.start()
-            run_scenario(self.scenario, bench)
+            try:
+                run_scenario(self.scenario, bench)
+            finally:
+                # did the ECU take part? taken while the bench runs (hil.testing.report)
+                try:
+                    setattr(self, VERDICT_ATTR, bench.ecu_verdict())
+                except HilError:
+                    pass
         finally:
             bench.close()
+
+    def teardown(self):
+        raise_no_ecu(self)
 
     def repr_failure(self, excinfo, style=None):
         if isinstance(excinfo.value, (HilAssertion, HilError)):
