@@ -93,9 +93,15 @@ def _num(x: Any, key: str) -> float:
     return float(x)
 
 
-def _mapping(x: Any, key: str, what: str) -> dict:
+def _mapping(x: Any, key: str, what: str, keys: tuple[str, ...] | None = None) -> dict:
+    """``x`` as a mapping; with ``keys``, a key beyond them is refused (a misspelt one
+    would otherwise fall back to a default without a word)."""
     if not isinstance(x, dict):
         raise ChannelConfigError(key, f"expected {what}, got {x!r}")
+    if keys is not None:
+        for k in x:
+            if k not in keys:
+                raise ChannelConfigError(f"{key}.{k}", f"unknown key (known: {', '.join(keys)})")
     return x
 
 
@@ -109,7 +115,8 @@ def _unit_of(d: dict, key: str, units) -> tuple[str, str]:
         raise ChannelConfigError(f"{key}.unit", str(e)) from None
 
 
-def _quantity(d: Any, key: str, units, dim: str | None = None) -> tuple[float, str]:
+def _quantity(d: Any, key: str, units, dim: str | None = None,
+              extra: tuple[str, ...] = ()) -> tuple[float, str]:
     """A ``{value, unit}`` leaf -> (SI value, SI dimension); ``dim`` checks the dimension.
 
     The units table's ``si_value(leaf, dim)`` reads it when it has one (the hil side passes
@@ -119,7 +126,8 @@ def _quantity(d: Any, key: str, units, dim: str | None = None) -> tuple[float, s
     if read is None:
         return _si_only_quantity(d, key, units, dim)
     try:
-        return read(d, dim)
+        # ``extra``: keys of the leaf beyond value, unit, source (the reader refuses others)
+        return read(d, dim, extra=extra) if extra else read(d, dim)
     except ValueError as e:
         raise ChannelConfigError(key + getattr(e, "sub", ""),
                                  getattr(e, "problem", str(e))) from None
@@ -137,7 +145,7 @@ def _si_only_quantity(d: Any, key: str, units, dim: str | None) -> tuple[float, 
 
 def _span(d: Any, key: str, units, dim: str | None = None) -> tuple[float, float, str]:
     """A ``{min, max, unit}`` leaf -> (SI min, SI max, dimension), refusing an inverted one."""
-    d = _mapping(d, key, "{min, max, unit}")
+    d = _mapping(d, key, "{min, max, unit}", ("min", "max", "unit", "source"))
     for k in ("min", "max"):
         if k not in d:
             raise ChannelConfigError(f"{key}.{k}", "missing")
@@ -159,7 +167,8 @@ def _none(x: Any) -> bool:
 def adc_spec(name: str, d: Any, units=_SIOnly) -> dict:
     """Validate one ``adcs.NAME`` entry; SI numbers out."""
     key = f"adcs.{name}"
-    d = _mapping(d, key, "an ADC entry {bits, range, open_wire}")
+    d = _mapping(d, key, "an ADC entry {bits, range, open_wire}",
+                 ("bits", "range", "noise", "open_wire", "description", "source"))
     if "bits" not in d:
         raise ChannelConfigError(f"{key}.bits", "missing")
     bits = d["bits"]
@@ -176,7 +185,8 @@ def adc_spec(name: str, d: Any, units=_SIOnly) -> dict:
             raise ChannelConfigError(f"{key}.noise", "must be >= 0")
     ow = d.get("open_wire")
     if not _none(ow):
-        ow = _mapping(ow, f"{key}.open_wire", "{volts, margin} or none")
+        ow = _mapping(ow, f"{key}.open_wire", "{volts, margin} or none",
+                      ("volts", "margin", "source"))
         for k in ("volts", "margin"):
             if k not in ow:
                 raise ChannelConfigError(f"{key}.open_wire.{k}", "missing (margin may be none:"
@@ -296,7 +306,7 @@ def build_channel(name: str, entry: Any, sensors: dict, adcs: dict, units=_SIOnl
     tau = 0.0
     rt_raw, rt_key = m.get("response_time", None)
     if not _none(rt_raw):
-        t, _ = _quantity(rt_raw, rt_key, units, "s")
+        t, _ = _quantity(rt_raw, rt_key, units, "s", extra=("definition",))
         definition = str(_mapping(rt_raw, rt_key, "{value, unit, definition}")
                          .get("definition", "tau"))
         if definition not in RESPONSE_DEFINITIONS:
@@ -306,7 +316,8 @@ def build_channel(name: str, entry: Any, sensors: dict, adcs: dict, units=_SIOnl
             raise ChannelConfigError(rt_key, "must be >= 0")
         tau = t / RESPONSE_DEFINITIONS[definition]
     em_raw, em_key = m.get("error_model")
-    em = _mapping(em_raw, em_key, "{bias_fraction, noise_fraction}")
+    em = _mapping(em_raw, em_key, "{bias_fraction, noise_fraction}",
+                  ("bias_fraction", "noise_fraction", "source"))
     for k in ("bias_fraction", "noise_fraction"):
         if k not in em:
             raise ChannelConfigError(f"{em_key}.{k}", "missing")
@@ -323,6 +334,10 @@ def build_channel(name: str, entry: Any, sensors: dict, adcs: dict, units=_SIOnl
     if "calibration" in entry:
         ck = f"{key}.calibration"
         cal = _mapping(entry["calibration"], ck, "{offset, gain} or {points}")
+        for ckey in cal:
+            if ckey not in ("offset", "gain", "points", "source"):
+                raise ChannelConfigError(f"{ck}.{ckey}", "unknown key (offset, gain, points, "
+                                                         "source)")
         if "points" in cal:
             pts = cal["points"]
             if not isinstance(pts, list) or len(pts) != 2:
@@ -332,10 +347,14 @@ def build_channel(name: str, entry: Any, sensors: dict, adcs: dict, units=_SIOnl
             for i, p in enumerate(pts):
                 pk = f"{ck}.points[{i}]"
                 p = _mapping(p, pk, "{volts, value, unit}")
+                for pkey in p:
+                    if pkey not in ("volts", "value", "unit", "source"):
+                        raise ChannelConfigError(f"{pk}.{pkey}", "unknown key (volts, value, "
+                                                                 "unit, source)")
                 if "volts" not in p:
                     raise ChannelConfigError(f"{pk}.volts", "missing")
                 vv.append(_num(p["volts"], f"{pk}.volts"))
-                xx.append(_quantity(p, pk, units, unit)[0])
+                xx.append(_quantity(p, pk, units, unit, extra=("volts",))[0])
             if vv[0] == vv[1] or xx[0] == xx[1]:
                 raise ChannelConfigError(f"{ck}.points", "the two points must differ")
             # ideal volts of the reference values, then v_ideal = gain * v + offset
@@ -354,7 +373,7 @@ def build_channel(name: str, entry: Any, sensors: dict, adcs: dict, units=_SIOnl
     if encoding not in ("counts", "volts"):
         raise ChannelConfigError(f"{key}.encoding", f"'{encoding}' is not counts or volts")
     st_raw, st_key = m.get("stuck")
-    st = _mapping(st_raw, st_key, "{samples, tolerance}")
+    st = _mapping(st_raw, st_key, "{samples, tolerance}", ("samples", "tolerance", "source"))
     for k in ("samples", "tolerance"):
         if k not in st:
             raise ChannelConfigError(f"{st_key}.{k}", "missing")
@@ -386,7 +405,7 @@ def build_channel(name: str, entry: Any, sensors: dict, adcs: dict, units=_SIOnl
             raise ChannelConfigError(f"{key}.faults", "expected a list of {kind, value}")
         for i, fd in enumerate(fl):
             fk = f"{key}.faults[{i}]"
-            fd = _mapping(fd, fk, "{kind, value}")
+            fd = _mapping(fd, fk, "{kind, value}", ("kind", "value", "source"))
             kind = fd.get("kind")
             if kind not in FAULT_KINDS:
                 raise ChannelConfigError(f"{fk}.kind", f"{kind!r} unknown (kinds: "

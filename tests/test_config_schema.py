@@ -218,6 +218,23 @@ BAD = [
     ("forklift", _set(["params", "pmsm", "Rss"], {"value": 1, "unit": "ohm", "source": "t"}),
      "params.pmsm.Rss: unknown parameter of rig 'forklift' (did you mean 'pmsm.Rs'?)"),
     ("forklift", _set(["bridgee"], {}), "bridgee: unknown key (did you mean 'bridge'?)"),
+    # every key of every section (a misspelt one used to be dropped without a word):
+    # bridge.frames, checked by the schema (hil.config.schema.FrameSpec) as every section
+    ("forklift", _set(["bridge", "frames", "FL_Cmd", "signals", "speed_ref", "scael"], 0.02),
+     "bridge.frames.FL_Cmd.signals.speed_ref.scael: unknown key (did you mean 'scale'?)"),
+    ("forklift", _set(["bridge", "frames", "FL_Cmd", "cycle_sm"], 1),
+     "bridge.frames.FL_Cmd.cycle_sm: unknown key (did you mean 'cycle_ms'?)"),
+    ("forklift", _set(["bridge", "frames", "FL_Cmd", "dlc"], 9),
+     "bridge.frames.FL_Cmd.dlc: 9 must be an integer 1..8 (bytes)"),
+    ("forklift", _drop(["bridge", "frames", "FL_Sensors", "signals", "tick", "length"]),
+     "bridge.frames.FL_Sensors.signals.tick.length: missing (bits)"),
+    ("forklift", _set(["bridge", "frames", "FL_Sensors", "signals", "tick", "channel"], "p_cyl"),
+     "bridge.frames.FL_Sensors.signals.tick: give exactly one of input, output, channel, role"),
+    # a quantity's keys, a channel's calibration
+    ("forklift", _set(["params", "pmsm", "Rs", "sourse"], "t"),
+     "params.pmsm.Rs.sourse: unknown key (a quantity is {value, unit, source, tunable, bounds})"),
+    ("forklift", _set(["channels", "p_cyl", "calibration", "gian"], {"value": 1, "unit": "-"}),
+     "channels.p_cyl.calibration.gian: unknown key (offset, gain, points, source)"),
 ]
 
 

@@ -86,6 +86,19 @@ def refused(path, **kw):
     ({**GOOD, "calibration": {"points": [{"volts": 1, "value": 0, "unit": "bar"}]}},
      "channels.p.calibration.points", "expected two points"),
     ({**GOOD, "faults": [{"kind": "melt"}]}, "channels.p.faults[0].kind", "unknown"),
+    # a misspelt key of a sub-entry used to be dropped for the default without a word
+    ({**GOOD, "range": {"min": 0, "max": 600, "unit": "bar", "sourse": "t"}},
+     "channels.p.range.sourse", "unknown key (known: min, max, unit, source)"),
+    ({**GOOD, "stuck": {"samples": 50, "tolerence": {"value": 1, "unit": "mV"}}},
+     "channels.p.stuck.tolerence", "unknown key (known: samples, tolerance, source)"),
+    ({**GOOD, "error_model": {"bias_fraction": 0.5, "noise_fractoin": 0.1}},
+     "channels.p.error_model.noise_fractoin", "unknown key"),
+    ({**GOOD, "calibration": {"ofset": {"value": 0.1, "unit": "V"}}},
+     "channels.p.calibration.ofset", "unknown key (offset, gain, points, source)"),
+    ({**GOOD, "response_time": {"value": 1, "unit": "ms", "defintion": "t90"}},
+     "channels.p.response_time.defintion", "unknown key"),
+    ({**GOOD, "faults": [{"kind": "offset", "valeu": 3}]}, "channels.p.faults[0].valeu",
+     "unknown key"),
 ])
 def test_broken_channel_entry_is_refused_naming_file_and_key(tmp_path, entry, key, problem):
     path = write_profile(tmp_path, {"p": entry})

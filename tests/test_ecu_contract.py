@@ -680,3 +680,96 @@ def test_two_frames_sharing_an_id_number_are_refused(tmp_path):
     msg = _problem(tmp_path, dbc_edit=("2566852857", str(0x80000000 | 929)))
     assert msg.endswith("ecu.dbc: frames HIL_DRIVE_STAT and HIL_PUMP_DIAG share the id 0x3A1 "
                         "(11-bit and 29-bit): one contract needs distinct id numbers"), msg
+
+
+def _j1939_with_fail(tmp_path, fails: dict, val_line: str = "") -> Path:
+    """wheel_loader_j1939 in ``tmp_path`` with ``fail:`` on BOOM_PRESS's signals (and a
+    value table line added to its DBC)."""
+    import yaml
+    src = PROFILE_DIR / "wheel_loader_j1939.yaml"
+    raw = yaml.safe_load(src.read_text())
+    for sname, fail in fails.items():
+        raw["contract"]["frames"]["BOOM_PRESS"]["signals"][sname]["fail"] = fail
+    dbc = (PROFILE_DIR / "wheel_loader_j1939.dbc").read_text()
+    (tmp_path / "wheel_loader_j1939.dbc").write_text(dbc + val_line)
+    p = tmp_path / "wheel_loader_j1939.yaml"
+    p.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return p
+
+
+def test_a_failed_channel_sends_what_its_mapping_chooses_and_is_logged_by_signal(tmp_path):
+    """An open wire on a channel mapped ``as: value`` (the DAQ's value is NaN) used to go
+    out as the DBC signal's maximum, counted only in ``sensor_clamped``. Each signal's
+    ``fail:`` now chooses: J1939's error indicator (0xFE00) and not-available (0xFFFF), a
+    name of the DBC's value table, a fixed raw value, or by default the maximum; the
+    failure and its end are events naming the signal, and the clamps are counted per
+    signal. The raw values are read back from the wire with cantools, unscaled."""
+    import uuid
+
+    import can
+
+    from hil.runtime.bridge import Bridge, BridgeConfig
+    from hil.runtime.bus import BusConfig, ManagedBus
+    from hil.runtime.control import Control
+    p = _j1939_with_fail(tmp_path, {"PressA1": "error", "PressB1": "NotAvailable",
+                                    "PressA2": {"raw": 0xFB00}},
+                         'VAL_ 2365534336 PressB1 65024 "Error" 65535 "NotAvailable" ;\n')
+    prof = load_profile(p)
+    chans = profile_channels(prof)
+    c = contract_for(prof, channels=chans, warn=None)
+    chan = f"t-{uuid.uuid4().hex[:8]}"
+    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
+    bus.open()
+    ecu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+    ctl = Control(history_s=0.0)
+    msg = c.frame("BOOM_PRESS").source_message
+    try:
+        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
+                    channels=chans, mode="fast", rt=False, control=ctl)
+
+        def press_frames(n):
+            for _ in range(n):
+                br.step_cycle()
+            out = []
+            while (m := ecu.recv(0)) is not None:
+                if m.arbitration_id == msg.frame_id:
+                    out.append(msg.decode(m.data, scaling=False, decode_choices=False))
+            return out
+        healthy = press_frames(20)
+        for ch in ("p1", "p2", "p3", "p4"):
+            ctl.submit({"op": "fault", "channel": ch, "kind": "open_wire"})
+        failed = press_frames(30)
+        ctl.submit({"op": "clear", "channel": "p1"})
+        after = press_frames(20)
+    finally:
+        ecu.shutdown()
+        bus.close()
+    assert healthy and all(f["PressA1"] < 0xFB00 for f in healthy)
+    assert failed and all(f == {"PressA1": 0xFE00, "PressB1": 0xFFFF, "PressA2": 0xFB00,
+                                "PressB2": 64255} for f in failed), failed[:2]
+    assert after and all(f["PressA1"] < 0xFB00 and f["PressB1"] == 0xFFFF for f in after)
+    ev = [e for e in br.events if e["kind"].startswith("sensor_")]
+    started = {e["signal"]: e for e in ev if e["kind"] == "sensor_failed"}
+    assert set(started) == {"PressA1", "PressB1", "PressA2", "PressB2"}
+    assert started["PressA1"]["sent"] == "error (raw 0xFE00)" and \
+        started["PressA1"]["channel"] == "p1" and started["PressA1"]["frame"] == "BOOM_PRESS"
+    assert started["PressB1"]["sent"] == "NotAvailable (raw 0xFFFF)"
+    assert started["PressB2"]["sent"] == "max" and started["PressB2"]["value"] == \
+        pytest.approx(64255e3)                                      # kPa, in SI
+    assert [e["signal"] for e in ev if e["kind"] == "sensor_recovered"] == ["PressA1"]
+    by = br.summary()["frames"]["sensor_clamped_by_signal"]
+    # every failed frame counted under its signal's name (a pressure near 0 bar is also
+    # clamped at times: its noise reads below the DBC's 0 kPa)
+    assert by["PressA1"] >= len(failed) and by["PressA2"] >= len(failed)
+    assert by["PressB2"] >= len(failed) + len(after)
+
+
+@pytest.mark.parametrize("fail, expected", [
+    ({"raw": 70000}, r"PressA1\.fail: raw 70000 does not fit 16 bits \(0\.\.65535\)"),
+    ("Broken", r"PressA1\.fail: 'Broken': neither max, min, error, not_available nor a name "
+               r"of the DBC's value table \(none\)"),
+])
+def test_a_fail_value_the_signal_cannot_carry_is_one_line(tmp_path, fail, expected):
+    prof = load_profile(_j1939_with_fail(tmp_path, {"PressA1": fail}))
+    with pytest.raises(HilError, match=rf"contract\.frames\.BOOM_PRESS\.signals\.{expected}$"):
+        contract_for(prof, channels=profile_channels(prof), warn=None)

@@ -166,3 +166,54 @@ steps:
         assert cases[name].find("error") is not None, name
     for name in ("test_no_ecu_expected", "test_the_test_stops_its_ecu"):
         assert cases[name].find("error") is None and cases[name].find("failure") is None, name
+
+
+RIGS = ("forklift", "wheel_loader", "forklift_ecu", "forklift_fd", "wheel_loader_j1939")
+
+
+@pytest.mark.parametrize("mode", ["fast", "realtime"])
+def test_every_shipped_profile_runs_under_the_plugin_and_hil_test(pytester, mode):
+    """Every shipped rig profile, through ``hil test`` (a scenario) and the ``hil_bench``
+    fixture of a Python test in the same session, 0.3 s each: the bench starts, its ECU (the
+    reference controller) connects, every ``sensor.*`` name reads a finite value and the
+    history records every cycle. forklift_ecu, which carries p_pump as volts and counts,
+    crashed the control path at cycle 1. Ten benches per mode (a bench start is some 10 s
+    here: two Python processes loading the compiled plant), hence the minutes; in real time
+    the ECU verdict is off (a loaded machine's stall is not the ECU's silence) and the test
+    checks the connection itself."""
+    import subprocess
+    import sys
+    expected = mode == "fast"
+    pytester.makepyfile(test_rig=f"""
+        import math
+        import pytest
+
+        @pytest.mark.hil(ecu_expected={expected})
+        def test_the_rig_runs(hil_bench):
+            hil_bench.run_for(0.3)
+            cmds = hil_bench.commands()
+            assert cmds and all(c["first_valid_k"] is not None for c in cmds), cmds
+            vals = hil_bench.read()
+            sensors = [n for n in vals if n.startswith("sensor.")]
+            assert sensors and all(math.isfinite(vals[n]) for n in sensors), vals
+            for n in sensors:
+                s = hil_bench.history(n)       # every cycle recorded, none missing
+                assert len(s) >= vals["k"] and all(math.isfinite(v) for v in s.v), n
+                if {expected}:                 # lockstep: held, the history ends at the read
+                    assert len(s) == vals["k"] and s.v[-1] == vals[n], n
+    """)
+    pytester.path.joinpath("rig.hil.yaml").write_text(f"""
+name: the rig runs
+ecu_expected: {str(expected).lower()}
+duration: 0.3
+steps:
+  - expect: {{signal: state, equals: 0, after: 0.0, within: 0.3}}   # the ECU connected
+""")
+    failed = []
+    for rig in RIGS:
+        r = subprocess.run([sys.executable, "-m", "hil.cli", "test", "rig.hil.yaml", "test_rig.py",
+                            f"--hil-profile={rig}", f"--hil-mode={mode}", "-p", "no:cacheprovider",
+                            "-q"], cwd=pytester.path, capture_output=True, text=True, timeout=600)
+        if r.returncode != 0 or "2 passed" not in r.stdout:
+            failed.append(f"{rig}: rc {r.returncode}\n{r.stdout[-3000:]}\n{r.stderr[-2000:]}")
+    assert not failed, "\n".join(failed)

@@ -228,11 +228,11 @@ def test_asc_with_latin1_comment_is_read(tmp_path):
 # --- DBC frame numbers -----------------------------------------------------------------------
 
 @pytest.mark.parametrize("frame, key, value, why", [
-    ("T_Sens", "signals.speed.scale", 0, r"T_Sens\.signals\.speed\.scale: 0 \(a signal's scale must not be zero\)"),
-    ("T_Cmd", "dlc", "four", r"T_Cmd\.dlc: 'four' is not a whole number"),
-    ("T_Sens", "signals.p_cyl.start", "x", r"T_Sens\.signals\.p_cyl\.start: 'x' is not a whole number"),
-    ("T_Sens", "signals.p_cyl.length", 2.5, r"T_Sens\.signals\.p_cyl\.length: 2\.5 is not a whole number"),
-    ("T_Sens", "signals.p_cyl.max", math.inf, r"T_Sens\.signals\.p_cyl: max: inf is not a finite number"),
+    ("T_Sens", "signals.speed.scale", 0, r"T_Sens\.signals\.speed\.scale: 0 \(must not be zero\)"),
+    ("T_Cmd", "dlc", "four", r"T_Cmd\.dlc: 'four' must be an integer 1\.\.8 \(bytes\)"),
+    ("T_Sens", "signals.p_cyl.start", "x", r"T_Sens\.signals\.p_cyl\.start: 'x' must be an integer 0\.\.511"),
+    ("T_Sens", "signals.p_cyl.length", 2.5, r"T_Sens\.signals\.p_cyl\.length: 2\.5 must be an integer 1\.\.64"),
+    ("T_Sens", "signals.p_cyl.max", math.inf, r"T_Sens\.signals\.p_cyl\.max: inf is not a finite number"),
 ])
 def test_dbc_frame_numbers(frame, key, value, why):
     import copy

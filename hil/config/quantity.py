@@ -32,11 +32,12 @@ __all__ = ["QuantityError", "bounds", "is_number", "quantity", "si_value"]
 def quantity(leaf: Any, file: str, place: str, dim: str | None = None, *,
              bare: str | None = None, need_source: bool = False,
              check: Callable[[float], str | None] | None = None,
-             error: type[HilError] = HilError) -> float:
+             error: type[HilError] = HilError, extra: tuple[str, ...] = ()) -> float:
     """SI value of the leaf at ``place`` (dotted) of ``file``; a bad one raises ``error``
     with the line ``FILE: PLACE: PROBLEM``. Arguments as :func:`si_value`."""
     try:
-        return si_value(leaf, dim, bare=bare, need_source=need_source, check=check)[0]
+        return si_value(leaf, dim, bare=bare, need_source=need_source, check=check,
+                        extra=extra)[0]
     except QuantityError as e:
         raise error(f"{file}: {place}{e.sub}: {e.problem}") from None
 

@@ -61,6 +61,17 @@ def names(key: str, doc: str):
     return field(default=(), metadata={"key": key, "kind": "names", "doc": doc})
 
 
+def number(key: str, default, doc: str, *, nonzero: bool = False, positive: bool = False):
+    """A plain finite number without a unit (a DBC scale, offset or range end)."""
+    return field(default=default, metadata={"key": key, "kind": "num", "doc": doc,
+                                            "nonzero": nonzero, "positive": positive})
+
+
+def flag(key: str, default, doc: str):
+    """true or false."""
+    return field(default=default, metadata={"key": key, "kind": "bool", "doc": doc})
+
+
 def mapping(key: str, doc: str, parse: Callable[[Any, str, str], Any] | None = None):
     """A mapping field, checked by ``parse(value, file, place)`` (default: a mapping)."""
     return field(default=None, metadata={"key": key, "kind": "map", "doc": doc,
@@ -125,9 +136,30 @@ def parse_section(cls, raw: Any, file: str, place: str):
                 dup = next(x for x in v if v.count(x) > 1)
                 raise ProfileError(f"{file}: {where}: '{dup}' is listed twice")
             kw[f.name] = tuple(v)
+        elif kind == "num":
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ProfileError(f"{file}: {where}: {v!r} is not a finite number")
+            if m["nonzero"] and v == 0:
+                raise ProfileError(f"{file}: {where}: 0 (must not be zero)")
+            if m["positive"] and not v > 0:
+                raise ProfileError(f"{file}: {where}: {v!r} must be > 0")
+            kw[f.name] = float(v) if isinstance(v, float) else v
+        elif kind == "bool":
+            if not isinstance(v, bool):
+                raise ProfileError(f"{file}: {where}: {v!r} must be true or false")
+            kw[f.name] = v
         elif kind == "map":
             kw[f.name] = (m["parse"] or _plain_mapping)(v, file, where)
+    for key, f in by_key.items():
+        if f.metadata.get("required") and f.name not in kw:
+            raise ProfileError(f"{file}: {place}.{key}: missing ({f.metadata['doc']})")
     return cls(**kw)
+
+
+def required(fld):
+    """The field ``fld`` (of the kinds above) must be given."""
+    fld.metadata = {**fld.metadata, "required": True}
+    return fld
 
 
 def _plain_mapping(v: Any, file: str, place: str) -> dict:
@@ -190,13 +222,113 @@ class ControllerSection:
     idle: float | None = cq("idle", "s", "wait before the first move", lo=0.0)
 
 
-# ------------------------------------------------------------------------------ bridge
+# ------------------------------------------------------------------------------ failed channel
+FAIL_KINDS = ("max", "min", "error", "not_available")
+
+
+@dataclass(frozen=True)
+class FailValue:
+    """What the ECU receives in a channel signal while the channel has failed (its value
+    is NaN: an open wire, a short, over range), chosen per signal with ``fail:``:
+
+    - ``max`` (the default) / ``min``: the signal's DBC maximum / minimum;
+    - ``error`` / ``not_available``: J1939's error indicator / not-available value of the
+      signal's length (SAE J1939-71: 0xFE.. / 0xFF.. for 8 bits and more, 0b10 / 0b11 for
+      2 bits; ``(1 << n) - 2`` / ``(1 << n) - 1`` below 8 bits);
+    - ``{raw: N}``: a fixed raw value (an integer that the signal's bits hold);
+    - any other name: the raw value the DBC names so (its value table, ``VAL_``)."""
+    kind: str                  # max | min | error | not_available | raw | choice
+    raw: int | None = None
+    name: str | None = None
+
+
+def fail_value(v: Any, file: str, place: str) -> FailValue:
+    if isinstance(v, str) and v:
+        return FailValue(v) if v in FAIL_KINDS else FailValue("choice", name=v)
+    if isinstance(v, dict):
+        for k in v:
+            if k != "raw":
+                raise unknown_key(file, place, k, ("raw",))
+        r = v.get("raw")
+        if isinstance(r, bool) or not isinstance(r, int):
+            raise ProfileError(f"{file}: {place}.raw: {r!r} must be an integer (the raw value)")
+        return FailValue("raw", raw=r)
+    raise ProfileError(f"{file}: {place}: {v!r} must be {', '.join(FAIL_KINDS)}, a name of the "
+                       f"DBC's value table or {{raw: N}}")
+
+
+# ------------------------------------------------------------------------------ bridge.frames
+FRAME_KINDS = ("input", "output", "channel", "role")
+
+
+@dataclass(frozen=True)
+class FrameSignalSpec:
+    """``bridge.frames.F.signals.S``: one signal of our own contract (hil.contract.dbc
+    builds the DBC from it; the rig's names and the bits are checked there)."""
+    input: str | None = text("input", "a plant input the command carries (SI)")
+    output: str | None = text("output", "a plant output the sensor frame carries (SI)")
+    channel: str | None = text("channel", "a transducer channel (its counts or volts)")
+    role: str | None = choice("role", None, "a bench signal", ("tick", "state"))
+    start: int = required(n("start", None, "the DBC start bit", lo=0, hi=511, unit="bit"))
+    length: int = required(n("length", None, "bits", lo=1, hi=64, unit="bits"))
+    signed: bool = flag("signed", False, "a signed raw value")
+    scale: float = number("scale", 1.0, "SI per bit", nonzero=True)
+    offset: float = number("offset", 0.0, "SI at raw 0")
+    minimum: float | None = number("min", None, "the signal's range, SI")
+    maximum: float | None = number("max", None, "the signal's range, SI")
+    unit: str | None = text("unit", "the signal's unit in the DBC")
+    fail: FailValue | None = mapping("fail", "what a failed channel sends (FailValue)",
+                                     fail_value)
+
+    @property
+    def kind(self) -> tuple[str, str]:
+        """(kind, ref): input | output | channel with its name, or tick | state."""
+        for k in FRAME_KINDS:
+            ref = getattr(self, k)
+            if ref is not None:
+                return (ref, None) if k == "role" else (k, ref)
+        raise AssertionError("checked at load")
+
+
+def _frame_signals(v: Any, file: str, place: str) -> dict:
+    out = {}
+    for sname, raw in _mapping_of(v, file, place, "a mapping of signal name -> spec").items():
+        w = f"{place}.{sname}"
+        _mapping_of(raw, file, w, "a signal spec {start, length, input|output|channel|role, ...}")
+        sp = parse_section(FrameSignalSpec, raw, file, w)
+        given = [k for k in FRAME_KINDS if getattr(sp, k) is not None]
+        if len(given) != 1:
+            raise ProfileError(f"{file}: {w}: give exactly one of {', '.join(FRAME_KINDS)}")
+        if sp.fail is not None and sp.channel is None:
+            raise ProfileError(f"{file}: {w}.fail: only a channel signal fails")
+        out[str(sname)] = sp
+    return out
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """``bridge.frames.F``: one frame of our own contract (hil.contract.dbc)."""
+    frame_id: int = required(n("id", None, "the CAN id", lo=0, hi=0x1FFFFFFF))
+    direction: str = required(choice("direction", None, "command: ECU -> bench; sensor: "
+                                     "bench -> ECU", ("command", "sensor")))
+    cycle_ms: float = required(number("cycle_ms", None, "the frame's cycle time in ms",
+                                       positive=True))
+    dlc: int = n("dlc", 8, "bytes (classic CAN)", lo=1, hi=8, unit="bytes")
+    extended: bool | None = flag("extended", None, "a 29-bit id (default: an id over 0x7FF)")
+    signals: dict = mapping("signals", "signal name -> FrameSignalSpec", _frame_signals)
+
+
 def _frames(v: Any, file: str, place: str) -> dict:
-    """The frame spec stays raw (hil.contract.dbc builds it); here only its shape."""
+    """``{frame name: FrameSpec}``, every key of every frame and signal checked."""
     specs = _mapping_of(v, file, place, "a mapping of frame name -> spec")
+    out = {}
     for name, spec in specs.items():
         _mapping_of(spec, file, f"{place}.{name}", "a frame spec {id, direction, signals, ...}")
-    return specs
+        out[str(name)] = parse_section(FrameSpec, spec, file, f"{place}.{name}")
+    return out
+
+
+# ------------------------------------------------------------------------------ bridge
 
 
 def _bus(v: Any, file: str, place: str) -> dict:
@@ -290,6 +422,7 @@ class ContractSignal:
     ref: str | None           # plant input / output / channel name
     carries: str | None       # channel signals: counts | volts | value
     unit: str | None          # override of the DBC unit
+    fail: FailValue | None = None   # channel signals: what a failed channel sends
 
 
 @dataclass(frozen=True)
@@ -395,8 +528,8 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
             sp = f"{place}.signals.{sname}"
             sspec = _mapping_of(sspec, file, sp, "a binding {input|output|channel|role: NAME}")
             for k in sspec:
-                if k not in CONTRACT_KINDS + ("as", "unit"):
-                    raise unknown_key(file, sp, k, CONTRACT_KINDS + ("as", "unit"))
+                if k not in CONTRACT_KINDS + ("as", "unit", "fail"):
+                    raise unknown_key(file, sp, k, CONTRACT_KINDS + ("as", "unit", "fail"))
             kinds = [k for k in CONTRACT_KINDS if k in sspec]
             if len(kinds) != 1:
                 raise ProfileError(f"{file}: {sp}: give exactly one of "
@@ -420,8 +553,13 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
             unit = sspec.get("unit")
             if unit is not None and str(unit) not in UNITS:
                 raise ProfileError(f"{file}: {sp}.unit: unknown unit '{unit}'")
+            fail = None
+            if sspec.get("fail") is not None:
+                if kind != "channel":
+                    raise ProfileError(f"{file}: {sp}.fail: only a channel signal fails")
+                fail = fail_value(sspec["fail"], file, f"{sp}.fail")
             sigs[str(sname)] = ContractSignal(str(sname), kind, ref, carries,
-                                              None if unit is None else str(unit))
+                                              None if unit is None else str(unit), fail)
         frames[str(fname)] = ContractFrame(str(fname), direction, scheme, ids, sigs)
     if not frames:
         raise ProfileError(f"{file}: contract.frames: no frame mapped")
@@ -486,7 +624,8 @@ def param_leaf(leaf: Any, file: str, place: str, decl, *, need_source: bool = Tr
     unit's dimension (any unit when the plant declares 'SI') and its physical bounds."""
     dim = None if decl is None or decl.unit == "SI" else decl.unit
     return quantity(leaf, file, place, dim, need_source=need_source,
-                    check=None if decl is None else decl.check, error=error)
+                    check=None if decl is None else decl.check, error=error,
+                    extra=("tunable", "bounds"))
 
 
 def tunable(leaf: dict, file: str, place: str, decl) -> tuple[float, float] | None | bool:
@@ -573,10 +712,9 @@ def frame_input_units(frames: dict | None) -> dict[str, str]:
     of a ``bridge.frames`` signal), for a rig that does not declare its input units."""
     out: dict[str, str] = {}
     for fr in (frames or {}).values():
-        sigs = fr.get("signals") if isinstance(fr, dict) else None
-        for sig in (sigs or {}).values() if isinstance(sigs, dict) else ():
-            if isinstance(sig, dict) and "input" in sig and str(sig.get("unit")) in UNITS:
-                out.setdefault(str(sig["input"]), UNITS[str(sig["unit"])][0])
+        for sig in (fr.signals or {}).values():
+            if sig.input is not None and str(sig.unit) in UNITS:
+                out.setdefault(sig.input, UNITS[str(sig.unit)][0])
     return out
 
 

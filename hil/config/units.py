@@ -131,14 +131,18 @@ def is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+LEAF_KEYS = ("value", "unit", "source")    # a quantity's keys (si_value's ``extra``: more)
+
+
 def si_value(leaf: Any, dim: str | None = None, *, bare: str | None = None,
-             need_source: bool = False, check: Callable[[float], str | None] | None = None
-             ) -> tuple[float, str]:
+             need_source: bool = False, check: Callable[[float], str | None] | None = None,
+             extra: tuple[str, ...] = ()) -> tuple[float, str]:
     """(SI value, SI dimension) of one leaf; raises :class:`QuantityError`.
 
     ``dim``: the SI dimension the unit must have (None: any known unit). ``bare``: the unit
     a bare number is taken in (None: a bare number is refused). ``need_source``: the leaf
-    must say where its value comes from. ``check``: a bounds check on the SI value
+    must say where its value comes from. A key beyond value, unit, source and ``extra`` is
+    refused (a misspelt ``sourse:`` would otherwise be dropped without a word). ``check``: a bounds check on the SI value
     returning a problem or None (e.g. :meth:`plant.params.Param.check`)."""
     if is_number(leaf) and bare is not None:
         value, unit = leaf, bare
@@ -146,6 +150,10 @@ def si_value(leaf: Any, dim: str | None = None, *, bare: str | None = None,
         for k in ("value", "unit") + (("source",) if need_source else ()):
             if k not in leaf:
                 raise QuantityError(f".{k}", "missing")
+        for k in leaf:
+            if k not in LEAF_KEYS + extra:
+                raise QuantityError(f".{k}", "unknown key (a quantity is "
+                                    f"{{{', '.join(LEAF_KEYS + extra)}}})")
         value, unit = leaf["value"], leaf["unit"]
     else:
         form = "{value, unit, source}" if need_source else "{value, unit}"

@@ -28,7 +28,6 @@ DBC start bit. Cycle times go into the DBC as ``GenMsgCycleTime``.
 from __future__ import annotations
 
 import sys
-import math
 from pathlib import Path
 
 import cantools
@@ -40,24 +39,12 @@ from hil.config.channels import build_channels
 from hil.config.profile import load_profile
 from hil.contract.busload import check_bus_load
 from hil.contract.external import describe as external_describe, external_contract
-from hil.contract.model import Contract, FrameDef, SignalDef
+from hil.contract.model import Contract, FrameDef, SignalDef, set_fail
 from hil.errors import HilError
 
 NODE_ECU = "ECU"
 NODE_BENCH = "BENCH"
 KINDS = ("input", "output", "channel", "role")
-
-
-def _num(where: str, v, what: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise HilError(f"{where}: {what}: {v!r} is not a finite number")
-    return float(v)
-
-
-def _int(where: str, v, what: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise HilError(f"{where}.{what}: {v!r} is not a whole number")
-    return v
 
 
 def _channel_layout(where: str, ch, length: int) -> tuple[float, float, float, str]:
@@ -91,47 +78,32 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
         raise HilError(f"{source}: bridge.frames: missing (the DBC frame spec)")
     specs = b.frames
     if not specs:
-        raise HilError(f"{source}: bridge.frames: expected a mapping of frame name -> spec")
+        raise HilError(f"{source}: bridge.frames: no frame")
     bitrate = b.bitrate
     frames: list[FrameDef] = []
     messages: list[Message] = []
     seen_ids: dict[int, str] = {}
     for fname, spec in specs.items():
+        # the keys, kinds and numbers were checked when the section was read
+        # (hil.config.schema.FrameSpec); here what needs the rig, the channels and the bits
         where = f"{source}: bridge.frames.{fname}"
-        if not isinstance(spec, dict):
-            raise HilError(f"{where}: expected a mapping")
-        fid = spec.get("id")
-        if isinstance(fid, bool) or not isinstance(fid, int) or not 0 <= fid <= 0x1FFFFFFF:
-            raise HilError(f"{where}.id: {fid!r} is not a CAN id")
-        extended = bool(spec.get("extended", fid > 0x7FF))
+        fid = spec.frame_id
+        extended = bool(spec.extended if spec.extended is not None else fid > 0x7FF)
+        if not extended and fid > 0x7FF:
+            raise HilError(f"{where}.id: 0x{fid:X} does not fit an 11-bit id (extended: false)")
         if fid in seen_ids:
             raise HilError(f"{where}.id: 0x{fid:X} already used by {seen_ids[fid]}")
         seen_ids[fid] = fname
-        direction = spec.get("direction")
-        if direction not in ("command", "sensor"):
-            raise HilError(f"{where}.direction: {direction!r} must be command or sensor")
-        cycle_ms = _num(where, spec.get("cycle_ms"), "cycle_ms")
-        if cycle_ms <= 0:
-            raise HilError(f"{where}.cycle_ms: must be > 0")
-        dlc = _int(where, spec.get("dlc", 8), "dlc")
-        if not 1 <= dlc <= 8:
-            raise HilError(f"{where}.dlc: {dlc} must be 1..8 (classic CAN)")
+        direction = spec.direction
+        cycle_ms = float(spec.cycle_ms)
+        dlc = spec.dlc
         sigs: list[SignalDef] = []
         if direction == "command":
             sigs.append(SignalDef("CRC", "crc", None, 0, 8, False, 1.0, 0.0, 0, 255, ""))
             sigs.append(SignalDef("AliveCounter", "counter", None, 8, 4, False, 1.0, 0.0, 0, 15, ""))
-        for sname, s in (spec.get("signals") or {}).items():
+        for sname, s in (spec.signals or {}).items():
             w = f"{where}.signals.{sname}"
-            if not isinstance(s, dict):
-                raise HilError(f"{w}: expected a mapping")
-            keys = [k for k in KINDS if k in s]
-            if len(keys) != 1:
-                raise HilError(f"{w}: give exactly one of {', '.join(KINDS)}")
-            kind, ref = keys[0], str(s[keys[0]])
-            if kind == "role":
-                if ref not in ("tick", "state"):
-                    raise HilError(f"{w}.role: {ref!r} must be tick or state")
-                kind, ref = ref, None
+            kind, ref = s.kind
             if kind == "input" and direction != "command":
                 raise HilError(f"{w}: a plant input belongs in a command frame")
             if kind in ("output", "channel", "tick", "state") and direction != "sensor":
@@ -140,16 +112,13 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
                 raise HilError(f"{w}.input: {ref!r} is not an input of the rig ({', '.join(inputs)})")
             if kind == "output" and ref not in outputs:
                 raise HilError(f"{w}.output: {ref!r} is not an output of the rig")
-            start = _int(w, s.get("start", -1), "start")
-            length = _int(w, s.get("length", 0), "length")
-            if start < 0 or length < 1 or start + length > 8 * dlc:
+            start, length = s.start, s.length
+            if start + length > 8 * dlc:
                 raise HilError(f"{w}: start {start} / length {length} do not fit in {dlc} bytes")
-            signed = bool(s.get("signed", False))
-            scale = _num(w, s.get("scale", 1.0), "scale")
-            if scale == 0:
-                raise HilError(f"{w}.scale: 0 (a signal's scale must not be zero)")
-            offset = _num(w, s.get("offset", 0.0), "offset")
-            unit = str(s.get("unit", "-"))
+            signed = s.signed
+            scale = float(s.scale)
+            offset = float(s.offset)
+            unit = str(s.unit if s.unit is not None else "-")
             if kind == "channel":
                 if channels is None or ref not in channels:
                     raise HilError(f"{w}.channel: {ref!r} is not a transducer channel of the profile")
@@ -160,14 +129,18 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
                 lo, hi, unit = 0.0, float((1 << length) - 1), "-"
                 scale, offset = 1.0, 0.0
             else:
-                lo = _num(w, s.get("min"), "min")
-                hi = _num(w, s.get("max"), "max")
+                for what, x in (("min", s.minimum), ("max", s.maximum)):
+                    if x is None:
+                        raise HilError(f"{w}.{what}: missing (the signal's range)")
+                lo, hi = float(s.minimum), float(s.maximum)
                 if not lo < hi:
                     raise HilError(f"{w}: min {lo} must be below max {hi}")
             sd = SignalDef(sname, kind, ref, start, length, signed, scale, offset, lo, hi, unit)
             rlo, rhi = sd.raw_limits()
             if (lo - offset) / scale < rlo - 1e-6 or (hi - offset) / scale > rhi + 1e-6:
                 raise HilError(f"{w}: range {lo}..{hi} {unit} does not fit {length} bits at scale {scale}")
+            if kind == "channel":
+                set_fail(sd, s.fail, w)
             sigs.append(sd)
         # overlap check
         used = [0] * (8 * dlc)

@@ -33,7 +33,7 @@ from cantools.database.conversion import BaseConversion
 from hil.config.schema import ContractSection
 from hil.config.units import UNITS
 from hil.contract import e2e, j1939
-from hil.contract.model import Contract, FrameDef, SignalDef
+from hil.contract.model import Contract, FrameDef, SignalDef, set_fail
 from hil.errors import HilError
 
 CYCLE_MIN_MS, CYCLE_MAX_MS = 1, 1000
@@ -243,6 +243,13 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
                            "counts" if carries == "counts" else ("V" if carries == "volts"
                                                                   else UNITS.get(unit, ("-",))[0]),
                            v, carries)
+            if kind == "channel":
+                try:
+                    set_fail(sd, sm.fail, w, choices=sig.choices,
+                             is_float=bool(sig.conversion.is_float))
+                except HilError as e:
+                    bad(str(e))
+                    continue
             defs.append(sd)
         # E2E: the scheme's bits must be the named CRC and counter signals
         scheme = None

@@ -30,6 +30,8 @@ class SignalDef:
     unit: str
     signal: Signal | None = None
     carries: str | None = None   # channel signals: counts | volts | value (default: by unit)
+    fail: str = "max"            # channel signals: what a failed channel sends (set_fail)
+    fail_value: float | None = None   # ... in SI (None: the maximum)
 
     @property
     def channel_form(self) -> str:
@@ -43,6 +45,42 @@ class SignalDef:
         if self.signed:
             return -(1 << (self.length - 1)), (1 << (self.length - 1)) - 1
         return 0, (1 << self.length) - 1
+
+
+def set_fail(sd: SignalDef, spec, where: str, choices: dict | None = None,
+             is_float: bool = False) -> None:
+    """What channel signal ``sd`` sends while its channel has failed (NaN), from the
+    mapping's ``fail:`` (hil.config.schema.FailValue; None: the signal's maximum): its SI
+    value in ``sd.fail_value`` and a label for the events in ``sd.fail``. A raw value must
+    fit the signal's bits; a name must be in the DBC's value table (``choices``)."""
+    kind = "max" if spec is None else spec.kind
+    if kind in ("max", "min"):
+        sd.fail, sd.fail_value = kind, float(sd.maximum if kind == "max" else sd.minimum)
+        return
+    if is_float:
+        raise HilError(f"{where}.fail: {kind}: a float signal has no raw values; use max or min")
+    n = sd.length
+    if kind == "raw":
+        raw = spec.raw
+    elif kind == "choice":
+        by_name = {str(v): int(r) for r, v in (choices or {}).items()}
+        if spec.name not in by_name:
+            have = ", ".join(by_name) or "none"
+            raise HilError(f"{where}.fail: {spec.name!r}: neither max, min, error, "
+                           f"not_available nor a name of the DBC's value table ({have})")
+        raw = by_name[spec.name]
+    elif kind == "error":          # J1939-71: error indicator
+        raw = (0xFE << (n - 8)) if n >= 8 else (1 << n) - 2
+    else:                          # not_available: all ones
+        raw = (1 << n) - 1
+    if sd.signed and kind in ("error", "not_available") and raw >= 1 << (n - 1):
+        raw -= 1 << n               # the same bits, as the signed raw value
+    lo, hi = sd.raw_limits()
+    if not lo <= raw <= hi:
+        raise HilError(f"{where}.fail: raw {raw} does not fit {n} "
+                       f"{'signed ' if sd.signed else ''}bits ({lo}..{hi})")
+    sd.fail_value = raw * sd.scale + sd.offset
+    sd.fail = f"{kind if kind != 'choice' else spec.name} (raw 0x{raw & ((1 << n) - 1):X})"
 
 
 @dataclass

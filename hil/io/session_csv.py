@@ -55,11 +55,11 @@ def signal_units(profile) -> dict[str, str]:
     contract's command signals, ``bridge.frames``) of the profile's rig."""
     units = dict(profile.model.channel_units)
     frames = profile.bridge.frames or {}
-    for fr in frames.values():
-        for sig in (fr or {}).get("signals", {}).values():
-            if isinstance(sig, dict) and "input" in sig and "unit" in sig:
-                u = str(sig["unit"])
-                units.setdefault(str(sig["input"]), dimension(u) if u in UNITS else u)
+    for fr in frames.values():           # hil.config.schema.FrameSpec, checked at load
+        for sig in (fr.signals or {}).values():
+            if sig.input is not None and sig.unit is not None:
+                u = str(sig.unit)
+                units.setdefault(sig.input, dimension(u) if u in UNITS else u)
     return units
 
 

@@ -302,20 +302,23 @@ class Bridge:
                     ch = self.channels[s.ref]
                     if s.ref not in chan_used:
                         chan_used[s.ref] = (ch, outs.index(s.ref), slot[(s.ref, forms[s.ref][0])])
+                    # what a failed channel (NaN) sends: the mapping's fail: (SignalDef.fail)
+                    fv = s.maximum if s.fail_value is None else s.fail_value
                     sigs.append((s.name, "channel", slot[(s.ref, s.channel_form)],
-                                 s.minimum, s.maximum))
+                                 s.minimum, s.maximum, (fv, s.fail, f.name, s.ref)))
                 elif s.kind == "mux":                 # a multiplexed frame: its pages in turn
-                    sigs.append((s.name, "mux", tuple(s.ref), s.minimum, s.maximum))
+                    sigs.append((s.name, "mux", tuple(s.ref), s.minimum, s.maximum, None))
                 elif s.kind == "const":               # an unmapped signal: its initial value
-                    sigs.append((s.name, "const", float(s.ref), s.minimum, s.maximum))
+                    sigs.append((s.name, "const", float(s.ref), s.minimum, s.maximum, None))
                 elif s.kind == "output":
-                    sigs.append((s.name, "output", outs.index(s.ref), s.minimum, s.maximum))
+                    sigs.append((s.name, "output", outs.index(s.ref), s.minimum, s.maximum,
+                                 (s.maximum, "max", f.name, None)))
                 elif s.kind == "tick":
-                    sigs.append((s.name, "tick", int(s.maximum), s.minimum, s.maximum))
+                    sigs.append((s.name, "tick", int(s.maximum), s.minimum, s.maximum, None))
                 elif s.kind in ("crc", "counter"):
                     continue                          # written by the frame's E2E scheme
                 else:
-                    sigs.append((s.name, s.kind, None, s.minimum, s.maximum))
+                    sigs.append((s.name, s.kind, None, s.minimum, s.maximum, None))
             msg = can.Message(arbitration_id=f.frame_id, data=bytes(f.dlc),
                               is_extended_id=f.extended, is_fd=f.is_fd, bitrate_switch=f.is_fd)
             # the sending end of the frame (hil.contract.endpoint): its precompiled encoder;
@@ -333,6 +336,8 @@ class Bridge:
                                 for name, (ch, idx, _i) in chan_used.items())
         self._chan_vals = [0.0] * n
         self.sensor_clamped = 0
+        self.sensor_clamped_by: dict[str, int] = {}   # per signal: out of range or failed
+        self.sensor_failing: set[str] = set()          # signals sending their fail value
         # the trace: plant channels, inputs, ledger, bench state
         self.trace_cols = (["k", "state"] + [f"u.{n}" for n in self.model.inputs]
                            + list(self.model.channels)
@@ -560,10 +565,11 @@ class Bridge:
         batch = [] if io is not None else None
         book = self.own.book
         asked = self._asked
+        failing = self.sensor_failing
         for f, n_every, sigs, data, msg, encode in self.tx:
             if k % n_every and not (asked and f.frame_id in asked):
                 continue
-            for sname, kind, ref, lo, hi in sigs:
+            for sname, kind, ref, lo, hi, fail in sigs:
                 if kind == "channel":
                     v = cv[ref]
                 elif kind == "output":
@@ -577,10 +583,15 @@ class Bridge:
                 else:
                     v = state
                 if not (lo <= v <= hi):
-                    if v != v:          # NaN (a failed channel): send the range end
-                        v = hi
-                    v = lo if v < lo else hi
+                    if v != v:          # NaN (a failed channel): what its mapping says
+                        v = self._failed(sname, fail, hi)
+                    else:
+                        v = lo if v < lo else hi
                     self.sensor_clamped += 1
+                    cb = self.sensor_clamped_by
+                    cb[sname] = cb.get(sname, 0) + 1
+                elif failing and sname in failing:
+                    self._recovered(sname, fail)
                 data[sname] = v
             payload = encode(data)      # hil.contract.codec.FrameCodec: cantools' encoding, precompiled
             signals = dict(data) if lg is not None else None
@@ -600,6 +611,22 @@ class Bridge:
             io.submit(k, self._t_start, batch)
         elif batch is None:
             self.stats.record_out(time.monotonic_ns() - self._t_start)
+
+    def _failed(self, sname: str, fail, hi: float) -> float:
+        """The value a failed channel's signal sends (NaN in: an open wire, a short) as
+        its mapping's ``fail:`` chose it (hil.contract.model.set_fail; default its maximum);
+        the first cycle of a failure is an event ``sensor_failed`` naming the signal."""
+        value, label, frame, channel = fail if fail is not None else (hi, "max", None, None)
+        if sname not in self.sensor_failing:
+            self.sensor_failing.add(sname)
+            self.event("sensor_failed", signal=sname, frame=frame, channel=channel,
+                       sent=label, value=float(value))
+        return value
+
+    def _recovered(self, sname: str, fail) -> None:
+        self.sensor_failing.discard(sname)
+        self.event("sensor_recovered", signal=sname,
+                   frame=fail[2] if fail else None, channel=fail[3] if fail else None)
 
     def _book_tx(self, f, payload, signals, t_ns: int) -> None:
         """A sensor frame was handed to the bus: count it and log it."""
@@ -917,6 +944,7 @@ class Bridge:
                        "echo": self.echo_frames, "foreign": self.foreign_frames,
                        "foreign_by_id": {f"0x{k:X}": v for k, v in sorted(self.foreign_ids.items())},
                        "sensor_clamped": self.sensor_clamped,
+                       "sensor_clamped_by_signal": dict(self.sensor_clamped_by),
                        "j1939": None if self.j1939 is None else {
                            "source_address": self.j1939.source_address,
                            "claims_sent": self.j1939.claims_sent,

@@ -101,10 +101,17 @@ def bus_config(bridge: BridgeSection | dict | None, interface: str | None = None
     ch = channel if channel is not None else prof_ch
     if ch is None and iface == DEFAULTS["interface"]:
         ch = DEFAULTS["channel"]
+    known = interface_options(iface)
+    if known is not None:
+        # the profile's options too: a misspelt one would reach python-can's **kwargs, which
+        # drops it without a word
+        for k in spec:
+            if k not in known:
+                raise HilError(f"{source}: bridge.bus.{k}: not an option of python-can's "
+                               f"'{iface}' interface ({', '.join(sorted(known))})")
     if isinstance(options, dict):
         spec.update(options)
     else:
-        known = interface_options(iface)
         for kv in options or []:
             if "=" not in kv:
                 raise HilError(f"--bus-opt: {kv}: expected KEY=VALUE")
