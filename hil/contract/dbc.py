@@ -20,6 +20,11 @@ A signal is one of:
   channel chooses, so that the ECU does its own scaling;
 - ``role: tick`` (bench cycle counter mod 2^length) or ``role: state`` (0 running, 1 safe).
 
+A channel signal may say what it sends while its channel has failed (``fail:``,
+hil.config.schema.FailValue). The keys, kinds and numbers of every frame and signal are
+checked when the profile loads (hil.config.schema.FrameSpec, FrameSignalSpec); here what
+needs the rig, the channels and the bits.
+
 Every command frame gets the E2E signals ``CRC`` (byte 0) and ``AliveCounter`` (byte 1,
 bits 0..3), see hil.contract.e2e. Byte order is little endian (Intel) throughout; ``start`` is the
 DBC start bit. Cycle times go into the DBC as ``GenMsgCycleTime``.
