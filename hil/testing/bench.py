@@ -438,8 +438,17 @@ class HilBench:
     def commands(self) -> list[dict]:
         """Each command frame as the bridge heard it so far: ``received``, ``valid``,
         ``rejected`` by reason and their ``causes``, ``first_valid_k`` (None: never),
-        ``last_valid_k``, ``timeout_s`` (hil.runtime.bridge.Bridge.commands_report)."""
-        cmds = self._call("read", names=["k"]).get("commands") or []
+        ``last_valid_k``, ``timeout_s`` (hil.runtime.bridge.Bridge.commands_report); of a
+        closed bench, from the summary it wrote at its end."""
+        if self.client is not None and not self._closed:
+            cmds = self._call("read", names=["k"]).get("commands") or []
+        else:
+            # the bench has been closed (by the test itself): the summary it wrote
+            try:
+                cmds = json.loads(self.summary_path.read_text())["frames"]["commands_by_frame"]
+            except (OSError, ValueError, KeyError) as e:
+                raise HilError(f"{self.summary_path}: -: no command counts of the closed "
+                               f"bench ({type(e).__name__}: {e})") from None
         self._watchdog_s = max((c.get("timeout_s") or 0.0 for c in cmds), default=None)
         return cmds
 

@@ -45,7 +45,7 @@ def judge_ecu(item, rep, bench: HilBench) -> None:
     else:
         try:
             why = bench.ecu_verdict()
-        except HilError as e:       # the bench is gone: its own failure says why
+        except (HilError, OSError) as e:   # the bench is gone: its own failure says why
             why = None if rep.failed else f"the ECU verdict could not be taken: {e}"
     if not why:
         return

@@ -297,7 +297,7 @@ class ScenarioItem(pytest.Item):
                 # did the ECU take part? taken while the bench runs (hil.testing.report)
                 try:
                     setattr(self, VERDICT_ATTR, bench.ecu_verdict())
-                except HilError:
+                except (HilError, OSError):
                     pass
         finally:
             bench.close()
