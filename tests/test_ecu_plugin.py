@@ -9,6 +9,9 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+import yaml
+
+from hil.config.profile import PROFILE_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples" / "ecu_tests"
@@ -118,8 +121,10 @@ def test_a_test_whose_ecu_did_not_take_part_is_an_error_not_a_pass(pytester):
     """Expectations such as "the speed command stays 0" hold when nobody commands anything:
     a test whose ECU never connected (no ECU on the bus), or fell silent while the test did
     not silence it (the ECU process killed behind the bench's back, not by stop_ecu), is an
-    error in the terminal and in JUnit XML, not a pass; a Python test and a scenario alike.
-    A test that says no ECU is expected passes; a stop_ecu is the test's own doing."""
+    error in the terminal and in JUnit XML, not a pass; a Python test and a scenario alike;
+    so is one whose every command was rejected (the ECU, the reference controller on a copy
+    of forklift_fd with another data id, sends; the bench's mapping refuses each CRC). A test
+    that says no ECU is expected passes; a stop_ecu is the test's own doing."""
     pytester.makepyfile(test_v="""
         import pytest
 
@@ -144,7 +149,17 @@ def test_a_test_whose_ecu_did_not_take_part_is_an_error_not_a_pass(pytester):
             hil_bench.stop_ecu()
             hil_bench.run_for(0.2)
             hil_bench.assert_in_band("u.speed_ref", 0.0, 0.0, 0.58, 0.6)
+
+        # the ECU protects its commands with another profile 5 data id than the mapping's
+        @pytest.mark.hil(profile="forklift_fd", ecu_args=["--profile", "wrong_id.yaml"])
+        def test_every_command_rejected(hil_bench):
+            hil_bench.run_for(0.1)
+            hil_bench.assert_in_band("cmd.speed_ref", 0.0, 0.0)
     """)
+    fd = yaml.safe_load((PROFILE_DIR / "forklift_fd.yaml").read_text())
+    fd["contract"]["frames"]["LIFT_CTRL_FD"]["data_id"] = 0x0A51
+    (pytester.path / "wrong_id.yaml").write_text(yaml.safe_dump(fd, sort_keys=False))
+    (pytester.path / "forklift_fd.dbc").write_text((PROFILE_DIR / "forklift_fd.dbc").read_text())
     (pytester.path / "nobody.hil.yaml").write_text("""
 name: speed command stays 0 after the fault
 ecu: none
@@ -154,15 +169,17 @@ steps:
   - expect: {signal: cmd.speed_ref, band: [0, 0], from: 0.05, to: 0.1}
 """)
     r = pytester.runpytest_subprocess("--junitxml=report.xml", "-p", "no:cacheprovider", "-rA")
-    r.assert_outcomes(passed=2, errors=3)
+    r.assert_outcomes(passed=2, errors=4)
     out = r.stdout.str()
+    assert "every LIFT_CTRL_FD rejected: crc (" in out and \
+        "frames); profile5 data id 0x00C1 in the mapping" in out
     assert "the ECU under test never connected: no valid command frame in 0.100 s " \
            "(FL_Cmd 0 received)" in out
-    assert out.count("the ECU under test never connected") == 2          # test and scenario
+    assert out.count("the ECU under test never connected") == 3   # 2 tests and the scenario
     assert "the ECU under test fell silent: the bench's watchdog fired at t=0.4" in out
     cases = {tc.get("name"): tc for tc in ET.parse(pytester.path / "report.xml").iter("testcase")}
     for name in ("test_nobody_commands", "test_the_ecu_dies_behind_the_bench",
-                 "speed command stays 0 after the fault"):
+                 "test_every_command_rejected", "speed command stays 0 after the fault"):
         assert cases[name].find("error") is not None, name
     for name in ("test_no_ecu_expected", "test_the_test_stops_its_ecu"):
         assert cases[name].find("error") is None and cases[name].find("failure") is None, name

@@ -468,7 +468,8 @@ class HilBench:
         if not any(c["first_valid_k"] is not None for c in cmds):
             heard = ", ".join(f"{c['frame']} {c['received']} received" for c in cmds)
             return (f"the ECU under test never connected: no valid command frame in "
-                    f"{self.t:.3f} s ({heard})" + "".join(f"; {r}" for r in rejected) + hint)
+                    f"{self.t:.3f} s ({heard})" + "".join(f"; {r}" for r in rejected)
+                    + ("" if any(c["received"] for c in cmds) else hint))
         if rejected:
             return "the ECU under test: " + "; ".join(rejected)
         lost = self.lost_real_time()
