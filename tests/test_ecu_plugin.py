@@ -9,6 +9,9 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+import yaml
+
+from hil.config.profile import PROFILE_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples" / "ecu_tests"
@@ -112,3 +115,122 @@ def test_lockstep_runs_are_the_same_to_the_last_bit(tmp_path):
     # and the fault shows at its cycle: 50 bar are ~2700 counts (the sensor's 1 ms lag: most of it at once)
     d = abs(float(runs[0]["sensor.p_cyl"][600]) - float(runs[0]["sensor.p_cyl"][599]))
     assert d > 1000
+
+
+def test_a_test_whose_ecu_did_not_take_part_is_an_error_not_a_pass(pytester):
+    """Expectations such as "the speed command stays 0" hold when nobody commands anything:
+    a test whose ECU never connected (no ECU on the bus), or fell silent while the test did
+    not silence it (the ECU process killed behind the bench's back, not by stop_ecu), is an
+    error in the terminal and in JUnit XML, not a pass; a Python test and a scenario alike;
+    so is one whose every command was rejected (the ECU, the reference controller on a copy
+    of forklift_fd with another data id, sends; the bench's mapping refuses each CRC). A test
+    that says no ECU is expected passes; a stop_ecu is the test's own doing."""
+    pytester.makepyfile(test_v="""
+        import pytest
+
+        @pytest.mark.hil(ecu="none")
+        def test_nobody_commands(hil_bench):
+            hil_bench.run_for(0.1)
+            hil_bench.assert_in_band("cmd.speed_ref", 0.0, 0.0)
+
+        @pytest.mark.hil(ecu="none", ecu_expected=False)
+        def test_no_ecu_expected(hil_bench):
+            hil_bench.run_for(0.1)
+            hil_bench.assert_in_band("cmd.speed_ref", 0.0, 0.0)
+
+        def test_the_ecu_dies_behind_the_bench(hil_bench):
+            hil_bench.run_for(0.4)
+            hil_bench.ecu_proc.kill()
+            hil_bench.run_for(0.2)
+            hil_bench.assert_in_band("u.speed_ref", 0.0, 0.0, 0.58, 0.6)   # the safe state
+
+        def test_the_test_stops_its_ecu(hil_bench):
+            hil_bench.run_for(0.4)
+            hil_bench.stop_ecu()
+            hil_bench.run_for(0.2)
+            hil_bench.assert_in_band("u.speed_ref", 0.0, 0.0, 0.58, 0.6)
+
+        # the ECU protects its commands with another profile 5 data id than the mapping's
+        @pytest.mark.hil(profile="forklift_fd", ecu_args=["--profile", "wrong_id.yaml"])
+        def test_every_command_rejected(hil_bench):
+            hil_bench.run_for(0.1)
+            hil_bench.assert_in_band("cmd.speed_ref", 0.0, 0.0)
+    """)
+    fd = yaml.safe_load((PROFILE_DIR / "forklift_fd.yaml").read_text())
+    fd["contract"]["frames"]["LIFT_CTRL_FD"]["data_id"] = 0x0A51
+    (pytester.path / "wrong_id.yaml").write_text(yaml.safe_dump(fd, sort_keys=False))
+    (pytester.path / "forklift_fd.dbc").write_text((PROFILE_DIR / "forklift_fd.dbc").read_text())
+    (pytester.path / "nobody.hil.yaml").write_text("""
+name: speed command stays 0 after the fault
+ecu: none
+duration: 0.1
+steps:
+  - {at: 0.05, fault: {channel: p_cyl, kind: open_wire}}
+  - expect: {signal: cmd.speed_ref, band: [0, 0], from: 0.05, to: 0.1}
+""")
+    r = pytester.runpytest_subprocess("--junitxml=report.xml", "-p", "no:cacheprovider", "-rA")
+    r.assert_outcomes(passed=2, errors=4)
+    out = r.stdout.str()
+    assert "every LIFT_CTRL_FD rejected: crc (" in out and \
+        "frames); profile5 data id 0x00C1 in the mapping" in out
+    assert "the ECU under test never connected: no valid command frame in 0.100 s " \
+           "(FL_Cmd 0 received)" in out
+    assert out.count("the ECU under test never connected") == 3   # 2 tests and the scenario
+    assert "the ECU under test fell silent: the bench's watchdog fired at t=0.4" in out
+    cases = {tc.get("name"): tc for tc in ET.parse(pytester.path / "report.xml").iter("testcase")}
+    for name in ("test_nobody_commands", "test_the_ecu_dies_behind_the_bench",
+                 "test_every_command_rejected", "speed command stays 0 after the fault"):
+        assert cases[name].find("error") is not None, name
+    for name in ("test_no_ecu_expected", "test_the_test_stops_its_ecu"):
+        assert cases[name].find("error") is None and cases[name].find("failure") is None, name
+
+
+RIGS = ("forklift", "wheel_loader", "forklift_ecu", "forklift_fd", "wheel_loader_j1939")
+
+
+@pytest.mark.parametrize("mode", ["fast", "realtime"])
+def test_every_shipped_profile_runs_under_the_plugin_and_hil_test(pytester, mode):
+    """Every shipped rig profile, through ``hil test`` (a scenario) and the ``hil_bench``
+    fixture of a Python test in the same session, 0.3 s each: the bench starts, its ECU (the
+    reference controller) connects, every ``sensor.*`` name reads a finite value and the
+    history records every cycle. forklift_ecu, which carries p_pump as volts and counts,
+    crashed the control path at cycle 1. Ten benches per mode (a bench start is some 10 s
+    here: two Python processes loading the compiled plant), hence the minutes; in real time
+    the ECU verdict is off (a loaded machine's stall is not the ECU's silence) and the test
+    checks the connection itself."""
+    import subprocess
+    import sys
+    expected = mode == "fast"
+    pytester.makepyfile(test_rig=f"""
+        import math
+        import pytest
+
+        @pytest.mark.hil(ecu_expected={expected})
+        def test_the_rig_runs(hil_bench):
+            hil_bench.run_for(0.3)
+            cmds = hil_bench.commands()
+            assert cmds and all(c["first_valid_k"] is not None for c in cmds), cmds
+            vals = hil_bench.read()
+            sensors = [n for n in vals if n.startswith("sensor.")]
+            assert sensors and all(math.isfinite(vals[n]) for n in sensors), vals
+            for n in sensors:
+                s = hil_bench.history(n)       # every cycle recorded, none missing
+                assert len(s) >= vals["k"] and all(math.isfinite(v) for v in s.v), n
+                if {expected}:                 # lockstep: held, the history ends at the read
+                    assert len(s) == vals["k"] and s.v[-1] == vals[n], n
+    """)
+    pytester.path.joinpath("rig.hil.yaml").write_text(f"""
+name: the rig runs
+ecu_expected: {str(expected).lower()}
+duration: 0.3
+steps:
+  - expect: {{signal: state, equals: 0, after: 0.0, within: 0.3}}   # the ECU connected
+""")
+    failed = []
+    for rig in RIGS:
+        r = subprocess.run([sys.executable, "-m", "hil.cli", "test", "rig.hil.yaml", "test_rig.py",
+                            f"--hil-profile={rig}", f"--hil-mode={mode}", "-p", "no:cacheprovider",
+                            "-q"], cwd=pytester.path, capture_output=True, text=True, timeout=600)
+        if r.returncode != 0 or "2 passed" not in r.stdout:
+            failed.append(f"{rig}: rc {r.returncode}\n{r.stdout[-3000:]}\n{r.stderr[-2000:]}")
+    assert not failed, "\n".join(failed)

@@ -115,6 +115,41 @@ def _channel_conversion(ch, forms):
     return several
 
 
+def reject_cause(f, why: str, max_delta: int = 1) -> str:
+    """The likely cause of a command frame rejected for ``why`` (hil.contract.endpoint's
+    verdicts), as a person fixing the ECU or the mapping reads it."""
+    if why == "crc":
+        return f.e2e_scheme.crc_cause()
+    if why == "counter_stale":
+        return "the ECU's alive counter does not advance from one frame to the next"
+    if why == "counter_jump":
+        return f"the ECU's alive counter steps by more than counter_max_delta ({max_delta})"
+    if why == "dlc":
+        return f"the ECU sends another length than the DBC's {f.dlc} bytes"
+    if why == "id_type":
+        return ("the ECU sends it with an 11-bit id, the DBC has a 29-bit one" if f.extended
+                else "the ECU sends it with a 29-bit id, the DBC has an 11-bit one")
+    if why == "fd":
+        return ("the ECU sends it as a classic frame, the DBC has CAN FD" if f.is_fd
+                else "the ECU sends it as CAN FD, the DBC has a classic frame")
+    if why == "remote":
+        return "the ECU sends remote frames under the command's id"
+    return "its payload does not decode by the DBC"
+
+
+def all_rejected_lines(commands: list[dict]) -> list[str]:
+    """One line per command frame the ECU sent that was never accepted (received, none
+    valid): the frame, the reasons and their likely causes (``commands``: as
+    :meth:`Bridge.commands_report` gives them)."""
+    out = []
+    for c in commands:
+        if c["received"] and not c["valid"] and c["rejected"]:
+            why = sorted(c["rejected"], key=lambda w: -c["rejected"][w])
+            out.append(f"every {c['frame']} rejected: " + "; ".join(
+                f"{w} ({c['rejected'][w]} frames); {c['causes'].get(w, '')}" for w in why))
+    return out
+
+
 class Bridge:
     """One bridge: contract + plant + channels + bus + pacing. ``run()`` is the loop."""
 
@@ -172,6 +207,8 @@ class Bridge:
         self.ecu = EcuFrames(contract, self.period_s, mode=mode, scale=scale,
                              history_s=getattr(control, "history_s", 0.0) or 0.0)
         self._cmd_seen = {fid: 0 for fid in self._cmd_every}
+        self.cmd_first_k: dict[int, int] = {}   # each command frame's first valid one (cycle)
+        self.cmd_last_k: dict[int, int] = {}    # and its latest
         self._cmd_since = {fid: 0 for fid in self._cmd_every}
         # lockstep: the ECU answers the tick frame of cycle k in cycle k + 1 when its
         # command is due, i.e. when the tick value is a multiple of the command's cycle
@@ -232,6 +269,23 @@ class Bridge:
                 out[name] = out.get(name, 0) + n
         return out
 
+    def commands_report(self) -> list[dict]:
+        """Each command frame as the bridge heard it: frames received, valid, rejected by
+        reason (with the likely cause of each, hil.contract.e2e), the cycles of its first and
+        latest valid frame (None: never). The ECU has connected at its first valid command;
+        the plugin's verdict (hil.testing) and the end of ``hil run`` read this."""
+        out = []
+        for fid, rx in self.cmd_rx.items():
+            f = rx.frame
+            out.append({"frame": f.name, "id": f"0x{fid:X}", "received": self.frames_in_by_id.get(fid, 0),
+                        "valid": rx.valid, "resync": rx.resyncs, "rejected": dict(rx.rejected),
+                        "causes": {why: reject_cause(f, why, self.cfg.counter_max_delta)
+                                   for why in rx.rejected},
+                        "first_valid_k": self.cmd_first_k.get(fid),
+                        "last_valid_k": self.cmd_last_k.get(fid),
+                        "timeout_s": self._cmd_timeout[fid] * self.period_s})
+        return out
+
     # ---- set-up of the transmit side -------------------------------------------------
     def _build_tx(self) -> None:
         outs = self.model.outputs
@@ -266,20 +320,23 @@ class Bridge:
                     ch = self.channels[s.ref]
                     if s.ref not in chan_used:
                         chan_used[s.ref] = (ch, outs.index(s.ref), slot[(s.ref, forms[s.ref][0])])
+                    # what a failed channel (NaN) sends: the mapping's fail: (SignalDef.fail)
+                    fv = s.maximum if s.fail_value is None else s.fail_value
                     sigs.append((s.name, "channel", slot[(s.ref, s.channel_form)],
-                                 s.minimum, s.maximum))
+                                 s.minimum, s.maximum, (fv, s.fail, f.name, s.ref)))
                 elif s.kind == "mux":                 # a multiplexed frame: its pages in turn
-                    sigs.append((s.name, "mux", tuple(s.ref), s.minimum, s.maximum))
+                    sigs.append((s.name, "mux", tuple(s.ref), s.minimum, s.maximum, None))
                 elif s.kind == "const":               # an unmapped signal: its initial value
-                    sigs.append((s.name, "const", float(s.ref), s.minimum, s.maximum))
+                    sigs.append((s.name, "const", float(s.ref), s.minimum, s.maximum, None))
                 elif s.kind == "output":
-                    sigs.append((s.name, "output", outs.index(s.ref), s.minimum, s.maximum))
+                    sigs.append((s.name, "output", outs.index(s.ref), s.minimum, s.maximum,
+                                 (s.maximum, "max", f.name, None)))
                 elif s.kind == "tick":
-                    sigs.append((s.name, "tick", int(s.maximum), s.minimum, s.maximum))
+                    sigs.append((s.name, "tick", int(s.maximum), s.minimum, s.maximum, None))
                 elif s.kind in ("crc", "counter"):
                     continue                          # written by the frame's E2E scheme
                 else:
-                    sigs.append((s.name, s.kind, None, s.minimum, s.maximum))
+                    sigs.append((s.name, s.kind, None, s.minimum, s.maximum, None))
             msg = can.Message(arbitration_id=f.frame_id, data=bytes(f.dlc),
                               is_extended_id=f.extended, is_fd=f.is_fd, bitrate_switch=f.is_fd)
             # the sending end of the frame (hil.contract.endpoint): its precompiled encoder;
@@ -290,11 +347,15 @@ class Bridge:
         # the channels the frames carry, by name: (channel, output index, first slot)
         chan_used = {name: chan_used[name] for name in forms}
         self.chan_used = chan_used
+        # where each (channel, form) is in the cycle's list (the control path's names)
+        self.chan_slots = dict(slot)
         # per cycle: one conversion per channel, in slot order, into a reused list
         self._chan_plan = tuple((_channel_conversion(ch, forms[name]), idx, len(forms[name]))
                                 for name, (ch, idx, _i) in chan_used.items())
         self._chan_vals = [0.0] * n
         self.sensor_clamped = 0
+        self.sensor_clamped_by: dict[str, int] = {}   # per signal: out of range or failed
+        self.sensor_failing: set[str] = set()          # signals sending their fail value
         # the trace: plant channels, inputs, ledger, bench state
         self.trace_cols = (["k", "state"] + [f"u.{n}" for n in self.model.inputs]
                            + list(self.model.channels)
@@ -397,6 +458,9 @@ class Bridge:
             if got is not None:
                 self.logger.log("/ecu/" + got[0].name, t_ns, {"t": round(t_ns * 1e-9, 9), **got[1]})
         if ok:
+            if fid not in self.cmd_first_k:
+                self.cmd_first_k[fid] = k      # the ECU connected: its first valid command
+            self.cmd_last_k[fid] = k
             vals = rx.values
             cmd_u = self.cmd_u
             for name, idx in self._cmd_idx[fid]:
@@ -539,10 +603,11 @@ class Bridge:
         batch = [] if io is not None else None
         book = self.own.book
         asked = self._asked
+        failing = self.sensor_failing
         for f, n_every, sigs, data, msg, encode in self.tx:
             if k % n_every and not (asked and f.frame_id in asked):
                 continue
-            for sname, kind, ref, lo, hi in sigs:
+            for sname, kind, ref, lo, hi, fail in sigs:
                 if kind == "channel":
                     v = cv[ref]
                 elif kind == "output":
@@ -556,10 +621,15 @@ class Bridge:
                 else:
                     v = state
                 if not (lo <= v <= hi):
-                    if v != v:          # NaN (a failed channel): send the range end
-                        v = hi
-                    v = lo if v < lo else hi
+                    if v != v:          # NaN (a failed channel): what its mapping says
+                        v = self._failed(sname, fail, hi)
+                    else:
+                        v = lo if v < lo else hi
                     self.sensor_clamped += 1
+                    cb = self.sensor_clamped_by
+                    cb[sname] = cb.get(sname, 0) + 1
+                elif failing and sname in failing:
+                    self._recovered(sname, fail)
                 data[sname] = v
             payload = encode(data)      # hil.contract.codec.FrameCodec: cantools' encoding, precompiled
             signals = dict(data) if lg is not None else None
@@ -579,6 +649,22 @@ class Bridge:
             io.submit(k, self._t_start, batch)
         elif batch is None:
             self.stats.record_out(time.monotonic_ns() - self._t_start)
+
+    def _failed(self, sname: str, fail, hi: float) -> float:
+        """The value a failed channel's signal sends (NaN in: an open wire, a short) as
+        its mapping's ``fail:`` chose it (hil.contract.model.set_fail; default its maximum);
+        the first cycle of a failure is an event ``sensor_failed`` naming the signal."""
+        value, label, frame, channel = fail if fail is not None else (hi, "max", None, None)
+        if sname not in self.sensor_failing:
+            self.sensor_failing.add(sname)
+            self.event("sensor_failed", signal=sname, frame=frame, channel=channel,
+                       sent=label, value=float(value))
+        return value
+
+    def _recovered(self, sname: str, fail) -> None:
+        self.sensor_failing.discard(sname)
+        self.event("sensor_recovered", signal=sname,
+                   frame=fail[2] if fail else None, channel=fail[3] if fail else None)
 
     def _book_tx(self, f, payload, signals, t_ns: int) -> None:
         """A sensor frame was handed to the bus: count it and log it."""
@@ -888,6 +974,7 @@ class Bridge:
                        "after_last_cycle": self.after_last_cycle,
                        "last_read_monotonic_ns": self.last_read_ns,
                        "commands_valid": sum(rx.valid for rx in self.cmd_rx.values()),
+                       "commands_by_frame": self.commands_report(),
                        "in_by_id": {f"0x{k:X}": v for k, v in sorted(self.frames_in_by_id.items())},
                        "out_by_id": {f"0x{k:X}": v for k, v in sorted(self.frames_out_by_id.items())},
                        "rejected": st["rejected"], "rejected_total": sum(st["rejected"].values()),
@@ -897,6 +984,7 @@ class Bridge:
                        "echo": self.echo_frames, "foreign": self.foreign_frames,
                        "foreign_by_id": {f"0x{k:X}": v for k, v in sorted(self.foreign_ids.items())},
                        "sensor_clamped": self.sensor_clamped,
+                       "sensor_clamped_by_signal": dict(self.sensor_clamped_by),
                        "j1939": None if self.j1939 is None else {
                            "source_address": self.j1939.source_address,
                            "claims_sent": self.j1939.claims_sent,

@@ -44,11 +44,15 @@ advance     cycles | seconds | until_k   acknowledged once the bridge has run th
 stop                                     end the run after this cycle
 ==========  ===========================  ====================================================
 
-``read`` also gives ``ecu`` with an ECU link (hil.runtime.ecu_link): whether the reference
+``read`` also gives ``commands``, each command frame as the bridge heard it (received,
+valid, rejected by reason with the likely causes, the cycles of its first and latest valid
+frame, its watchdog time: hil.runtime.bridge.Bridge.commands_report), and ``ecu`` with an ECU link (hil.runtime.ecu_link): whether the reference
 controller has connected, its cycle, its targets (SI) and the input faults it reported.
 
 Names (read, history): a plant output (``p_cyl``, ``x_fork``, ``E_el``: the true value),
-``sensor.CH`` (what the channel sends: counts or volts, faults included), ``u.IN`` (the input
+``sensor.CH`` (what the channel sends: counts or volts, faults included; a channel the
+contract carries in several forms: its counts, else its volts, else its value, and each form
+as ``sensor.CH.counts``, ``sensor.CH.volts``, ``sensor.CH.value``), ``u.IN`` (the input
 applied to the plant), ``cmd.IN`` (the ECU's latest valid command), ``state`` (0 running, 1
 safe), ``k`` and ``t``; ``ecu.FRAME.SIGNAL``, every signal of every frame the ECU sends that
 the DBC describes, in the DBC's units (a choice as its number), as the last accepted frame
@@ -167,7 +171,7 @@ class Control:
         m = bridge.model
         self.outputs = {n: i for i, n in enumerate(m.outputs)}
         self.inputs = {n: i for i, n in enumerate(m.inputs)}
-        self.sensor_names = list(bridge.chan_used)
+        self.sensor_slots = sensor_slots(bridge.chan_slots)
         # each input's declared range: its command signals' DBC range (the ECU's own limits,
         # what the bridge clamps a command to); a force is held within it
         self.input_range: dict[str, tuple[float, float]] = {}
@@ -177,7 +181,7 @@ class Control:
                 lo, hi = self.input_range.get(s.ref, (s.minimum, s.maximum))
                 self.input_range[s.ref] = (min(lo, s.minimum), max(hi, s.maximum))
                 self.input_unit.setdefault(s.ref, s.unit)
-        n_out, n_in, n_ch = len(m.outputs), len(m.inputs), len(self.sensor_names)
+        n_out, n_in, n_ch = len(m.outputs), len(m.inputs), len(bridge._chan_vals)
         # columns: outputs | u | cmd | sensor | state
         self._c_u = n_out
         self._c_cmd = n_out + n_in
@@ -404,6 +408,7 @@ class Control:
         if msg.get("timing"):           # each ECU frame's timing (hil.runtime.ecu_frames)
             ecu = {**(ecu or {}), "frames": br.ecu.timing()}
         return {"values": vals, "faults": faults, "forced": forced, "ecu": ecu,
+                "commands": br.commands_report(),
                 "period_s": br.period_s, "held": self.hold_k is not None and k >= self.hold_k,
                 "link_paused": br.tx_paused_until > k,
                 "tunable": {n: float(br.plant.p[br.model.params.index(n)]) for n in br.tunable}}
@@ -416,7 +421,8 @@ class Control:
         out.update({n: float(y[i]) for n, i in self.outputs.items()})
         out.update({f"u.{n}": float(br.u[i]) for n, i in self.inputs.items()})
         out.update({f"cmd.{n}": float(br.cmd_u[i]) for n, i in self.inputs.items()})
-        out.update({f"sensor.{n}": float(v) for n, v in zip(self.sensor_names, br._chan_vals)})
+        cv = br._chan_vals
+        out.update({n: float(cv[i]) for n, i in self.sensor_slots.items()})
         return out
 
     def _ecu_current(self) -> dict:
@@ -429,7 +435,7 @@ class Control:
         cols = dict(self.outputs)
         cols.update({f"u.{n}": self._c_u + i for n, i in self.inputs.items()})
         cols.update({f"cmd.{n}": self._c_cmd + i for n, i in self.inputs.items()})
-        cols.update({f"sensor.{n}": self._c_sens + i for i, n in enumerate(self.sensor_names)})
+        cols.update({n: self._c_sens + i for n, i in self.sensor_slots.items()})
         cols["state"] = self._c_state
         return cols
 
@@ -498,6 +504,26 @@ def check_bounds(where: str, value: float, unit: str, lo: float = -math.inf,
     bounds = ", ".join(b for b in (low, high) if b) or "finite"
     raise HilError(f"{where}: {value:g} {unit} out of bounds ({bounds} {unit}"
                    f"{f'; {why}' if why else ''})")
+
+
+SENSOR_FORMS = ("counts", "volts", "value")   # ``sensor.CH``: the first of these carried
+
+
+def sensor_slots(chan_slots: dict) -> dict[str, int]:
+    """The ``sensor.*`` names of the bridge's per-cycle channel list (``chan_slots``:
+    (channel, form) -> index): ``sensor.CH.FORM`` for every form a frame carries, and
+    ``sensor.CH`` for the channel's first of counts, volts, value (a contract that carries
+    a channel in two forms, a value and the transmitter's volts, has one slot for each)."""
+    out: dict[str, int] = {}
+    by_ch: dict[str, dict[str, int]] = {}
+    for (ch, form), i in chan_slots.items():
+        by_ch.setdefault(ch, {})[form] = i
+    for ch, forms in by_ch.items():
+        first = min(forms, key=lambda f: SENSOR_FORMS.index(f) if f in SENSOR_FORMS else 99)
+        out[f"sensor.{ch}"] = forms[first]
+        for form, i in forms.items():
+            out[f"sensor.{ch}.{form}"] = i
+    return out
 
 
 _NUM = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S*)\s*$")

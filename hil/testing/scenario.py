@@ -10,6 +10,7 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
     mode: fast                                   # fast (lockstep) | realtime
     ecu: reference                               # reference | none (the ECU under test)
     ecu_args: []                                 # for the reference controller
+    ecu_expected: true                           # false: no ECU speaks (no ECU verdict)
     duration: 6.0                                # how long the scenario runs
     steps:
       # stimulus: at a time, one action
@@ -65,19 +66,20 @@ from hil.config.yamlfile import read_yaml
 from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
-from hil.runtime.control import ECU_PREFIX, _si_value
+from hil.runtime.control import ECU_PREFIX, _si_value, sensor_slots
 from hil.testing.bench import ECUS, MODES, HilAssertion, HilBench
-from hil.testing.report import BENCH_ATTR, spec_for
+from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
 
 ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play")
-TOP = ("name", "profile", "mode", "ecu", "ecu_args", "duration", "steps", "description")
+TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "duration", "steps",
+       "description")
 # the kinds of event a bench run books (--events-file, the MCAP's /events): what an
 # ``expect: {event: ...}`` may name (tests/test_scenario_names.py reads the sources for
 # every kind booked, so a new one cannot be missing here)
 EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "control",
           "fault", "bus_failed", "bus_reopen_failed", "bus_reopened", "ecu_link", "ecu_param",
           "ecu_refused", "ecu_fault", "live_refused", "j1939_address_defended",
-          "j1939_address_lost")
+          "j1939_address_lost", "sensor_failed", "sensor_recovered")
 # the keys of each kind of expectation (an expectation names exactly one check)
 CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
           "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
@@ -159,6 +161,10 @@ def _load_form(path: str | Path) -> Scenario:
         raise ScenarioError(f"{f}: mode: {marker['mode']!r} must be {' or '.join(MODES)}")
     if marker.get("ecu", "reference") not in ECUS:
         raise ScenarioError(f"{f}: ecu: {marker['ecu']!r} must be {' or '.join(ECUS)}")
+    if "ecu_expected" in raw:
+        if not isinstance(raw["ecu_expected"], bool):
+            raise ScenarioError(f"{f}: ecu_expected: {raw['ecu_expected']!r} must be true or false")
+        marker["ecu_expected"] = raw["ecu_expected"]
     if "ecu_args" in raw:
         if not isinstance(raw["ecu_args"], list):
             raise ScenarioError(f"{f}: ecu_args: expected a list of arguments")
@@ -322,10 +328,14 @@ def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
     prof = load_profile(profile)
     channels = profile_channels(prof)
     contract = contract_for(prof, channels=channels, warn=None)
-    sensors = dict.fromkeys(s.ref for f in contract.sensors for s in f.by_kind("channel"))
+    # the control path's sensor names (hil.runtime.control.sensor_slots): sensor.CH and
+    # sensor.CH.FORM for each form a frame carries the channel in
+    forms = dict.fromkeys((s.ref, s.channel_form) for f in contract.sensors
+                          for s in f.by_kind("channel"))
+    sensors = sensor_slots({key: i for i, key in enumerate(forms)})
     m = prof.model
     signals = (tuple(m.outputs) + tuple(f"u.{n}" for n in m.inputs)
-               + tuple(f"cmd.{n}" for n in m.inputs) + tuple(f"sensor.{n}" for n in sensors)
+               + tuple(f"cmd.{n}" for n in m.inputs) + tuple(sensors)
                + ("state", "k", "t")
                + tuple(f"ecu.{e.name}.{sig}" for e in contract.ecu_frames or ()
                        for sig in e.signal_names))
@@ -514,9 +524,19 @@ class ScenarioItem(pytest.Item):
         setattr(self, BENCH_ATTR, bench)
         try:
             bench.start()
-            run_scenario(self.scenario, bench)
+            try:
+                run_scenario(self.scenario, bench)
+            finally:
+                # did the ECU take part? taken while the bench runs (hil.testing.report)
+                try:
+                    setattr(self, VERDICT_ATTR, bench.ecu_verdict())
+                except (HilError, OSError):
+                    pass
         finally:
             bench.close()
+
+    def teardown(self):
+        raise_no_ecu(self)
 
     def repr_failure(self, excinfo, style=None):
         if isinstance(excinfo.value, (HilAssertion, HilError)):
