@@ -169,3 +169,35 @@ def test_cli_to_bus_from_an_mcap_log(tmp_path):
     st = json.loads(r.stdout.strip().splitlines()[-1])
     assert st["sent"] == 200 and st["send_errors"] == 0
     assert st["duration_s"] == pytest.approx(0.199 / 4, abs=1e-6)
+
+
+def test_mcap_replay_of_can_fd_frames_sends_them_as_fd(tmp_path):
+    """The log records each frame's FD flag; replayed to the bus, an FD frame goes out as
+    FD (with the bit-rate switch the bench sends it with), a classic one as classic.
+    Received on a second python-can virtual bus in this process."""
+    from hil.io.mcap_log import McapLogger
+    path = tmp_path / "fd.mcap"
+    lg = McapLogger(path).start()
+    want = []
+    for k in range(40):
+        t = 1_000_000_000 + k * 1_000_000
+        fd = k % 2 == 0
+        data = bytes([k]) * (64 if fd else 8)
+        lg.log_frame(t, 0x3B0 if fd else 0x200, False, len(data), data, "tx", fd=fd)
+        want.append((fd, data))
+    lg.close()
+    frames = recorded_frames(path)
+    assert [(m.is_fd, bytes(m.data)) for m in frames] == want
+    tx = can.Bus(interface="virtual", channel="fd-replay", receive_own_messages=False)
+    rx = can.Bus(interface="virtual", channel="fd-replay")
+    try:
+        st = play(frames, tx, speed=100.0)
+        got = []
+        while (m := rx.recv(timeout=0.5)) is not None:
+            got.append(m)
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    assert st["sent"] == 40
+    assert [(m.is_fd, m.bitrate_switch, bytes(m.data)) for m in got] == \
+        [(fd, fd, data) for fd, data in want]

@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from cantools.database.can import Database, Message, Signal
+from cantools.database.can.formats.dbc import DbcSpecifics
 
 from hil.contract import e2e
 from hil.contract.busload import BusLoad, bus_load
@@ -144,6 +145,22 @@ class Contract:
                          for f in self.frames], self.bitrate, data_bitrate=self.data_bitrate)
 
     def dbc_text(self) -> str:
+        """The frame set as DBC text that cantools reads back. An external contract's
+        messages keep the attributes the ECU's DBC gave them (``VFrameFormat`` of an FD
+        frame); cantools writes those (``BA_``) without their definitions (``BA_DEF_``)
+        unless the database holds them, so every attribute a message or signal carries has
+        its definition added first."""
+        defs = {}
+        for m in self.db.messages:
+            for obj in (m, *m.signals):
+                for name, attr in (obj.dbc.attributes.items() if obj.dbc is not None else ()):
+                    defs.setdefault(name, attr.definition)
+        if defs:
+            if self.db.dbc is None:
+                self.db.dbc = DbcSpecifics()
+            have = self.db.dbc.attribute_definitions
+            for name, d in defs.items():
+                have.setdefault(name, d)
         return self.db.as_dbc_string()
 
 

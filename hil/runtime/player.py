@@ -35,9 +35,11 @@ def recorded_frames(path, profile=None, dbc=None) -> list[can.Message]:
         log = read_mcap(p, topics=["/can/tx"])
         frames = []
         for t_ns, r in sorted(log.messages.get("/can/tx", ()), key=lambda m: m[0]):
+            fd = bool(r.get("fd", False))       # absent in older logs: classic CAN
             frames.append(can.Message(timestamp=t_ns * 1e-9, arbitration_id=int(r["id"]),
                                       is_extended_id=bool(r["extended"]), dlc=int(r["dlc"]),
-                                      data=base64.b64decode(r["data"])))
+                                      data=base64.b64decode(r["data"]), is_fd=fd,
+                                      bitrate_switch=fd))
         if not frames:
             raise HilError(f"{p}: /can/tx: no sensor frames in this log")
         return frames
@@ -62,7 +64,7 @@ def scaled(frames, speed: float = 1.0) -> list[can.Message]:
     for m in frames:
         out.append(can.Message(timestamp=(m.timestamp - t0) / speed, arbitration_id=m.arbitration_id,
                                is_extended_id=m.is_extended_id, dlc=m.dlc, data=m.data,
-                               is_fd=m.is_fd, channel=None))
+                               is_fd=m.is_fd, bitrate_switch=m.bitrate_switch, channel=None))
     return out
 
 
