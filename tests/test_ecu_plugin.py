@@ -31,7 +31,8 @@ def test_a_failing_ecu_test_names_its_log_and_attaches_a_plot(pytester):
     r = pytester.runpytest_subprocess("--junitxml=report.xml", "-o", "junit_logging=system-out",
                                       "-p", "no:cacheprovider")
     r.assert_outcomes(failed=1)
-    r.stdout.fnmatch_lines(["*x_fork left [[]0, 0.01[]] at t=*", "*x_fork around t=*",
+    # in display units: x_fork's channel shows mm (the test's limits are SI, 0..0.01 m)
+    r.stdout.fnmatch_lines(["*x_fork left [[]0 mm, 10 mm[]] at t=*", "*x_fork [[]mm[]] around t=*",
                             "*MCAP log: *run.mcap*"])
     tc, props = _props(pytester.path / "report.xml")
     assert tc.find("failure") is not None
@@ -65,7 +66,7 @@ steps:
     r = pytester.runpytest_subprocess("--junitxml=report.xml", "-p", "no:cacheprovider")
     r.assert_outcomes(failed=1)
     r.stdout.fnmatch_lines(["*fork stays low: 2 of 2 expectations failed*",
-                            "*x_fork left [[]0, 0.01[]]*", "*event watchdog: none within 100 ms*"])
+                            "*x_fork left [[]0 mm, 10 mm[]]*", "*event watchdog: none within 100 ms*"])
     tc, props = _props(pytester.path / "report.xml")
     assert tc.get("name") == "fork stays low"
     assert Path(props["hil_log"]).exists()

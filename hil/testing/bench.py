@@ -16,7 +16,10 @@ first cycle boundary after its time that the bench reaches (the acknowledgement,
 
 Assertions (``assert_in_band``, ``assert_reaches``, ``assert_within``) take tolerances and
 time windows; a failing one raises :class:`HilAssertion` whose message prints the signal
-around the failure, and the signal is kept for the report's plot (``bench.asserted``).
+around the failure in the signal's display unit (hil.testing.display: bar, mm, rpm), the
+signal is kept for the report's plot (``bench.asserted``), and each check, passed or failed,
+is booked with what it measured (``bench.checks``: the HTML report and the JUnit properties
+read them, hil.testing.html_report).
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
 from hil.errors import HilError
 from hil.runtime.control import ControlClient
+from hil.testing import html_report
+from hil.testing.display import Display
 
 MODES = ("fast", "realtime")
 ECUS = ("reference", "none")
@@ -126,6 +131,13 @@ class HilBench:
         self.period_s = self.profile.bridge.period_s
         self.k = 0
         self.asserted: dict[str, Signal] = {}
+        # for the report (hil.testing.html_report): every check with what it measured, every
+        # change with its arguments, the names read and the histories fetched
+        self.checks: list[dict] = []
+        self.changes: list[dict] = []
+        self.read_names: dict[str, None] = {}
+        self.seen: dict[str, Signal] = {}
+        self._display: Display | None = None
         self.marks: list[tuple[float, str]] = []       # (t, label): shown on the plot
         self.actions: list[dict] = []                  # every acknowledged change
         self._scheduled: list[tuple[int, int, str, Callable]] = []
@@ -279,7 +291,15 @@ class HilBench:
         ack = self._call(op, **args)
         self.actions.append(ack)
         self.marks.append((ack["t"], label))
+        self.changes.append({"op": op, "t": ack["t"], "label": label, **args})
         return ack
+
+    @property
+    def display(self) -> Display:
+        """The display unit of each signal (hil.testing.display)."""
+        if self._display is None:
+            self._display = Display(self.profile)
+        return self._display
 
     @property
     def t(self) -> float:
@@ -319,12 +339,16 @@ class HilBench:
             if cond(vals):
                 return self.t
             if self.k >= k_end:
-                raise self._fail(f"run_until: the condition did not hold within {timeout:g} s "
-                                   f"(t={self.t:.3f} s; last values {_short(vals)})")
+                raise self._failed("until", None, f"run_until: the condition within "
+                                   f"{timeout:g} s", "it did not hold",
+                                   f"run_until: the condition did not hold within {timeout:g} s "
+                                   f"(t={self.t:.3f} s; last values {_short(vals)})",
+                                   window=(self.t - timeout, self.t))
             self._advance_to(min(self.k + n, k_end))
 
     def read(self, *names) -> dict:
         """The current values (all, or ``names``): see hil.runtime.control."""
+        self.read_names.update(dict.fromkeys(names))
         return self._call("read", names=list(names) or None)["values"]
 
     def history(self, name: str, since: float = 0.0) -> Signal:
@@ -332,7 +356,10 @@ class HilBench:
         ``p_cyl``, ``sensor.p_cyl``, ``u.speed_ref``, ``cmd.speed_ref``, ``state``)."""
         ack = self._call("history", names=["t", name], since=self._k_of(since))
         c = ack["columns"]
-        return Signal(name, np.asarray(c["t"]), np.asarray(c[name]))
+        s = Signal(name, np.asarray(c["t"]), np.asarray(c[name]))
+        if since <= 0.0:
+            self.seen[name] = s
+        return s
 
     def events(self, kind: str | None = None) -> list[dict]:
         """The bridge's events so far (watchdog, resume, control, ...)."""
@@ -386,36 +413,78 @@ class HilBench:
         self.asserted[name] = s
         return s
 
+    def record_check(self, kind: str, ok: bool, expected: str, measured: str, *,
+                     signal: str | None = None, message: str = "", **figures) -> dict:
+        """Book one check for the report (``bench.checks``): its kind, whether it held,
+        what it expected and what was measured (texts in display units) and the figures
+        the report draws and the JUnit properties carry (``window``, ``band``, ``at``,
+        ``value``: the figure measured, ``allowed``, ``unit``: theirs...)."""
+        c = {"n": len(self.checks) + 1, "kind": kind, "signal": signal, "ok": bool(ok),
+             "expected": expected, "measured": measured, "message": message, **figures}
+        self.checks.append(c)
+        return c
+
+    def _failed(self, kind: str, name: str, expected: str, measured: str, msg: str,
+                **figures) -> HilAssertion:
+        err = self._fail(msg)
+        self.record_check(kind, False, expected, measured, signal=name, message=str(err),
+                          **figures)
+        return err
+
     def assert_in_band(self, name: str, lo: float, hi: float, t0: float | None = None,
                        t1: float | None = None) -> None:
         """``name`` stays within [lo, hi] over the window [t0, t1] (default: all)."""
         s = self._hist_for(name)
+        d = self.display
         w = s.window(t0, t1)
+        span = f"[{_w(t0)}, {_w(t1)}] s"
+        expected = f"{name} within [{d.fmt(name, lo)}, {d.fmt(name, hi)}] over {span}"
+        fig = dict(band=(lo, hi), window=(t0, t1), unit=d.unit(name))
         if not len(w):
-            raise self._fail(f"{name}: no samples in [{t0}, {t1}] s (the run reached "
-                               f"t={self.t:.3f} s)")
+            raise self._failed("band", name, expected, "no samples",
+                               f"{name}: no samples in [{t0}, {t1}] s (the run reached "
+                               f"t={self.t:.3f} s)", **fig)
+        vmin, vmax = float(np.min(w.v)), float(np.max(w.v))
+        seen = f"min {d.fmt(name, vmin)}, max {d.fmt(name, vmax)} over {len(w)} samples"
         bad = np.flatnonzero(~((w.v >= lo) & (w.v <= hi)))
         if len(bad):
             i = int(bad[0])
-            raise self._fail(f"{name} left [{lo:g}, {hi:g}] at t={w.t[i]:.3f} s: {w.v[i]:.6g} "
-                               f"({len(bad)} of {len(w)} samples in [{_w(t0)}, {_w(t1)}] s "
-                               f"outside)\n{_around(s, w.t[i], lo, hi)}")
+            raise self._failed(
+                "band", name, expected,
+                f"left it at t={w.t[i]:.3f} s: {d.fmt(name, w.v[i])} ({len(bad)} of {len(w)} "
+                f"samples outside); {seen}",
+                f"{name} left [{d.fmt(name, lo)}, {d.fmt(name, hi)}] at t={w.t[i]:.3f} s: "
+                f"{d.fmt(name, w.v[i])} ({len(bad)} of {len(w)} samples in {span} "
+                f"outside)\n{_around(s, w.t[i], lo, hi, disp=d)}",
+                at=float(w.t[i]), value=d.value(name, float(w.v[i])), **fig)
+        self.record_check("band", True, expected, seen, signal=name, min=d.value(name, vmin),
+                          max=d.value(name, vmax), **fig)
 
     def assert_reaches(self, name: str, target: float, tol: float, by: float,
                        hold_until: float | None = None) -> float:
         """``name`` comes within ``tol`` of ``target`` by simulated time ``by`` and, with
         ``hold_until``, stays there until then; the time it first got there."""
         s = self._hist_for(name)
+        d = self.display
         inside = np.abs(s.v - target) <= tol
         hit = np.flatnonzero(inside & (s.t <= by + 1e-9))
+        goal = f"{d.fmt(name, target)} +- {d.fmt(name, tol, delta=True)}"
+        expected = f"{name} reaches {goal} by t={by:g} s"
+        fig = dict(band=(target - tol, target + tol), window=(None, by), unit="s",
+                   allowed=by)
         if not len(hit):
             w = s.window(None, by)
             best = int(np.argmin(np.abs(w.v - target))) if len(w) else None
-            near = (f"; closest {w.v[best]:.6g} at t={w.t[best]:.3f} s" if best is not None
-                    else "")
-            raise self._fail(f"{name} did not reach {target:g} +- {tol:g} by t={by:g} s{near}"
-                               f"\n{_around(s, by, target - tol, target + tol)}")
+            near = (f"closest {d.fmt(name, w.v[best])} at t={w.t[best]:.3f} s"
+                    if best is not None else "no samples")
+            raise self._failed("reach", name, expected, f"not reached; {near}",
+                               f"{name} did not reach {goal} by t={by:g} s; {near}"
+                               f"\n{_around(s, by, target - tol, target + tol, disp=d)}",
+                               at=float(w.t[best]) if best is not None else None, **fig)
         t_hit = float(s.t[hit[0]])
+        self.record_check("reach", True, expected,
+                          f"reached at t={t_hit:.3f} s against t={by:g} s allowed",
+                          signal=name, at=t_hit, value=t_hit, **fig)
         if hold_until is not None:
             self.assert_in_band(name, target - tol, target + tol, t_hit, hold_until)
         return t_hit
@@ -425,12 +494,23 @@ class HilBench:
         """``cond(values)`` (elementwise on the signal) holds at some cycle in
         [after, after + within]; the delay from ``after`` to the first such cycle."""
         s = self._hist_for(name)
+        d = self.display
         w = s.window(after, after + within)
         ok = np.flatnonzero(np.asarray(cond(w.v), dtype=bool))
+        expected = f"{name}: {what} within {within * 1e3:g} ms after t={after:g} s"
+        fig = dict(window=(after, after + within), unit="ms", allowed=within * 1e3)
         if not len(ok):
-            raise self._fail(f"{name}: {what} did not hold within {within * 1e3:g} ms after "
-                               f"t={after:g} s\n{_around(s, after + within, None, None)}")
-        return float(w.t[ok[0]] - after)
+            last = f"; last value {d.fmt(name, w.v[-1])}" if len(w) else ""
+            raise self._failed("within", name, expected,
+                               f"no reaction within {within * 1e3:g} ms{last}",
+                               f"{name}: {what} did not hold within {within * 1e3:g} ms after "
+                               f"t={after:g} s\n{_around(s, after + within, None, None, disp=d)}",
+                               **fig)
+        delay = float(w.t[ok[0]] - after)
+        self.record_check("within", True, expected,
+                          f"a reaction of {delay * 1e3:.4g} ms against {within * 1e3:g} ms "
+                          f"allowed", signal=name, at=after + delay, value=delay * 1e3, **fig)
+        return delay
 
     # ---- real time: what a failure may owe to the machine --------------------------------
     def lost_real_time(self) -> list[dict]:
@@ -462,37 +542,10 @@ class HilBench:
 
     # ---- the report ---------------------------------------------------------------------
     def plot(self, path: str | os.PathLike, names=None) -> Path | None:
-        """A PNG of the asserted signals (or ``names``), the changes marked; None when
+        """A PNG of the asserted signals (and those read, or ``names``) in display units,
+        the expected bands and the changes marked (hil.testing.html_report); None when
         there is nothing to plot."""
-        sigs = dict(self.asserted)
-        for n in names or ():
-            if n not in sigs:
-                try:
-                    sigs[n] = self.history(n)
-                except HilError:
-                    pass
-        if not sigs:
-            return None
-        import matplotlib            # heavy: only when a report needs a plot
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        fig, axes = plt.subplots(len(sigs), 1, figsize=(8, 2.2 * len(sigs)), sharex=True,
-                                 squeeze=False)
-        for ax, (n, s) in zip(axes[:, 0], sigs.items()):
-            ax.plot(s.t, s.v, lw=1)
-            ax.set_ylabel(n)
-            for t, label in self.marks:
-                ax.axvline(t, color="r", lw=0.8, ls="--")
-            ax.grid(True, lw=0.3)
-        for t, label in self.marks:
-            axes[0, 0].annotate(label, (t, 1.0), xycoords=("data", "axes fraction"),
-                                fontsize=7, color="r", rotation=90, va="top")
-        axes[-1, 0].set_xlabel("simulated time [s]")
-        fig.tight_layout()
-        path = Path(path)
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        return path
+        return html_report.plot_png(self, path, names)
 
 
 def _w(x):
@@ -504,16 +557,19 @@ def _short(vals: dict, n: int = 6) -> str:
     return ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in items)
 
 
-def _around(s: Signal, t: float, lo, hi, n: int = 6) -> str:
-    """The signal's samples around ``t``, every 10th cycle, as lines ``t  value  [flag]``."""
+def _around(s: Signal, t: float, lo, hi, n: int = 6, disp: Display | None = None) -> str:
+    """The signal's samples around ``t``, every 10th cycle, as lines ``t  value  [flag]``
+    (in the display unit of ``disp``)."""
     i = int(np.clip(np.searchsorted(s.t, t), 0, max(len(s.t) - 1, 0)))
     idx = sorted(set(int(j) for j in np.clip(np.arange(i - 10 * n, i + 10 * n + 1, 10), 0,
                                              len(s.t) - 1)))
-    lines = [f"  {s.name} around t={t:.3f} s:"]
+    unit = f" [{disp.unit(s.name)}]" if disp is not None and disp.unit(s.name) else ""
+    lines = [f"  {s.name}{unit} around t={t:.3f} s:"]
     for j in idx:
         v = s.v[j]
         flag = ""
         if lo is not None and hi is not None and not (lo <= v <= hi):
             flag = "  <- outside"
-        lines.append(f"    t={s.t[j]:9.3f} s  {v: .6g}{flag}")
+        shown = disp.value(s.name, float(v)) if disp is not None else v
+        lines.append(f"    t={s.t[j]:9.3f} s  {shown: .6g}{flag}")
     return "\n".join(lines)

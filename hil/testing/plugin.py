@@ -11,6 +11,11 @@ The marker ``@pytest.mark.hil(profile=..., mode=..., ecu=..., ecu_args=[...],
 run_args=[...])`` overrides them for one test (a test that needs real time says
 ``mode="realtime"``).
 
+Every test on a bench gets an HTML report beside its MCAP log (``report.html``,
+hil.testing.html_report): its checks with what they measured, the plots, the faults, the
+events, the ECU's frame timing; its figures are JUnit properties too, and the session's
+reports are listed once at its end (``hil-reports.html`` in pytest's base temporary folder).
+
 On a failing test the report names the MCAP log and attaches a PNG of the signals the test
 asserted on: as ``user_properties`` ``hil_log`` and ``hil_plot`` (``--junitxml`` writes them
 as ``<property>``), as a section ``hil`` of the report, and as the JUnit attachment line
@@ -23,7 +28,8 @@ from __future__ import annotations
 import pytest
 
 from hil.testing.bench import ECUS, MODES, HilBench
-from hil.testing.report import BENCH_ATTR, attach_report, spec_for
+from hil.testing.report import (BENCH_ATTR, attach_report, html_report_hook, reports_summary,
+                                spec_for)
 from hil.testing.scenario import ScenarioFile
 
 
@@ -68,9 +74,16 @@ def pytest_runtest_makereport(item, call):
     outcome = yield
     rep = outcome.get_result()
     bench = getattr(item, BENCH_ATTR, None)
-    if bench is None or rep.when != "call" or not rep.failed:
+    if bench is None:
+        return
+    html_report_hook(item, rep, bench)      # every test: its HTML report (hil.testing.report)
+    if rep.when != "call" or not rep.failed:
         return
     attach_report(item, rep, bench)
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    reports_summary(config, terminalreporter)
 
 
 def pytest_collect_file(parent, file_path):

@@ -1,15 +1,20 @@
 """What the plugin and the scenarios share: the bench of a test from the options and its
-marker, and the report of a failed ECU test (the log named, the plot attached)."""
+marker, the report of a failed ECU test (the log named, the plot attached), and the HTML
+report of every test on a bench (hil.testing.html_report), listed once per session."""
 
 from __future__ import annotations
 
+import inspect
 import re
 
 import pytest
 
+from hil.testing import html_report
 from hil.testing.bench import BenchSpec, HilBench
 
 BENCH_ATTR = "_hil_bench"      # the item's bench, for the report hook
+OUTCOME_ATTR = "_hil_outcome"  # (outcome, failure text) of the test, for its HTML report
+REPORTS = pytest.StashKey[list]()   # the session's (nodeid, outcome, report path)
 
 
 def spec_for(config, marker=None, **over) -> BenchSpec:
@@ -43,7 +48,8 @@ def attach_report(item, rep, bench: HilBench) -> None:
         props.append(("hil_plot", str(png)))
     item.user_properties.extend(props)
     rep.user_properties = list(rep.user_properties) + props
-    lines = [f"MCAP log: {bench.log_path}"] + ([f"plot: {png}"] if png else [])
+    lines = ([f"MCAP log: {bench.log_path}"] + ([f"plot: {png}"] if png else [])
+             + [f"report: {bench.out / html_report.REPORT_NAME}"])
     rep.sections.append(("hil", "\n".join(lines)))
     if png is not None:
         line = f"[[ATTACHMENT|{png}]]\n"
@@ -56,3 +62,52 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)[:120]
 
 
+
+
+def html_report_hook(item, rep, bench: HilBench) -> None:
+    """Every phase's report of a test on a bench: the outcome kept; in the call, the
+    histories of the signals the test read fetched while the bench runs; at the teardown
+    (the bench stopped, its summary written) the HTML report written beside the MCAP log
+    and its figures added to the JUnit properties (junitxml reads the teardown report's)."""
+    if rep.failed or rep.when == "call":
+        if rep.when == "call" or not hasattr(item, OUTCOME_ATTR):
+            kind = ("error" if rep.when != "call" else
+                    "failed" if rep.failed else "skipped" if rep.skipped else "passed")
+            setattr(item, OUTCOME_ATTR, (kind, rep.longreprtext if rep.failed else ""))
+    if rep.when == "call":
+        try:
+            html_report.collect(bench)
+        except Exception as e:          # the report must not hide the test's own result
+            rep.sections.append(("hil", f"report: signals not fetched: {type(e).__name__}: {e}"))
+        return
+    if rep.when != "teardown":
+        return
+    outcome, error = getattr(item, OUTCOME_ATTR, ("error", "the test did not run"))
+    sc = getattr(item, "scenario", None)
+    obj = getattr(item, "obj", None)
+    desc = sc.description if sc is not None else inspect.cleandoc(getattr(obj, "__doc__", None) or "")
+    try:
+        path = html_report.write(bench, title=item.name, nodeid=item.nodeid, outcome=outcome,
+                                 error=error, description=desc)
+    except Exception as e:
+        rep.sections.append(("hil", f"HTML report failed: {type(e).__name__}: {e}"))
+        item.config.stash.setdefault(REPORTS, []).append((item.nodeid, outcome, None))
+        return
+    props = html_report.properties(bench, path)
+    item.user_properties.extend(props)
+    rep.user_properties = list(rep.user_properties) + props
+    item.config.stash.setdefault(REPORTS, []).append((item.nodeid, outcome, path))
+
+
+def reports_summary(config, terminal) -> None:
+    """Once per session: where the HTML reports are (a page listing them)."""
+    entries = config.stash.get(REPORTS, [])
+    if not entries:
+        return
+    written = [e for e in entries if e[2] is not None]
+    index = config._tmp_path_factory.getbasetemp() / html_report.INDEX_NAME
+    html_report.write_index(index, written)
+    failed = len(entries) - len(written)
+    terminal.write_line(f"hil: HTML reports of {len(written)} tests, listed in {index}"
+                        + (f" ({failed} could not be written: see their hil sections)"
+                           if failed else ""))

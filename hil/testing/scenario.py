@@ -6,6 +6,7 @@ The format (every key but ``steps`` and ``duration`` optional; times in simulate
 values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
 
     name: open wire on p_cyl stops the pump      # the test's name (default: the file's)
+    description: the ECU detects ...             # what the test shows (in its HTML report)
     profile: forklift                            # a file relative to this one, or shipped; else --hil-profile
     mode: fast                                   # fast (lockstep) | realtime
     ecu: reference                               # reference | none (the ECU under test)
@@ -98,6 +99,7 @@ class Scenario:
     marker: dict = field(default_factory=dict)
     play: dict | None = None             # the play step: the reference controller's --play
     places: list[str] = field(default_factory=list)   # each stimulus's place (FILE: steps[I].ACT)
+    description: str = ""                # ``description:``, shown in the test's HTML report
 
 
 def _num(v, where: str, lo: float = -math.inf) -> float:
@@ -165,6 +167,10 @@ def _load_form(path: str | Path) -> Scenario:
         marker["ecu_args"] = [str(a) for a in raw["ecu_args"]]
     sc = Scenario(path, str(raw.get("name") or path.name.removesuffix(".hil.yaml")),
                   _num(raw["duration"], f"{f}: duration", 0.0), marker=marker)
+    if raw.get("description") is not None:
+        if not isinstance(raw["description"], str):
+            raise ScenarioError(f"{f}: description: {raw['description']!r} must be a text")
+        sc.description = raw["description"].strip()
     if not isinstance(raw["steps"], list):
         raise ScenarioError(f"{f}: steps: expected a list of steps")
     for i, st in enumerate(raw["steps"]):
@@ -456,10 +462,15 @@ def run_scenario(sc: Scenario, bench: HilBench) -> None:
     bench.run_for(sc.duration - bench.t)
     failures = []
     for e in sc.expects:
+        n0 = len(bench.checks)
         try:
             check(bench, e)
         except HilAssertion as err:
             failures.append(str(err))
+        for c in bench.checks[n0:]:         # the report names the expectation's place
+            c["where"] = e["where"].rsplit(": ", 1)[-1]
+            if e["kind"] == "within":
+                c["level"] = e["value"]     # the value the report draws in the window
     if failures:
         raise HilAssertion(f"{len(failures)} of {len(sc.expects)} expectations failed:\n"
                            + "\n".join(failures))
@@ -475,14 +486,26 @@ def check(bench: HilBench, e: dict) -> None:
         v = e["value"]
         cond = {"equals": lambda x: np.abs(x - v) <= 1e-9 * max(1.0, abs(v)),
                 "above": lambda x: x > v, "below": lambda x: x < v}[e["cond"]]
-        bench.assert_within(e["signal"], cond, e["after"], e["within"], f"{e['cond']} {v:g}")
+        bench.assert_within(e["signal"], cond, e["after"], e["within"],
+                            f"{e['cond']} {bench.display.fmt(e['signal'], v)}")
     else:
         evs = [ev for ev in bench.events(e["event"])
                if e["after"] - 1e-9 <= ev["t"] <= e["after"] + e["within"] + 1e-9]
+        expected = f"event {e['event']} within {e['within'] * 1e3:g} ms after t={e['after']:g} s"
+        fig = dict(window=(e["after"], e["after"] + e["within"]), unit="ms",
+                   allowed=e["within"] * 1e3)
         if not evs:
             seen = [(ev["kind"], ev["t"]) for ev in bench.events() if ev["kind"] != "control"]
-            raise HilAssertion(f"event {e['event']}: none within {e['within'] * 1e3:g} ms after "
-                               f"t={e['after']:g} s (events: {seen or 'none'})")
+            msg = (f"event {e['event']}: none within {e['within'] * 1e3:g} ms after "
+                   f"t={e['after']:g} s (events: {seen or 'none'})")
+            bench.record_check("event", False, expected, "none in the window", message=msg,
+                               **fig)
+            raise HilAssertion(msg)
+        delay = evs[0]["t"] - e["after"]
+        bench.record_check("event", True, expected,
+                           f"at t={evs[0]['t']:.3f} s: {delay * 1e3:.4g} ms against "
+                           f"{e['within'] * 1e3:g} ms allowed", at=evs[0]["t"],
+                           value=delay * 1e3, **fig)
 
 
 class ScenarioFile(pytest.File):
