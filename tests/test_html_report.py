@@ -212,3 +212,13 @@ def test_every_test_gets_an_html_report_in_display_units_checked_in_chromium(tmp
         assert len(drv.find_elements(By.CSS_SELECTOR, "a")) == 2
     finally:
         drv.quit()
+
+
+def test_a_scenarios_description_is_kept_for_its_report(tmp_path):
+    from hil.testing.scenario import ScenarioError, load_scenario
+    p = tmp_path / "d.hil.yaml"
+    p.write_text("description: the fork\n  stays low\nduration: 1.0\nsteps: []\n")
+    assert load_scenario(p).description == "the fork stays low"
+    p.write_text("description: [1, 2]\nduration: 1.0\nsteps: []\n")
+    with pytest.raises(ScenarioError, match=r"d\.hil\.yaml: description: \[1, 2\] must be a text"):
+        load_scenario(p)

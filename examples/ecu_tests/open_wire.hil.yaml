@@ -1,6 +1,9 @@
 # The open-wire test as a scenario (hil test examples/ecu_tests/open_wire.hil.yaml): the
 # same check as test_forklift.py's, for people who do not write Python.
 name: open wire on p_cyl stops the pump
+description: >-
+  Mid-lift the cylinder pressure transducer's wire opens; the ECU detects the failed input
+  and commands the pump speed to 0 within 100 ms, and keeps it there.
 profile: forklift
 mode: fast
 ecu: reference

@@ -5,6 +5,9 @@
 # bench must reproduce the recorded lift (the recording's fork is at 481 mm at 3.0 s, stops
 # at 496-498 mm at 3.2 s and ends at 494 mm once the poppet has closed).
 name: a recorded lift played as the ECU's commands reproduces the lift
+description: >-
+  The commands of a recorded lift to 0.5 m, played open loop as the ECU's own frames,
+  lift the fork as in the recording.
 profile: forklift
 mode: fast
 ecu: reference

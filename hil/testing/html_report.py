@@ -53,7 +53,7 @@ CSS = """
 body{font-family:sans-serif;margin:1.5em;max-width:1100px;color:#222}
 h1{font-size:1.4em}h2{font-size:1.15em;margin-top:1.6em;border-bottom:1px solid #ccc}
 .outcome{display:inline-block;padding:.2em .7em;border-radius:4px;font-weight:bold;color:#fff}
-.outcome.passed{background:#2a7d2a}.outcome.failed{background:#c0262d}
+.outcome.passed{background:#2a7d2a}.outcome.failed,.outcome.error{background:#c0262d}
 .outcome.skipped{background:#888}
 table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:.25em .5em;
 text-align:left;vertical-align:top;font-size:.92em}th{background:#f2f2f2}

@@ -83,6 +83,8 @@ def html_report_hook(item, rep, bench: HilBench) -> None:
     if rep.when != "teardown":
         return
     outcome, error = getattr(item, OUTCOME_ATTR, ("error", "the test did not run"))
+    if rep.failed:                      # the teardown's own error (the bench's stop, a verdict)
+        outcome, error = "error", "\n\n".join(x for x in (error, rep.longreprtext) if x)
     sc = getattr(item, "scenario", None)
     obj = getattr(item, "obj", None)
     desc = sc.description if sc is not None else inspect.cleandoc(getattr(obj, "__doc__", None) or "")
