@@ -49,6 +49,9 @@ def test_display_units_are_the_profiles_and_the_ecu_dbcs():
     # p_pump goes out as counts (HIL_PUMP_DIAG, sent first) and as volts (PumpPress_mV)
     assert e.unit("sensor.p_pump") == "counts" and e.unit("sensor.p_pump.volts") == "V"
     assert np.allclose(e.value("u.speed_ref", np.array([0.0, 2 * np.pi])), [0.0, 60.0])
+    # run_until's failure names the last values in display units too
+    from hil.testing.bench import _short
+    assert _short({"p_cyl": 1.0e7, "x_fork": 0.25, "k": 7}, disp=d) == "p_cyl=100 bar, x_fork=250 mm, k=7"
 
 
 # ---- the page, from a bench's records (no bench run) ---------------------------------------

@@ -342,7 +342,7 @@ class HilBench:
                 raise self._failed("until", None, f"run_until: the condition within "
                                    f"{timeout:g} s", "it did not hold",
                                    f"run_until: the condition did not hold within {timeout:g} s "
-                                   f"(t={self.t:.3f} s; last values {_short(vals)})",
+                                   f"(t={self.t:.3f} s; last values {_short(vals, disp=self.display)})",
                                    window=(self.t - timeout, self.t))
             self._advance_to(min(self.k + n, k_end))
 
@@ -552,8 +552,11 @@ def _w(x):
     return "start" if x is None else f"{x:g}"
 
 
-def _short(vals: dict, n: int = 6) -> str:
+def _short(vals: dict, n: int = 6, disp: Display | None = None) -> str:
     items = list(vals.items())[:n]
+    if disp is not None:
+        return ", ".join(f"{k}={disp.fmt(k, v)}" if isinstance(v, float) else f"{k}={v}"
+                         for k, v in items)
     return ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in items)
 
 
