@@ -19,10 +19,12 @@ import importlib
 import math
 import os
 import re
+import signal
 import sys
 from pathlib import Path
 
 from hil.errors import HilError
+from hil.procs import Interrupted
 
 # An output path whose disk has less free space than this is refused before the run: the
 # smallest output (a summary JSON, an event line) would not fit, or a log would stop at once.
@@ -188,7 +190,13 @@ def _add_bus(p: argparse.ArgumentParser) -> None:
 def _add_live(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", nargs="?", const="", default=None, metavar="HOST:PORT",
                    help="serve the run live: Foxglove WebSocket on HOST:PORT (default 127.0.0.1:8765), "
-                        "the page on PORT+1 (hil.live)")
+                        "the page on PORT+1 (hil.live); steering needs the token in the printed URLs")
+    p.add_argument("--live-write", action="store_true",
+                   help="with --live bound beyond loopback: allow steering (with the token; default read-only)")
+    p.add_argument("--live-allow-origin", action="append", default=[], metavar="ORIGIN",
+                   help="with --live: also accept WebSocket and page requests from this browser origin, "
+                        "e.g. https://lichtblick.example:8080 (repeatable; the page's own and the Foxglove "
+                        "web app's are accepted)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -223,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO, CPU affinity or mlockall")
     p.add_argument("--bus-io", choices=("thread", "cycle"), default=None,
                    help="bus I/O in receive/transmit threads between cycles, or in the cycle (default: the profile's bridge.bus_io)")
-    p.add_argument("--watchdog-cycles", type=positive_int, default=None, metavar="N", help="safe state after N cycles without a valid command (default: the profile's)")
+    p.add_argument("--watchdog-cycles", type=positive_int, default=None, metavar="N", help="safe state after N of a command frame's own cycles without a valid frame, for a frame without its own watchdog time (default: the profile's)")
     _output(p, "--ready-file", default=None, metavar="F", help="write F once the bus is open and the loop starts")
     _output(p, "--events-file", default=None, metavar="F", help="append each event (watchdog, resume, bus) to F as a JSON line when it happens")
     _output(p, "--control", default=None, metavar="PATH",
@@ -385,6 +393,12 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:            # a disk that fills, a folder that vanishes, during the run
         print(f"hil: {e.filename or 'output'}: -: {e.strerror or e}", file=sys.stderr)
         return 2
+    except Interrupted as e:        # a stop signal, passed on to the children (hil.procs)
+        try:
+            print(f"hil: interrupted ({signal.Signals(e.signum).name})", file=sys.stderr)
+        except OSError:             # a stderr that went away with its terminal (SIGHUP)
+            pass
+        return 128 + e.signum
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return 130

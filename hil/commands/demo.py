@@ -6,15 +6,19 @@ limit 0) on a free UDP port. The bridge (``hil run``) writes the MCAP log and it
 JSON; the controller (``hil controller``) its
 counts. The demo prints the timing and an energy summary per phase from the plant's energy
 ledger (cumulative joules, sampled every 10 cycles), and writes ``OUT/demo.json``.
+
+Both processes are supervised by hil.procs: a SIGTERM, SIGHUP or SIGINT to the demo is
+passed on to them and waited for (the log finished), each stops by itself if the demo is
+killed, and their stderr is kept in ``OUT/bridge.stderr`` and ``OUT/controller.stderr``.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import secrets
 import shutil
-import signal
 import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -23,7 +27,9 @@ from pathlib import Path
 from hil.config.profile import load_profile
 from hil.errors import HilError
 from hil.live.feed import parse_live
-from hil.runtime.report import interruptions_line, io_line
+from hil.live.guard import TOKEN_ENV, check_origin_text, is_loopback
+from hil.procs import Child
+from hil.runtime.report import SIMULATED_TIME_NOTE, interruptions_line, io_line
 
 
 def free_udp_port() -> int:
@@ -78,8 +84,16 @@ def cmd_demo(args) -> int:
                 "--trace-every", "10", "--ready-file", str(ready), "--log", str(log_path)]
     if args.fast:
         run_args.append("--fast")
+    live_env = None
     if getattr(args, "live", None) is not None:
         run_args += ["--live", args.live] if args.live else ["--live"]
+        if getattr(args, "live_write", False):
+            run_args.append("--live-write")
+        for o in getattr(args, "live_allow_origin", None) or ():
+            run_args += ["--live-allow-origin", o]
+        # the run's token, made here so this line can print it; handed to the bridge in
+        # its environment (a command line is readable by every user of the machine)
+        live_env = {**os.environ, TOKEN_ENV: secrets.token_urlsafe(24)}
     # the controller's side channel (hil.runtime.ecu_link): its targets are parameters of
     # the bench (hil ctl, the live view), its input-fault stop an event of the run; a
     # socket path of its own (a Unix socket's path has at most 107 bytes)
@@ -97,35 +111,44 @@ def cmd_demo(args) -> int:
     if getattr(args, "live", None) is not None:
         try:
             host, lport = parse_live(args.live)
+            for o in getattr(args, "live_allow_origin", None) or ():
+                check_origin_text(o)
         except ValueError as e:
             raise HilError(f"--live: {e}") from None
-        print(f"  live view: Foxglove at ws://{host}:{lport}, the page at http://{host}:{lport + 1}/",
-              flush=True)
+        where = f"[{host}]" if ":" in host else host
+        if is_loopback(host) or getattr(args, "live_write", False):
+            tok = live_env[TOKEN_ENV]
+            print(f"  live view, steering with the token in these URLs, read-only without it: "
+                  f"Foxglove at ws://{where}:{lport}/?token={tok}, the page at "
+                  f"http://{where}:{lport + 1}/#token={tok}", flush=True)
+        else:
+            print(f"  live view, read-only (bound beyond loopback; --live-write to steer with a "
+                  f"token): Foxglove at ws://{where}:{lport}/, the page at http://{where}:{lport + 1}/",
+                  flush=True)
+        if args.fast:
+            print(f"  live view: {SIMULATED_TIME_NOTE}", flush=True)
     t0 = time.monotonic()
-    bridge = subprocess.Popen(hil_command(*run_args), stderr=subprocess.PIPE, text=True)
-    ctl = None
+    # both children supervised (hil.procs): their own process groups, SIGTERM/SIGHUP/SIGINT
+    # to the demo passed on to them, each dies with the demo; their stderr beside the log
+    bridge = Child("hil run", hil_command(*run_args), log=out / "bridge.stderr", stdout=None,
+                   env=live_env)
+    ctl = Child("hil controller", hil_command(*ctl_args), log=out / "controller.stderr")
+    ctl_rc = None
     try:
-        end = time.monotonic() + 180
-        while not ready.exists():
-            if bridge.poll() is not None:
-                raise HilError(f"hil run: exited with {bridge.returncode}: {bridge.stderr.read().strip()}")
-            if time.monotonic() > end:
-                raise HilError("hil run: not ready after 180 s")
-            time.sleep(0.05)
+        bridge.start()
+        bridge.wait_until(ready.exists, 180.0, "no ready file")
         print("  bridge up; starting the controller (lift, hold, lower) ...", flush=True)
-        ctl = subprocess.run(hil_command(*ctl_args), capture_output=True, text=True, timeout=600)
+        ctl.start()
+        ctl_rc = ctl.wait(600.0)
     finally:
-        if bridge.poll() is None:
-            bridge.send_signal(signal.SIGINT)
-        try:
-            bridge.communicate(timeout=120)
-        except subprocess.TimeoutExpired:
-            bridge.kill()
-            bridge.communicate()
+        ctl.stop(grace_s=10.0)
+        bridge.stop(grace_s=120.0)
         ready.unlink(missing_ok=True)
         shutil.rmtree(link_dir, ignore_errors=True)
-    if ctl is None or ctl.returncode != 0:
-        raise HilError(f"hil controller: failed: {(ctl.stderr if ctl else '').strip()}")
+    if ctl_rc != 0:
+        raise HilError(ctl.exited())
+    if bridge.returncode != 0:
+        raise HilError(bridge.exited())
     b = json.loads((out / "bridge.json").read_text())
     c = json.loads((out / "controller.json").read_text())
     period = b["period_s"]

@@ -14,12 +14,13 @@ same on every run. In real time (``mode="realtime"``) the bridge's loop starts a
 first cycle boundary after its time that the bench reaches (the acknowledgement, kept in
 ``bench.actions``, names the cycle).
 
-Assertions (``assert_in_band``, ``assert_reaches``, ``assert_within``) take tolerances and
-time windows; a failing one raises :class:`HilAssertion` whose message prints the signal
-around the failure in the signal's display unit (hil.testing.display: bar, mm, rpm), the
-signal is kept for the report's plot (``bench.asserted``), and each check, passed or failed,
-is booked with what it measured (``bench.checks``: the HTML report and the JUnit properties
-read them, hil.testing.html_report).
+Assertions (``assert_in_band``, ``assert_reaches``, ``assert_within``; ``assert_cycle_time``
+on the timing of an ECU frame) take tolerances and time windows; a failing one raises
+:class:`HilAssertion` whose message prints the signal around the failure in the signal's
+display unit (hil.testing.display: bar, mm, rpm), the signal is kept for the report's plot
+(``bench.asserted``), and each check, passed or failed, is booked with what it measured
+(``bench.checks``: the HTML report and the JUnit properties read them,
+hil.testing.html_report).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
+import signal
 import sys
 import tempfile
 import time
@@ -40,6 +41,7 @@ import numpy as np
 from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
 from hil.errors import HilError
+from hil.procs import Child
 from hil.runtime.control import ControlClient
 from hil.testing import html_report
 from hil.testing.display import Display
@@ -47,6 +49,7 @@ from hil.testing.display import Display
 MODES = ("fast", "realtime")
 ECUS = ("reference", "none")
 START_TIMEOUT_S = 120.0       # hil run's start: profile, numba cache, bus (a cold cache compiles)
+DIED_WAIT_S = 30.0            # a bridge that refused a request because its run ended: its exit
 
 
 class HilAssertion(AssertionError):
@@ -179,96 +182,75 @@ class HilBench:
         # --hold: lockstep runs only as far as the bench asks; real time starts its loop
         # at the first run_for, so that the test's t = 0 is when it begins
         args += ["--fast", "--hold"] if self.fast else ["--hold"]
-        self.run_err = open(self.out / "bridge.stderr", "w")
-        self.run_proc = subprocess.Popen(_hil(*args), stdout=subprocess.DEVNULL,
-                                         stderr=self.run_err)
+        # supervised (hil.procs): own process groups, dying with this process, a stop
+        # signal to it passed on to them; their stderr kept beside the log
+        self.run_proc = Child("hil run", _hil(*args), log=self.out / "bridge.stderr").start()
         if s.ecu == "reference":
             # started beside the bridge, not after it: in lockstep the bridge holds before
             # cycle 0 until the first advance, and in real time it is safe until the ECU
             # speaks; the ECU waits for the bench's first sensor frame
             self.ecu_err_path = self.out / "ecu.stderr"
-            self.ecu_err = open(self.ecu_err_path, "w")
             # in real time the ECU stand-in asks for SCHED_FIFO (below the bridge's), as an
             # ECU has its own CPU: a normal process answers 1000 ticks a second only when the
             # machine has time for it, and under `nice` or load it has not (docs/ecu_tests.md)
             rt = ["--no-rt"] if self.fast else []
-            self.ecu_proc = subprocess.Popen(
+            self.ecu_proc = Child(
+                "hil controller",
                 _hil("controller", "--profile", s.profile, *bus, *rt, "--linger", "1e6",
                      "--wait", "600", "--record", str(self.out / "ecu.json"),
                      "--ecu-link", str(self.link_path), *s.ecu_args),
-                stdout=subprocess.DEVNULL, stderr=self.ecu_err)
-        end = time.monotonic() + START_TIMEOUT_S
-        while not self.sock_path.exists():
-            if self.run_proc.poll() is not None:
-                raise HilError(f"hil run exited at start (rc {self.run_proc.returncode}): "
-                               f"{self._tail(self.out / 'bridge.stderr')}")
-            if time.monotonic() > end:
-                raise HilError(f"hil run: no control socket after {START_TIMEOUT_S:g} s")
-            time.sleep(0.05)
+                log=self.ecu_err_path).start()
+        self.run_proc.wait_until(self.sock_path.exists, START_TIMEOUT_S, "no control socket")
         self.client = ControlClient(self.sock_path, timeout=None)
         self.k = self._call("read", names=["k"])["k"]
         if self.ecu_proc is not None:
             # ready when it says so: its bus is open, so it hears the first sensor frame
-            while "hil controller:" not in self.ecu_err_path.read_text():
-                if self.ecu_proc.poll() is not None:
-                    raise HilError(f"hil controller exited at start (rc "
-                                   f"{self.ecu_proc.returncode}): {self._tail(self.ecu_err_path)}")
-                if time.monotonic() > end:
-                    raise HilError(f"hil controller: not ready after {START_TIMEOUT_S:g} s")
-                time.sleep(0.02)
+            self.ecu_proc.wait_until(lambda: "hil controller:" in self.ecu_proc.stderr_text(),
+                                     START_TIMEOUT_S, "no start line")
             # and connected to the bench's ECU link: its targets can be set from t = 0 on
-            while not (self._call("read", names=["k"]).get("ecu") or {}).get("connected"):
-                if self.ecu_proc.poll() is not None or time.monotonic() > end:
-                    raise HilError(f"hil controller: no hello on the ECU link "
-                                   f"{self.link_path}: {self._tail(self.ecu_err_path)}")
-                time.sleep(0.02)
+            self.ecu_proc.wait_until(
+                lambda: (self._call("read", names=["k"]).get("ecu") or {}).get("connected"),
+                START_TIMEOUT_S, f"no hello on the ECU link {self.link_path}", poll_s=0.02)
         return self
 
-    @staticmethod
-    def _tail(p: Path, n: int = 5) -> str:
-        try:
-            return " | ".join(p.read_text().strip().splitlines()[-n:])
-        except OSError:
+    def _died(self) -> str:
+        """Why the bridge is gone, once it is (``; hil run exited (rc 1): ... | ValueError:
+        ...``), waiting a little for a bridge that is ending; empty while it runs on."""
+        p = self.run_proc
+        if p is None:
             return ""
+        end = time.monotonic() + DIED_WAIT_S
+        while p.poll() is None and time.monotonic() < end:
+            time.sleep(0.05)
+        return "" if p.poll() is None else f"; {p.exited()}"
 
     def stop_ecu(self) -> None:
         """End the ECU process at once (SIGKILL): the ECU goes silent, as a crashed one."""
         self._silenced.append((self.t, float("inf")))
-        if self.ecu_proc is not None and self.ecu_proc.poll() is None:
+        if self.ecu_proc is not None and self.ecu_proc.running():
             self.ecu_proc.kill()
-            self.ecu_proc.wait()
 
     def close(self) -> None:
         """Stop the bridge (its log is finished and kept) and the ECU."""
         if self._closed:
             return
         self._closed = True
-        if self.client is not None:
-            try:
-                self.client.request({"op": "stop"}, timeout=10)
-            except HilError:
-                pass
-            self.client.close()
-        if self.run_proc is not None:
-            try:
-                self.run_proc.wait(30)
-            except subprocess.TimeoutExpired:
-                self.run_proc.terminate()
-        if self.ecu_proc is not None and self.ecu_proc.poll() is None:
-            self.ecu_proc.terminate()       # the bench has stopped: nothing more to answer
-        for p in (self.run_proc, self.ecu_proc):
-            if p is None:
-                continue
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        for fh in (getattr(self, "run_err", None), getattr(self, "ecu_err", None)):
-            if fh is not None:
-                fh.close()
-        if self._sock_dir is not None:
-            shutil.rmtree(self._sock_dir, ignore_errors=True)
+        try:
+            if self.client is not None:
+                try:
+                    self.client.request({"op": "stop"}, timeout=10)
+                except HilError:
+                    pass
+                self.client.close()
+        finally:
+            if self.run_proc is not None:
+                # told to stop above: wait for it, then SIGTERM, then SIGKILL
+                self.run_proc.stop(grace_s=30.0, term_s=10.0, first=None)
+            if self.ecu_proc is not None:
+                # the bench has stopped: nothing more to answer
+                self.ecu_proc.stop(grace_s=10.0, term_s=10.0, first=signal.SIGTERM)
+            if self._sock_dir is not None:
+                shutil.rmtree(self._sock_dir, ignore_errors=True)
 
     def __enter__(self):
         return self.start()
@@ -280,9 +262,15 @@ class HilBench:
     def _call(self, op: str, **args) -> dict:
         if self.client is None:
             raise HilError("the bench is not started")
-        ack = self.client.request({"op": op, **args})
+        try:
+            ack = self.client.request({"op": op, **args})
+        except HilError as e:               # the socket went away with the bridge
+            raise HilError(f"{op}: {e}{self._died()}") from None
         if not ack.get("ok"):
-            raise HilError(f"{op}: {ack.get('error')}")
+            err = str(ack.get("error"))
+            # a request the run could not take because it ended: say why it ended
+            gone = "run ended" in err or "run has ended" in err
+            raise HilError(f"{op}: {err}{self._died() if gone else ''}")
         if ack.get("k") is not None:
             self.k = max(self.k, int(ack["k"]))
         return ack
@@ -353,7 +341,8 @@ class HilBench:
 
     def history(self, name: str, since: float = 0.0) -> Signal:
         """Every cycle's value of ``name`` from ``since`` [s] on (a plant output such as
-        ``p_cyl``, ``sensor.p_cyl``, ``u.speed_ref``, ``cmd.speed_ref``, ``state``)."""
+        ``p_cyl``, ``sensor.p_cyl``, ``u.speed_ref``, ``cmd.speed_ref``, ``state``, or a
+        signal of a frame the ECU sends, ``ecu.FRAME.SIGNAL``, in the DBC's units)."""
         ack = self._call("history", names=["t", name], since=self._k_of(since))
         c = ack["columns"]
         s = Signal(name, np.asarray(c["t"]), np.asarray(c[name]))
@@ -511,6 +500,63 @@ class HilBench:
                           f"a reaction of {delay * 1e3:.4g} ms against {within * 1e3:g} ms "
                           f"allowed", signal=name, at=after + delay, value=delay * 1e3, **fig)
         return delay
+
+    def frame_timing(self, frame: str | None = None) -> dict:
+        """Each ECU frame's timing so far (hil.runtime.ecu_frames): ``frames``,
+        ``cycle_ms`` (the DBC's), ``interval_mean_ms``, ``jitter_p50_ms``, ``jitter_p99_ms``,
+        ``jitter_max_ms``, ``missed``, ``bursts``; ``frame``: that frame's only."""
+        frames = (self._call("read", names=["k"], timing=True).get("ecu") or {}).get("frames") or {}
+        if frame is None:
+            return frames
+        if frame not in frames:
+            raise HilError(f"frame_timing: {frame}: not a frame the ECU sends (the ECU sends "
+                           f"{', '.join(frames) or 'none'})")
+        return frames[frame]
+
+    def assert_cycle_time(self, frame: str, cycle: float, jitter: float,
+                          missed: int = 0, bursts: int = 0, min_frames: int = 2) -> dict:
+        """The ECU sends ``frame`` every ``cycle`` seconds: the mean of its intervals within
+        ``jitter`` of ``cycle``, the p99 and the largest of ``|interval - cycle|`` within
+        ``jitter``, at most ``missed`` missed cycles and ``bursts`` bursts, and at least
+        ``min_frames`` frames. (The timing is measured against the DBC's cycle time, which
+        must be ``cycle``.) Returns the timing."""
+        tm = self.frame_timing(frame)
+        where = f"{frame}: cycle {cycle * 1e3:g} ms +- {jitter * 1e3:g} ms"
+        expected = (f"{where}, at most {missed} missed cycles and {bursts} bursts, at least "
+                    f"{min_frames} frames")
+        fig = dict(frame=frame, unit="ms", allowed=jitter * 1e3)
+        n = tm.get("frames", 0)
+        if n < min_frames or "interval_mean_ms" not in tm:
+            raise self._failed("cycle_time", None, expected, f"{n} frames",
+                               f"{where}: {n} frames by t={self.t:.3f} s (at least "
+                               f"{min_frames} needed): the ECU did not send it", **fig)
+        dbc = tm.get("cycle_ms")
+        if dbc is None or abs(dbc * 1e-3 - cycle) > 1e-9:
+            got = 'no cycle time' if dbc is None else f'{dbc:g} ms'
+            raise self._failed("cycle_time", None, expected, f"the DBC gives it {got}",
+                               f"{where}: the DBC gives it {got}", **fig)
+        seen = (f"mean interval {tm['interval_mean_ms']:g} ms, jitter p50/p99/max "
+                f"{tm['jitter_p50_ms']:g}/{tm['jitter_p99_ms']:g}/{tm['jitter_max_ms']:g} ms, "
+                f"missed {tm['missed']}, bursts {tm['bursts']} over {n} frames")
+        fig["value"] = float(tm["jitter_max_ms"])
+        mean = tm["interval_mean_ms"] * 1e-3
+        probs = []
+        if abs(mean - cycle) > jitter:
+            probs.append(f"mean interval {tm['interval_mean_ms']:g} ms")
+        for key in ("jitter_p99_ms", "jitter_max_ms"):
+            if tm[key] * 1e-3 > jitter + 1e-12:
+                probs.append(f"{key[:-3].replace('_', ' ')} {tm[key]:g} ms")
+        if tm["missed"] > missed:
+            probs.append(f"{tm['missed']} missed cycles (allowed {missed})")
+        if tm["bursts"] > bursts:
+            probs.append(f"{tm['bursts']} bursts (allowed {bursts})")
+        if probs:
+            raise self._failed("cycle_time", None, expected, f"{'; '.join(probs)}; {seen}",
+                               f"{where}: {'; '.join(probs)} over {n} frames "
+                               f"(intervals {tm['interval_min_ms']:g}..{tm['interval_max_ms']:g} ms, "
+                               f"jitter p50 {tm['jitter_p50_ms']:g} ms)", **fig)
+        self.record_check("cycle_time", True, expected, seen, **fig)
+        return tm
 
     # ---- real time: what a failure may owe to the machine --------------------------------
     def lost_real_time(self) -> list[dict]:

@@ -76,11 +76,12 @@ class Display:
                     disp = next(iter(agree)) if len(agree) == 1 else si
                 for n in (f"u.{s.ref}", f"cmd.{s.ref}"):
                     self.units.setdefault(n, (si, disp))
-        for f in contract.frames:
-            msg = f.source_message or f.message
+        # the ECU's frames (hil.contract.model.EcuFrame: mapped or not, as its DBC has them)
+        ecu = [(e.name, e.message) for e in (getattr(contract, "ecu_frames", None) or ())]
+        for name, msg in ecu + [(f.name, f.source_message or f.message) for f in contract.frames]:
             for sg in (msg.signals if msg is not None else ()):
                 if sg.unit:
-                    self.units.setdefault(f"ecu.{f.name}.{sg.name}", (sg.unit, sg.unit))
+                    self.units.setdefault(f"ecu.{name}.{sg.name}", (sg.unit, sg.unit))
         self.units.setdefault("t", ("s", "s"))
 
     def unit(self, name: str) -> str:
