@@ -31,3 +31,20 @@ def test_forklift_fd_has_fd_frames():
     assert c.has_fd and "forklift_fd" in PROFILES
     db = cantools.database.load_string(c.dbc_text(), "dbc")
     assert all(m.is_fd for m in db.messages)
+
+
+def test_hil_export_of_an_fd_log_reads_the_dbc_it_attached(tmp_path):
+    """A forklift_fd bench run's log attaches the bench's DBC; hil export reads it back, so
+    the MF4's decoded signals carry their units (before, cantools refused that DBC and the
+    export said its signals have no units)."""
+    import subprocess
+    import sys
+
+    from hil.commands.export import export
+    log = tmp_path / "fd.mcap"
+    r = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--profile", "forklift_fd",
+                        "--fast", "--duration", "0.05", "--bus", "virtual", "--log", str(log)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = export(log, "mf4")
+    assert res["dbc_unread"] == [] and res["signals"] > 0, res
