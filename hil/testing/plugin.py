@@ -16,6 +16,11 @@ every frame of a command rejected, or fell silent (the bench's watchdog) without
 ``stop_ecu`` or ``pause_link`` before it is an error (at teardown), not a pass; a failed
 test gets the same line in its report.
 
+Every test on a bench gets an HTML report beside its MCAP log (``report.html``,
+hil.testing.html_report): its checks with what they measured, the plots, the faults, the
+events, the ECU's frame timing; its figures are JUnit properties too, and the session's
+reports are listed once at its end (``hil-reports.html`` in pytest's base temporary folder).
+
 On a failing test the report names the MCAP log and attaches a PNG of the signals the test
 asserted on: as ``user_properties`` ``hil_log`` and ``hil_plot`` (``--junitxml`` writes them
 as ``<property>``), as a section ``hil`` of the report, and as the JUnit attachment line
@@ -28,8 +33,8 @@ from __future__ import annotations
 import pytest
 
 from hil.testing.bench import ECUS, MODES, HilBench
-from hil.testing.report import (BENCH_ATTR, NO_ECU_ATTR, attach_report, judge_ecu,
-                                raise_no_ecu, spec_for)
+from hil.testing.report import (BENCH_ATTR, NO_ECU_ATTR, attach_report, html_report_hook,
+                                judge_ecu, raise_no_ecu, reports_summary, spec_for)
 from hil.testing.scenario import ScenarioFile
 
 
@@ -78,7 +83,10 @@ def pytest_runtest_makereport(item, call):
     outcome = yield
     rep = outcome.get_result()
     bench = getattr(item, BENCH_ATTR, None)
-    if bench is None or rep.when != "call":
+    if bench is None:
+        return
+    html_report_hook(item, rep, bench)      # every test: its HTML report (hil.testing.report)
+    if rep.when != "call":
         return
     judge_ecu(item, rep, bench)
     if rep.failed:
@@ -91,6 +99,10 @@ def pytest_report_teststatus(report, config):
     if report.when == "call" and report.passed and getattr(report, NO_ECU_ATTR, None):
         return "", "", ""
     return None
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    reports_summary(config, terminalreporter)
 
 
 def pytest_collect_file(parent, file_path):
