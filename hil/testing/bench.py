@@ -1,5 +1,7 @@
 """A bench for one ECU test: ``hil run`` with its control socket and log in the test's
-folder, optionally the reference controller as the ECU, and the calls a test makes.
+folder, optionally the reference controller or an ECU command (``ecu_cmd``: the ECU under
+test started as a program, its bus handed over by placeholders, :func:`ecu_command`;
+connected at its first valid command frame) as the ECU, and the calls a test makes.
 
 :class:`HilBench` is what the pytest fixture ``hil_bench`` gives (hil.testing.plugin) and
 what a YAML scenario runs on (hil.testing.scenario). It talks to the bridge only through
@@ -23,10 +25,12 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import signal
 import sys
 import tempfile
+import string
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,11 +41,13 @@ import numpy as np
 from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
 from hil.errors import HilError
-from hil.procs import Child
+from hil.procs import Child, error_tail
 from hil.runtime.control import ControlClient
 
 MODES = ("fast", "realtime")
 ECUS = ("reference", "none")
+ECU_READY_S = 10.0            # an ECU command's first valid command frame, wall time
+ECU_STOP_S = 5.0              # an ECU command's stop: SIGINT, this long, SIGTERM, this long, SIGKILL
 START_TIMEOUT_S = 120.0       # hil run's start: profile, numba cache, bus (a cold cache compiles)
 DIED_WAIT_S = 30.0            # a bridge that refused a request because its run ended: its exit
 
@@ -90,12 +96,51 @@ class BenchSpec:
     ecu_args: list[str] = field(default_factory=list)
     mode: str = "fast"
     run_args: list[str] = field(default_factory=list)
+    ecu_cmd: str | None = None     # the ECU under test as a command (placeholders: ecu_command)
+    ecu_cwd: str | None = None     # where it runs (a scenario's folder, a test file's)
+    ecu_ready: float = ECU_READY_S  # wall seconds for its first valid command frame
+
+    @property
+    def reference(self) -> bool:
+        """The reference controller is the ECU (not an ECU command, not ``none``)."""
+        return self.ecu == "reference" and not self.ecu_cmd
 
     def check(self) -> None:
         if self.mode not in MODES:
             raise HilError(f"hil bench: mode {self.mode!r}: must be {' or '.join(MODES)}")
         if self.ecu not in ECUS:
             raise HilError(f"hil bench: ecu {self.ecu!r}: must be {' or '.join(ECUS)}")
+        if self.ecu_cmd is not None and not str(self.ecu_cmd).strip():
+            raise HilError("hil bench: ecu_cmd: empty command")
+        if not self.ecu_ready > 0:
+            raise HilError(f"hil bench: ecu_ready: {self.ecu_ready!r}: must be > 0 s")
+
+
+PLACEHOLDERS = ("python", "bus", "channel", "port", "profile", "dbc", "mode", "out")
+
+
+def ecu_command(template: str, values: dict[str, str]) -> list[str]:
+    """The argument list of an ECU command: ``template`` split as a shell would
+    (``shlex``), each word's placeholders (``{port}``, ... :data:`PLACEHOLDERS`) filled from
+    ``values``; an unknown placeholder or a broken template is one line."""
+    try:
+        words = shlex.split(template)
+    except ValueError as e:
+        raise HilError(f"hil bench: ecu_cmd: {template!r}: {e}") from None
+    out = []
+    for w in words:
+        try:
+            names = [f for _, f, _, _ in string.Formatter().parse(w) if f is not None]
+        except ValueError as e:
+            raise HilError(f"hil bench: ecu_cmd: {w!r}: {e} (a literal brace is {{{{ or }}}})") from None
+        for n in names:
+            if n not in PLACEHOLDERS:
+                raise HilError(f"hil bench: ecu_cmd: {{{n}}}: not a placeholder (placeholders: "
+                               f"{', '.join('{' + p + '}' for p in PLACEHOLDERS)})")
+        out.append(w.format_map(values))
+    if not out:
+        raise HilError("hil bench: ecu_cmd: empty command")
+    return out
 
 
 def _hil(*args) -> list[str]:
@@ -121,7 +166,7 @@ class HilBench:
             self.sock_path = Path(self._sock_dir) / "control.sock"
         # the reference controller's side channel (hil.runtime.ecu_link): its targets as
         # ``set("ecu.NAME", ...)``, its fault reports as events; beside the control socket
-        self.link_path = self.sock_path.parent / "ecu.sock" if spec.ecu == "reference" else None
+        self.link_path = self.sock_path.parent / "ecu.sock" if spec.reference else None
         self.events_path = self.out / "events.jsonl"
         self.summary_path = self.out / "bridge.json"
         self.profile = load_profile(spec.profile)
@@ -133,6 +178,10 @@ class HilBench:
         self._scheduled: list[tuple[int, int, str, Callable]] = []
         self._n_sched = 0
         self.run_proc = self.ecu_proc = None
+        self.ecu_log_path = self.out / "ecu.log"          # an ECU command's stdout + stderr
+        self.port: int | None = None                      # udp_multicast's port, once started
+        self.ecu_argv: list[str] | None = None
+        self._ecu_out = None
         self.client: ControlClient | None = None
         self._silenced: list[tuple[float, float]] = []  # (from, to): the test silenced the ECU
         self._closed = False
@@ -153,7 +202,11 @@ class HilBench:
         iface = s.bus or (self.profile.bridge.bus or {}).get("interface")
         if iface == "udp_multicast" and not any(o.startswith("port=") for o in opts):
             # a port of its own: tests running side by side do not hear each other
-            opts.append(f"port={free_udp_port()}")
+            opts.append(f"port={self.port or free_udp_port()}")
+        for o in opts:
+            if o.startswith("port="):
+                self.port = int(o.split("=", 1)[1])
+        self._bus_opts = opts
         for o in opts:
             args += ["--bus-opt", o]
         return args
@@ -172,7 +225,7 @@ class HilBench:
         # supervised (hil.procs): own process groups, dying with this process, a stop
         # signal to it passed on to them; their stderr kept beside the log
         self.run_proc = Child("hil run", _hil(*args), log=self.out / "bridge.stderr").start()
-        if s.ecu == "reference":
+        if s.reference:
             # started beside the bridge, not after it: in lockstep the bridge holds before
             # cycle 0 until the first advance, and in real time it is safe until the ECU
             # speaks; the ECU waits for the bench's first sensor frame
@@ -187,10 +240,14 @@ class HilBench:
                      "--wait", "600", "--record", str(self.out / "ecu.json"),
                      "--ecu-link", str(self.link_path), *s.ecu_args),
                 log=self.ecu_err_path).start()
+        if s.ecu_cmd:
+            self._start_ecu_cmd()
         self.run_proc.wait_until(self.sock_path.exists, START_TIMEOUT_S, "no control socket")
         self.client = ControlClient(self.sock_path, timeout=None)
         self.k = self._call("read", names=["k"])["k"]
-        if self.ecu_proc is not None:
+        if s.ecu_cmd:
+            self._wait_ecu_connected()
+        if self.ecu_proc is not None and s.reference:
             # ready when it says so: its bus is open, so it hears the first sensor frame
             self.ecu_proc.wait_until(lambda: "hil controller:" in self.ecu_proc.stderr_text(),
                                      START_TIMEOUT_S, "no start line")
@@ -199,6 +256,84 @@ class HilBench:
                 lambda: (self._call("read", names=["k"]).get("ecu") or {}).get("connected"),
                 START_TIMEOUT_S, f"no hello on the ECU link {self.link_path}", poll_s=0.02)
         return self
+
+    # ---- the ECU under test as a command ----------------------------------------------
+    def ecu_values(self) -> dict[str, str]:
+        """What an ECU command's placeholders stand for (docs/ecu_tests.md)."""
+        s, prof = self.spec, self.profile
+        bus = prof.bridge.bus or {}
+        dbc = ""
+        if prof.contract is not None and prof.contract.file:
+            dbc = str((Path(prof.path).parent / prof.contract.file).resolve())
+        return {"python": sys.executable, "bus": str(s.bus or bus.get("interface") or ""),
+                "channel": str(s.channel or bus.get("channel") or ""),
+                "port": "" if self.port is None else str(self.port),
+                "profile": str(Path(prof.path).resolve()), "dbc": dbc, "mode": s.mode,
+                "out": str(self.out)}
+
+    def ecu_name(self) -> str:
+        """How errors call the ECU command: ``the ECU (python lcu.py --port 40001)``."""
+        text = " ".join(self.ecu_argv or [self.spec.ecu_cmd or ""])
+        return f"the ECU ({text if len(text) <= 80 else text[:77] + '...'})"
+
+    def ecu_output(self, n: int = 5) -> str:
+        """The last lines of the ECU command's output (stdout and stderr, ``ecu.log``)."""
+        try:
+            text = self.ecu_log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+        return error_tail(text, n)
+
+    def _start_ecu_cmd(self) -> None:
+        s = self.spec
+        vals = self.ecu_values()
+        self.ecu_argv = ecu_command(s.ecu_cmd, vals) + list(s.ecu_args)
+        env = dict(os.environ, PYTHONUNBUFFERED="1", HIL_BUS=vals["bus"],
+                   HIL_CHANNEL=vals["channel"], HIL_PORT=vals["port"],
+                   HIL_BUS_OPTS=" ".join(self._bus_opts), HIL_PROFILE=vals["profile"],
+                   HIL_DBC=vals["dbc"], HIL_MODE=vals["mode"], HIL_OUT=vals["out"])
+        # its stdout and stderr in one file beside the log, in the order written
+        self._ecu_out = open(self.ecu_log_path, "wb")
+        try:
+            self.ecu_proc = Child(self.ecu_name(),
+                                  ["/bin/sh", "-c", 'exec "$@" 2>&1', "ecu", *self.ecu_argv],
+                                  log=self.out / "ecu.stderr", stdout=self._ecu_out,
+                                  cwd=s.ecu_cwd, env=env).start()
+        except OSError as e:
+            raise HilError(f"{self.ecu_name()}: cannot start: {e}") from None
+
+    def _ecu_connected(self) -> bool:
+        """A command frame of the ECU's has been accepted (its first valid command)."""
+        frames = (self._call("read", names=["k"], timing=True).get("ecu") or {}).get("frames") or {}
+        return any(f.get("mapped") and f.get("accepted", 0) > 0 for f in frames.values())
+
+    def _ecu_gone(self, what: str) -> HilError:
+        out = self.ecu_output()
+        return HilError(f"{self.ecu_name()} exited (rc {self.ecu_proc.poll()}) {what}"
+                        + (f"; its last output: {out}" if out else "; it wrote nothing"))
+
+    def _wait_ecu_connected(self) -> None:
+        """Ready when the ECU has spoken: its first line of output (its bus is open; an ECU
+        that writes nothing is given the ready time for it), then, the bench running, its
+        first valid command frame within the ready time (wall seconds)."""
+        s, p = self.spec, self.ecu_proc
+        end = time.monotonic() + s.ecu_ready
+        while not self.ecu_log_path.stat().st_size and time.monotonic() < end:
+            if p.poll() is not None:
+                raise self._ecu_gone("before it sent a command frame")
+            time.sleep(0.02)
+        end = time.monotonic() + s.ecu_ready
+        while not self._ecu_connected():
+            if p.poll() is not None:
+                raise self._ecu_gone("before it sent a valid command frame")
+            if time.monotonic() > end:
+                out = self.ecu_output()
+                raise HilError(f"{self.ecu_name()} sent no valid command frame within "
+                               f"{s.ecu_ready:g} s (the bench at t={self.t:.3f} s)"
+                               + (f"; its last output: {out}" if out else "; it wrote nothing"))
+            # on in steps of 20 ms (the bench holds between requests: a request a cycle
+            # would cost a wait each)
+            self._advance_to(self.k + max(1, self._k_of(0.020)))
 
     def _died(self) -> str:
         """Why the bridge is gone, once it is (``; hil run exited (rc 1): ... | ValueError:
@@ -233,7 +368,11 @@ class HilBench:
             if self.run_proc is not None:
                 # told to stop above: wait for it, then SIGTERM, then SIGKILL
                 self.run_proc.stop(grace_s=30.0, term_s=10.0, first=None)
-            if self.ecu_proc is not None:
+            if self.ecu_proc is not None and self.spec.ecu_cmd:
+                # the ECU under test: SIGINT, SIGTERM, SIGKILL to its process group
+                self.ecu_proc.stop(grace_s=ECU_STOP_S, term_s=ECU_STOP_S, first=signal.SIGINT)
+                self._ecu_out.close()
+            elif self.ecu_proc is not None:
                 # the bench has stopped: nothing more to answer
                 self.ecu_proc.stop(grace_s=10.0, term_s=10.0, first=signal.SIGTERM)
             if self._sock_dir is not None:

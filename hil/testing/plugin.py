@@ -5,11 +5,14 @@ Options: ``--hil-profile`` (default forklift), ``--hil-bus``, ``--hil-channel``,
 ``--hil-bus-opt K=V`` (repeatable), ``--hil-ecu reference|none`` (default reference: the
 reference controller is started as the ECU; none: the ECU under test is on the bus),
 ``--hil-ecu-arg ARG`` (repeatable, passed to the reference controller, e.g.
-``--no-fault-detection``), ``--hil-mode fast|realtime`` (default fast, lockstep).
+``--no-fault-detection``; appended to an ECU command), ``--hil-mode fast|realtime``
+(default fast, lockstep), ``--hil-ecu-cmd "CMD"`` (the ECU under test started as a command,
+with placeholders such as ``{port}``: hil.testing.bench.ecu_command, docs/ecu_tests.md),
+``--hil-ecu-ready S`` (wall seconds for its first valid command frame, default 10).
 
 The marker ``@pytest.mark.hil(profile=..., mode=..., ecu=..., ecu_args=[...],
-run_args=[...])`` overrides them for one test (a test that needs real time says
-``mode="realtime"``).
+run_args=[...], ecu_cmd=..., ecu_ready=...)`` overrides them for one test (a test that needs
+real time says ``mode="realtime"``; a marker's ECU command runs in the test file's folder).
 
 On a failing test the report names the MCAP log and attaches a PNG of the signals the test
 asserted on: as ``user_properties`` ``hil_log`` and ``hil_plot`` (``--junitxml`` writes them
@@ -22,7 +25,7 @@ from __future__ import annotations
 
 import pytest
 
-from hil.testing.bench import ECUS, MODES, HilBench
+from hil.testing.bench import ECU_READY_S, ECUS, MODES, HilBench
 from hil.testing.report import BENCH_ATTR, attach_report, spec_for
 from hil.testing.scenario import ScenarioFile
 
@@ -41,11 +44,18 @@ def pytest_addoption(parser):
                 help="argument for the reference controller (repeatable)")
     g.addoption("--hil-mode", choices=MODES, default="fast",
                 help="fast: lockstep, simulated time exact; realtime: the 1 ms loop")
+    g.addoption("--hil-ecu-cmd", default=None, metavar="CMD",
+                help="start the ECU under test as this command ({python} {bus} {channel} "
+                     "{port} {profile} {dbc} {mode} {out}; HIL_BUS, HIL_CHANNEL, HIL_PORT, "
+                     "... in its environment)")
+    g.addoption("--hil-ecu-ready", type=float, default=ECU_READY_S, metavar="S",
+                help="wall seconds the ECU command has for its first valid command frame")
 
 
 def pytest_configure(config):
     config.addinivalue_line(
-        "markers", "hil(profile=None, mode=None, ecu=None, ecu_args=None, run_args=None): "
+        "markers", "hil(profile=None, mode=None, ecu=None, ecu_args=None, run_args=None, "
+                   "ecu_cmd=None, ecu_ready=None): "
                    "the bench this ECU test needs (hil.testing)")
 
 
@@ -53,7 +63,8 @@ def pytest_configure(config):
 def hil_bench(request, tmp_path):
     """A started :class:`hil.testing.bench.HilBench` in the test's tmp folder; stopped after
     the test, its log kept there."""
-    spec = spec_for(request.config, request.node.get_closest_marker("hil"))
+    spec = spec_for(request.config, request.node.get_closest_marker("hil"),
+                    where=request.node.path.parent)
     bench = HilBench(spec, tmp_path / "hil")
     setattr(request.node, BENCH_ATTR, bench)
     try:

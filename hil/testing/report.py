@@ -12,13 +12,21 @@ from hil.testing.bench import BenchSpec, HilBench
 BENCH_ATTR = "_hil_bench"      # the item's bench, for the report hook
 
 
-def spec_for(config, marker=None, **over) -> BenchSpec:
-    """The bench of a test: command-line options, then the marker, then ``over``."""
+def spec_for(config, marker=None, where=None, **over) -> BenchSpec:
+    """The bench of a test: command-line options, then the marker, then ``over``. An ECU
+    command of the marker runs in ``where`` (the test file's folder) unless the marker
+    names its ``ecu_cwd``; one of ``--hil-ecu-cmd`` in the current folder. ``--hil-ecu
+    none`` on the command line means the ECU under test is on the bus: no ECU command of a
+    marker or scenario is started."""
     opt = config.getoption
     kw = dict(profile=opt("--hil-profile"), bus=opt("--hil-bus"), channel=opt("--hil-channel"),
               bus_opts=list(opt("--hil-bus-opt")), ecu=opt("--hil-ecu"),
-              ecu_args=list(opt("--hil-ecu-arg")), mode=opt("--hil-mode"), run_args=[])
-    for src in ((marker.kwargs if marker is not None else {}), over):
+              ecu_args=list(opt("--hil-ecu-arg")), mode=opt("--hil-mode"), run_args=[],
+              ecu_cmd=opt("--hil-ecu-cmd"), ecu_cwd=None, ecu_ready=opt("--hil-ecu-ready"))
+    mk = marker.kwargs if marker is not None else {}
+    if mk.get("ecu_cmd") and "ecu_cwd" not in mk and where is not None:
+        kw["ecu_cwd"] = str(where)
+    for src in (mk, over):
         for k, v in src.items():
             if v is None:
                 continue
@@ -28,6 +36,8 @@ def spec_for(config, marker=None, **over) -> BenchSpec:
                 kw[k] = v
             else:
                 raise pytest.UsageError(f"hil marker: unknown argument {k!r}")
+    if opt("--hil-ecu") == "none":
+        kw["ecu"], kw["ecu_cmd"] = "none", None
     return BenchSpec(**kw)
 
 

@@ -9,7 +9,9 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
     profile: forklift                            # a file relative to this one, or shipped; else --hil-profile
     mode: fast                                   # fast (lockstep) | realtime
     ecu: reference                               # reference | none (the ECU under test)
-    ecu_args: []                                 # for the reference controller
+    ecu_args: []                                 # for the reference controller (or appended to ecu_cmd)
+    ecu_cmd: "{python} lcu.py --port {port}"     # the ECU under test as a command, run in this file's folder
+    ecu_ready: 10                                # wall seconds for its first valid command frame
     duration: 6.0                                # how long the scenario runs
     steps:
       # stimulus: at a time, one action
@@ -66,11 +68,12 @@ from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
 from hil.runtime.control import ECU_PREFIX, _si_value
-from hil.testing.bench import ECUS, MODES, HilAssertion, HilBench
+from hil.testing.bench import ECUS, MODES, PLACEHOLDERS, HilAssertion, HilBench, ecu_command
 from hil.testing.report import BENCH_ATTR, spec_for
 
 ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play")
-TOP = ("name", "profile", "mode", "ecu", "ecu_args", "duration", "steps", "description")
+TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_cmd", "ecu_ready", "duration", "steps",
+       "description")
 # the kinds of event a bench run books (--events-file, the MCAP's /events): what an
 # ``expect: {event: ...}`` may name (tests/test_scenario_names.py reads the sources for
 # every kind booked, so a new one cannot be missing here)
@@ -131,13 +134,17 @@ def _profile_path(path: Path, name: str) -> str:
 
 
 def load_scenario(path: str | Path, profile: str | None = None, ecu: str | None = None,
-                  ecu_args=()) -> Scenario:
+                  ecu_args=(), ecu_cmd: str | None = None) -> Scenario:
     """The scenario of ``path``, its form checked and then every name and value in it
     against its profile (``profile:``, else ``profile``: the ``--hil-profile`` given) and
-    ECU (``ecu:``, else ``ecu``; ``ecu_args``: the ``--hil-ecu-arg`` given)."""
+    ECU (``ecu:``, else ``ecu``; ``ecu_args``: the ``--hil-ecu-arg`` given; an ECU command,
+    ``ecu_cmd:`` or ``--hil-ecu-cmd``, or ``--hil-ecu none``: not the reference
+    controller)."""
     sc = _load_form(path)
-    check_names(sc, sc.marker.get("profile") or profile or "forklift",
-                sc.marker.get("ecu") or ecu or "reference",
+    the_ecu = sc.marker.get("ecu") or ecu or "reference"
+    if ecu == "none" or sc.marker.get("ecu_cmd") or ecu_cmd:
+        the_ecu = "none"
+    check_names(sc, sc.marker.get("profile") or profile or "forklift", the_ecu,
                 list(ecu_args) + list(sc.marker.get("ecu_args", [])))
     return sc
 
@@ -159,6 +166,19 @@ def _load_form(path: str | Path) -> Scenario:
         raise ScenarioError(f"{f}: mode: {marker['mode']!r} must be {' or '.join(MODES)}")
     if marker.get("ecu", "reference") not in ECUS:
         raise ScenarioError(f"{f}: ecu: {marker['ecu']!r} must be {' or '.join(ECUS)}")
+    if "ecu_cmd" in raw:
+        if not isinstance(raw["ecu_cmd"], str) or not raw["ecu_cmd"].strip():
+            raise ScenarioError(f"{f}: ecu_cmd: {raw['ecu_cmd']!r} must be a command line")
+        try:
+            ecu_command(raw["ecu_cmd"], dict.fromkeys(PLACEHOLDERS, ""))
+        except HilError as e:
+            raise ScenarioError(f"{f}: {str(e).removeprefix('hil bench: ')}") from None
+        marker["ecu_cmd"] = raw["ecu_cmd"]
+        marker["ecu_cwd"] = str(path.parent.resolve())     # relative to the scenario
+    if "ecu_ready" in raw:
+        marker["ecu_ready"] = _num(raw["ecu_ready"], f"{f}: ecu_ready", 0.0)
+        if not marker["ecu_ready"] > 0:
+            raise ScenarioError(f"{f}: ecu_ready: must be > 0 s")
     if "ecu_args" in raw:
         if not isinstance(raw["ecu_args"], list):
             raise ScenarioError(f"{f}: ecu_args: expected a list of arguments")
@@ -450,7 +470,7 @@ def _check_set(nm: Names, a: dict, w: str, ecu: str) -> None:
 def run_scenario(sc: Scenario, bench: HilBench) -> None:
     """Schedule the stimuli, run the duration, check every expectation (all of them: the
     failures are reported together)."""
-    if sc.play is not None and bench.spec.ecu != "reference":
+    if sc.play is not None and not bench.spec.reference:
         raise HilError(f"{sc.path}: play: needs the reference controller as the ECU "
                        f"(--hil-ecu {bench.spec.ecu} was given)")
     for t, act, args in sorted(sc.stimuli, key=lambda x: x[0]):
@@ -493,7 +513,7 @@ class ScenarioFile(pytest.File):
     def collect(self):
         opt = self.config.getoption
         sc = load_scenario(self.path, opt("--hil-profile"), opt("--hil-ecu"),
-                           opt("--hil-ecu-arg"))
+                           opt("--hil-ecu-arg"), opt("--hil-ecu-cmd"))
         yield ScenarioItem.from_parent(self, name=sc.name, scenario=sc)
 
     def repr_failure(self, excinfo, style=None):
@@ -546,8 +566,9 @@ def cmd_test(args) -> int:
 def _bench_options(argv) -> dict:
     """``--hil-profile``, ``--hil-ecu`` and ``--hil-ecu-arg`` among pytest's arguments (as
     ``--opt VALUE`` or ``--opt=VALUE``), as :func:`load_scenario` takes them."""
-    out = {"profile": None, "ecu": None, "ecu_args": []}
-    keys = {"--hil-profile": "profile", "--hil-ecu": "ecu", "--hil-ecu-arg": "ecu_args"}
+    out = {"profile": None, "ecu": None, "ecu_args": [], "ecu_cmd": None}
+    keys = {"--hil-profile": "profile", "--hil-ecu": "ecu", "--hil-ecu-arg": "ecu_args",
+            "--hil-ecu-cmd": "ecu_cmd"}
     argv = list(argv)
     i = 0
     while i < len(argv):
