@@ -101,3 +101,33 @@ def test_the_lcu_scenario_fails_without_its_open_wire_detection_naming_the_expec
     log = Path(next(ln.split("MCAP log: ", 1)[1].strip() for ln in out.splitlines()
                     if ln.startswith("MCAP log: ")))
     assert "open-wire detection off" in (log.parent / "ecu.log").read_text()
+
+
+def test_a_plugin_test_whose_ecu_never_sends_a_command_is_an_error_in_one_line(pytester):
+    pytester.makepyfile(test_mute="""
+        import pytest
+
+        @pytest.mark.hil(ecu_cmd="{python} -c \\"print('up'); import time; time.sleep(600)\\"",
+                         ecu_ready=2)
+        def test_lift(hil_bench):
+            hil_bench.run_for(0.5)
+    """)
+    r = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    r.assert_outcomes(errors=1)
+    out = r.stdout.str()
+    line = next(ln for ln in out.splitlines() if "sent no valid command frame" in ln)
+    assert line.startswith("E   hil: the ECU (") or line.startswith("hil: the ECU (")
+    assert " sent no valid command frame within 2 s (the bench at t=" in line
+    assert line.rstrip().endswith("; its last output: up")
+    assert "Traceback" not in out
+
+
+def test_the_lcu_scenario_passes_in_real_time():
+    """The same scenario on the 1 ms loop (hil test --hil-mode realtime): the LCU answers
+    the bench's ticks in real time."""
+    r = subprocess.run([sys.executable, "-m", "hil.cli", "test",
+                        str(EX / "lcu_open_wire.hil.yaml"), "-q", "-p", "no:cacheprovider",
+                        "--hil-mode", "realtime"],
+                       capture_output=True, text=True, timeout=400, cwd=ROOT)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    assert "1 passed" in r.stdout

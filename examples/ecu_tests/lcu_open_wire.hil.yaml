@@ -5,7 +5,6 @@
 # (--hil-ecu-arg=--no-open-wire-detection turns its detection off: the scenario fails)
 name: LCU open wire on the fork position sets its DTC and stops the pump
 profile: lcu/lcu.yaml
-mode: fast
 ecu_cmd: "{python} lcu/lcu.py --interface {bus} --channel {channel} --port {port} --target 0.3"
 duration: 1.6
 steps:

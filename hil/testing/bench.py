@@ -273,7 +273,7 @@ class HilBench:
 
     def ecu_name(self) -> str:
         """How errors call the ECU command: ``the ECU (python lcu.py --port 40001)``."""
-        text = " ".join(self.ecu_argv or [self.spec.ecu_cmd or ""])
+        text = shlex.join(self.ecu_argv) if self.ecu_argv else (self.spec.ecu_cmd or "")
         return f"the ECU ({text if len(text) <= 80 else text[:77] + '...'})"
 
     def ecu_output(self, n: int = 5) -> str:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import pytest
 
+from hil.errors import HilError
 from hil.testing.bench import ECU_READY_S, ECUS, MODES, HilBench
 from hil.testing.report import BENCH_ATTR, attach_report, spec_for
 from hil.testing.scenario import ScenarioFile
@@ -68,7 +69,13 @@ def hil_bench(request, tmp_path):
     bench = HilBench(spec, tmp_path / "hil")
     setattr(request.node, BENCH_ATTR, bench)
     try:
-        bench.start()
+        why = None
+        try:
+            bench.start()
+        except HilError as e:      # a bench or an ECU that did not come up: one line
+            why = str(e)
+        if why is not None:
+            pytest.fail(f"hil: {why}", pytrace=False)
         yield bench
     finally:
         bench.close()
