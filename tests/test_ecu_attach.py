@@ -131,3 +131,43 @@ def test_the_lcu_scenario_passes_in_real_time():
                        capture_output=True, text=True, timeout=400, cwd=ROOT)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     assert "1 passed" in r.stdout
+
+
+class _Config:
+    def __init__(self, **opts):
+        self.opts = {"--hil-profile": "forklift", "--hil-bus": None, "--hil-channel": None,
+                     "--hil-bus-opt": [], "--hil-ecu": "reference", "--hil-ecu-arg": [],
+                     "--hil-mode": "fast", "--hil-ecu-cmd": None, "--hil-ecu-ready": 10.0}
+        self.opts.update(opts)
+
+    def getoption(self, name):
+        return self.opts[name]
+
+
+def test_a_marker_s_ecu_cmd_runs_in_the_test_s_folder_and_hil_ecu_none_puts_the_ecu_on_the_bus(tmp_path):
+    from hil.testing.report import spec_for
+    mark = pytest.mark.hil(ecu_cmd="{python} lcu.py", ecu_ready=3).mark
+    s = spec_for(_Config(), mark, where=tmp_path)
+    assert (s.ecu_cmd, s.ecu_cwd, s.ecu_ready, s.reference) == ("{python} lcu.py", str(tmp_path), 3, False)
+    # the option's command runs in the current folder
+    s = spec_for(_Config(**{"--hil-ecu-cmd": "lcu --port {port}"}), None, where=tmp_path)
+    assert (s.ecu_cmd, s.ecu_cwd, s.reference) == ("lcu --port {port}", None, False)
+    # --hil-ecu none: the ECU under test is on the bus, the marker's command is not started
+    s = spec_for(_Config(**{"--hil-ecu": "none"}), mark, where=tmp_path)
+    assert (s.ecu, s.ecu_cmd, s.reference) == ("none", None, False)
+    assert spec_for(_Config(), None).reference
+
+
+def test_an_ecu_whose_commands_all_fail_their_e2e_check_is_not_connected(tmp_path):
+    """Connected means a valid command: the LCU with the wrong profile 5 data id sends its
+    frames on time, every one rejected (crc), and the start fails."""
+    bench = HilBench(BenchSpec(profile=str(EX / "lcu" / "lcu.yaml"), ecu_cmd=LCU + " --data-id 0x0A52",
+                               ecu_cwd=str(EX), ecu_ready=3.0), tmp_path / "hil")
+    try:
+        with pytest.raises(HilError, match=r"sent no valid command frame within 3 s .*its last "
+                                           r"output: lcu: on udp_multicast"):
+            bench.start()
+        tm = bench.frame_timing("LCU_LiftCmd")
+        assert tm["frames"] >= 2 and tm["accepted"] == 0
+    finally:
+        bench.close()

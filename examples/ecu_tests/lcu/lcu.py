@@ -101,6 +101,8 @@ def main(argv=None):
     ap.add_argument("--bottom", type=float, default=0.02, help="lowered height [m]")
     ap.add_argument("--idle", type=float, default=0.2, help="wait before the lift [s]")
     ap.add_argument("--no-open-wire-detection", action="store_true")
+    ap.add_argument("--data-id", type=lambda v: int(v, 0), default=DATA_ID,
+                    help="its command's E2E data id (default 0x0A51, the contract's)")
     a = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 
@@ -144,7 +146,7 @@ def main(argv=None):
                 data = bytearray(cmd.encode({"LcuCmd_Crc": 0, "LcuCmd_Cnt": counter,
                                              "LcuPumpSpeed": lcu.rpm, "LcuValve": lcu.valve,
                                              "LcuState": lcu.state}))
-                crc = compute_profile5_crc(bytes(data), DATA_ID)
+                crc = compute_profile5_crc(bytes(data), a.data_id)
                 data[0], data[1] = crc & 0xFF, crc >> 8
                 counter = (counter + 1) % 256
                 out.append(can.Message(arbitration_id=cmd.frame_id, is_extended_id=False,
