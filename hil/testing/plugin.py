@@ -5,11 +5,15 @@ Options: ``--hil-profile`` (default forklift), ``--hil-bus``, ``--hil-channel``,
 ``--hil-bus-opt K=V`` (repeatable), ``--hil-ecu reference|none`` (default reference: the
 reference controller is started as the ECU; none: the ECU under test is on the bus),
 ``--hil-ecu-arg ARG`` (repeatable, passed to the reference controller, e.g.
-``--no-fault-detection``), ``--hil-mode fast|realtime`` (default fast, lockstep).
+``--no-fault-detection``; appended to an ECU command), ``--hil-mode fast|realtime``
+(default fast, lockstep), ``--hil-ecu-cmd "CMD"`` (the ECU under test started as a command,
+with placeholders such as ``{port}``: hil.testing.bench.ecu_command, docs/ecu_tests.md),
+``--hil-ecu-ready S`` (wall seconds for its first valid command frame, default 10).
 
 The marker ``@pytest.mark.hil(profile=..., mode=..., ecu=..., ecu_args=[...],
-run_args=[...], ecu_expected=...)`` overrides them for one test (a test that needs real time
-says ``mode="realtime"``; one that runs the bench without an ECU, ``ecu_expected=False``).
+run_args=[...], ecu_expected=..., ecu_cmd=..., ecu_ready=...)`` overrides them for one test
+(a test that needs real time says ``mode="realtime"``; one that runs the bench without an
+ECU, ``ecu_expected=False``; a marker's ECU command runs in the test file's folder).
 
 The ECU verdict: a test whose ECU under test never connected (no valid command frame), had
 every frame of a command rejected, or fell silent (the bench's watchdog) without a
@@ -32,7 +36,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.testing.bench import ECUS, MODES, HilBench
+from hil.errors import HilError
+from hil.testing.bench import ECU_READY_S, ECUS, MODES, HilBench
 from hil.testing.report import (BENCH_ATTR, NO_ECU_ATTR, attach_report, html_report_hook,
                                 judge_ecu, raise_no_ecu, reports_summary, spec_for)
 from hil.testing.scenario import ScenarioFile
@@ -52,11 +57,18 @@ def pytest_addoption(parser):
                 help="argument for the reference controller (repeatable)")
     g.addoption("--hil-mode", choices=MODES, default="fast",
                 help="fast: lockstep, simulated time exact; realtime: the 1 ms loop")
+    g.addoption("--hil-ecu-cmd", default=None, metavar="CMD",
+                help="start the ECU under test as this command ({python} {bus} {channel} "
+                     "{port} {profile} {dbc} {mode} {out}; HIL_BUS, HIL_CHANNEL, HIL_PORT, "
+                     "... in its environment)")
+    g.addoption("--hil-ecu-ready", type=float, default=ECU_READY_S, metavar="S",
+                help="wall seconds the ECU command has for its first valid command frame")
 
 
 def pytest_configure(config):
     config.addinivalue_line(
-        "markers", "hil(profile=None, mode=None, ecu=None, ecu_args=None, run_args=None): "
+        "markers", "hil(profile=None, mode=None, ecu=None, ecu_args=None, run_args=None, "
+                   "ecu_cmd=None, ecu_ready=None): "
                    "the bench this ECU test needs (hil.testing)")
 
 
@@ -67,11 +79,18 @@ def hil_bench(request, tmp_path):
     command rejected, silent while the test did not silence it) is an error at teardown,
     not a pass (:meth:`HilBench.ecu_verdict`; ``ecu_expected=False`` in the marker: no ECU
     is expected)."""
-    spec = spec_for(request.config, request.node.get_closest_marker("hil"))
+    spec = spec_for(request.config, request.node.get_closest_marker("hil"),
+                    where=request.node.path.parent)
     bench = HilBench(spec, tmp_path / "hil")
     setattr(request.node, BENCH_ATTR, bench)
     try:
-        bench.start()
+        why = None
+        try:
+            bench.start()
+        except HilError as e:      # a bench or an ECU that did not come up: one line
+            why = str(e)
+        if why is not None:
+            pytest.fail(f"hil: {why}", pytrace=False)
         yield bench
     finally:
         bench.close()
