@@ -311,6 +311,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where in the recording to end (default: its end); the last command is then held")
     p.set_defaults(target="hil.ecu.controller:cmd_controller")
 
+    p = sub.add_parser("uds", help="UDS diagnostics (ISO 14229) with any ECU on the bus: DTCs, DIDs, sessions")
+    p.add_argument("--profile", required=True)
+    _add_bus(p)
+    p.add_argument("--bus-opt", action="append", default=[], metavar="K=V", type=bus_option,
+                   help="extra python-can bus option (repeatable)")
+    p.add_argument("--timeout", type=positive_float, default=2.0, metavar="S",
+                   help="the longest wait for an answer (default 2 s)")
+    usub = p.add_subparsers(dest="uds_cmd", required=True, parser_class=HilArgumentParser)
+    q = usub.add_parser("read-dtc", help="the DTCs with a status bit of --mask (0x19 0x02)")
+    q.add_argument("--mask", type=lambda x: int(x, 0), default=0xFF, metavar="0xMM",
+                   help="status mask (default 0xFF: every DTC with a status bit set)")
+    usub.add_parser("clear-dtc", help="clear all DTCs (0x14 0xFFFFFF)")
+    q = usub.add_parser("read-did", help="one DID of the description by name (0x22)")
+    q.add_argument("name")
+    q = usub.add_parser("session", help="change the session (0x10): 1 default, 3 extended")
+    q.add_argument("session", type=lambda x: int(x, 0), metavar="N")
+    p.set_defaults(target="hil.commands.uds:cmd_uds")
+
     p = sub.add_parser("dbc", help="export the profile's DBC (the ECU contract)")
     p.add_argument("--profile", required=True)
     _output(p, "-o", "--output", default=None, metavar="F.dbc")

@@ -55,7 +55,7 @@ from plant.rigs import get_rig
 # the sections a profile may have (channels, sensors, adcs: hil.config.channels)
 TOP_LEVEL = ("name", "rig", "description", "citations", "params", "variants", "solver",
              "effects", "sensor_effects", "defaults", "channels", "sensors", "adcs", "bridge",
-             "logging", "contract", "base")
+             "logging", "contract", "diagnostics", "base")
 
 
 def _accuracy_only(entries) -> bool:
@@ -91,6 +91,8 @@ class Profile:
     """parameters marked ``tunable: true``: their SI ``bounds`` (None: not given)"""
     bridge: schema.BridgeSection = field(init=False, repr=False)
     logging: schema.LoggingSection = field(init=False, repr=False)
+    diagnostics: schema.DiagnosticsSection | None = field(init=False, repr=False)
+    """``diagnostics:``, UDS over ISO-TP (None: the profile has no diagnostics)"""
     solver: schema.SolverSection = field(init=False, repr=False)
     defaults: dict[str, float] = field(init=False, repr=False)      # command -> SI
     variants: dict[str, dict[str, float]] = field(init=False, repr=False)
@@ -103,6 +105,7 @@ class Profile:
         spath, raw, model = str(self.path), self.raw, self.model
         sec = schema.check_sections(raw, spath)
         self.bridge, self.logging = sec.bridge, sec.logging
+        self.diagnostics = sec.diagnostics
         for i, name in enumerate(self.bridge.tunable):      # hil.runtime.control `set`
             if name not in model.params:
                 raise ProfileError(f"{spath}: bridge.tunable[{i}]: {name}: unknown parameter "

@@ -452,6 +452,44 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
                            frames=frames, j1939=j1939, controller=ctl)
 
 
+# ------------------------------------------------------------------------------ diagnostics
+@dataclass(frozen=True)
+class DiagnosticsSection:
+    """``diagnostics:``, UDS (ISO 14229) over ISO-TP (ISO 15765-2) on the contract's bus
+    (docs/diagnostics.md): the CAN ids and the diagnostic description (DIDs, DTCs), a YAML
+    beside the profile (hil.contract.diagnostics reads it). 11-bit ids, normal addressing."""
+    description: str | None = text("description", "the diagnostic description YAML, relative "
+                                                   "to the profile (DIDs, DTCs, debounce)")
+    request_id: int = n("request_id", 0x7E0, "physical request id, tester -> ECU (default "
+                        "0x7E0, ISO 15765-4's first ECU)", lo=0, hi=0x7FF, unit="CAN id")
+    response_id: int = n("response_id", 0x7E8, "physical response id, ECU -> tester "
+                         "(default 0x7E8)", lo=0, hi=0x7FF, unit="CAN id")
+    functional_id: int = n("functional_id", 0x7DF, "functional request id, tester -> all "
+                           "ECUs (default 0x7DF)", lo=0, hi=0x7FF, unit="CAN id")
+    block_size: int = n("block_size", 0, "the ECU's flow control: consecutive frames per "
+                        "block it receives (0: no limit)", lo=0, hi=255, unit="frames")
+    stmin_s: float = q("stmin", "s", 0.0, "the ECU's flow control: least gap between "
+                       "consecutive frames it receives (0 to 127 ms)", lo=0.0, hi=0.127,
+                       bare=None)
+
+    @classmethod
+    def parse(cls, raw: Any, file: str) -> "DiagnosticsSection | None":
+        if raw is None:
+            return None
+        sec = parse_section(cls, raw, file, "diagnostics")
+        if sec.description is None:
+            raise ProfileError(f"{file}: diagnostics.description: missing (the diagnostic "
+                               f"description YAML: DIDs, DTCs)")
+        ids = {"request_id": sec.request_id, "response_id": sec.response_id,
+               "functional_id": sec.functional_id}
+        for a, b in (("request_id", "response_id"), ("functional_id", "response_id"),
+                     ("request_id", "functional_id")):
+            if ids[a] == ids[b]:
+                raise ProfileError(f"{file}: diagnostics.{b}: 0x{ids[b]:X} is also the "
+                                   f"{a}")
+        return sec
+
+
 # ------------------------------------------------------------------------------ logging
 @dataclass(frozen=True)
 class LoggingSection:
@@ -476,12 +514,15 @@ class Sections:
     """The sections that need only the YAML."""
     bridge: BridgeSection
     logging: LoggingSection
+    diagnostics: DiagnosticsSection | None = None
 
 
 def check_sections(raw: dict, file: str) -> Sections:
-    """Check ``bridge:`` (with ``controller:``) and ``logging:`` of a raw profile."""
+    """Check ``bridge:`` (with ``controller:``), ``logging:`` and ``diagnostics:`` of a raw
+    profile."""
     return Sections(bridge=BridgeSection.parse(raw.get("bridge"), file),
-                    logging=LoggingSection.parse(raw.get("logging"), file))
+                    logging=LoggingSection.parse(raw.get("logging"), file),
+                    diagnostics=DiagnosticsSection.parse(raw.get("diagnostics"), file))
 
 
 # ------------------------------------------------------------------------------ rig-named

@@ -42,6 +42,12 @@ The named signals carry this stand-in's state by the signal's value table:
 (``p_pump_over_range``; 0 without one), ``mode`` ``Auto``, or ``Error`` once a fault has
 latched; a name the table lacks sends the signal's largest raw value.
 
+Diagnostics. With a ``diagnostics:`` section in the profile the controller is a UDS server
+(hil.ecu.uds_server) on the same bus, its DTC memory (hil.ecu.dtc_memory) fed every tick
+with each watched channel's test results (open wire, short, out of range from the channel's
+own detection, stale when the channel's frame misses ``stale_cycles`` of its cycles);
+docs/diagnostics.md. The DTCs do not stop the machine: the stop above does, and latches.
+
 With ``--ecu-link PATH`` (hil.runtime.ecu_link; the bench's ``hil run --ecu-link PATH``) the
 controller offers its cycle's targets (``TARGETS`` of each cycle: the ``bridge.controller:``
 keys, with the schema's unit and bounds) as parameters the bench may change while it runs,
@@ -68,7 +74,10 @@ import numpy as np
 from hil.config.profile import load_profile
 from hil.config.schema import ControllerSection
 from hil.contract.dbc import Contract, contract_for, profile_channels
+from hil.contract.diagnostics import description_of
 from hil.contract.endpoint import Endpoint
+from hil.ecu.dtc_memory import DtcMemory, channel_results
+from hil.ecu.uds_server import UdsServer
 from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.runtime.bridge import BridgeConfig
@@ -486,6 +495,16 @@ class Controller:
         self.link_applied: list[dict] = []
         self._bad: dict[str, int] = {}
         self._codes: dict[str, str | None] = {}
+        # diagnostics (enable_diagnostics): the UDS server, its DTC memory, and per channel
+        # the last reading's detection code and input volts, per sensor frame the last tick
+        # it came in (stale)
+        self.uds: UdsServer | None = None
+        self.dtcs: DtcMemory | None = None
+        self.last_cmd: dict[str, float] = {}
+        self._code_now: dict[str, str | None] = {}
+        self._volts: dict[str, float] = {}
+        self._seen_k: dict[int, int] = {}
+        self._diag_frames: list[tuple[int, tuple[str, ...], int]] = []
         self._dec = {}
         for f in contract.sensors:
             conv = []
@@ -523,6 +542,13 @@ class Controller:
                     self._codes[ref] = getattr(self.channels[ref], "last_code", None)
                 elif ref in self._bad:
                     del self._bad[ref]
+                if self.dtcs is not None:
+                    ch = self.channels[ref]
+                    self._code_now[ref] = self._codes[ref] if x != x else None
+                    self._volts[ref] = (ch.adc_min + int(round(v)) * ch.volts_per_count
+                                        if counts else float(v))
+        if self.dtcs is not None and self.k is not None:
+            self._seen_k[f.frame_id] = self.k
         if f is not self.trigger:
             return False
         tick = int(dec[self._tick_name])
@@ -538,7 +564,66 @@ class Controller:
                 self.expected += sum(1 for e in self._every if kk % e == 0)
             self.k += d
         self.tick_last = tick
+        if self.dtcs is not None:
+            self._seen_k[f.frame_id] = self.k
         return True
+
+    # ---- diagnostics ------------------------------------------------------------------
+    def enable_diagnostics(self, description, section) -> None:
+        """Serve UDS (hil.ecu.uds_server) with the description's DIDs and a DTC memory
+        (hil.ecu.dtc_memory) of its DTCs, on the controller's bus."""
+        ours = {f.frame_id for f in self.contract.sensors} | {f.frame_id for f in self.cmd_frames}
+        for key in ("request_id", "response_id", "functional_id"):
+            if getattr(section, key) in ours:
+                raise HilError(f"{description.path}: diagnostics.{key}: "
+                               f"0x{getattr(section, key):X} is a frame of the contract")
+        self.dtcs = DtcMemory(description, self.period_s)
+        self.uds = UdsServer(description, section, self.dtcs, self._send_diag, self.diag_value,
+                             reset_refused=self._reset_refused)
+        watched = set(self.dtcs.channels)
+        for f, every in zip(self.contract.sensors, self._every):
+            chans = tuple(s.ref for s in f.signals if s.kind == "channel" and s.ref in watched)
+            if chans:
+                self._diag_frames.append((f.frame_id, chans, every))
+
+    def _send_diag(self, can_id: int, data: bytes) -> None:
+        if not self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False)):
+            self.send_failed += 1
+
+    def diag_value(self, source: str):
+        """The value of a DID's source (hil.contract.diagnostics) now."""
+        if source == "software_version":
+            return self.uds.desc.software_version
+        if source == "session":
+            return self.uds.session
+        if source == "state":
+            return str(getattr(self.cycle, "phase", ""))
+        if source == "fault":
+            return "none" if self.fault is None else f"{self.fault['channel']}_{self.fault['code']}"
+        head, _, name = source.partition(".")
+        if head == "target":
+            attr = getattr(self.cycle, "TARGETS", {}).get(name)
+            return float(getattr(self.cycle, attr)) if attr else math.nan
+        if head == "channel":
+            return self.meas.get(name, math.nan)
+        return self.raw.get(name, math.nan)
+
+    def _reset_refused(self) -> str | None:
+        """An ECUReset while the machine moves (a command not 0) is refused (0x22)."""
+        moving = [n for n, v in self.last_cmd.items() if abs(v) > 0.0]
+        return f"commands {', '.join(moving)} not 0" if moving else None
+
+    def _diagnose(self) -> None:
+        """This tick's test results into the DTC memory."""
+        k, n = self.k, self.dtcs.description.stale_cycles
+        results = {}
+        for fid, chans, every in self._diag_frames:
+            stale = k - self._seen_k.setdefault(fid, k) > n * every
+            for ref in chans:
+                for fault, failed in channel_results(self.channels.get(ref), self._volts.get(ref),
+                                                     self._code_now.get(ref), stale).items():
+                    results[(ref, fault)] = failed
+        self.dtcs.evaluate(k, results, self.uds.snapshot)
 
     def _status_value(self, kind: str, names: dict, sig) -> float:
         """The value (the DBC's scaling) of one status signal: ``phase`` the cycle's phase,
@@ -654,12 +739,21 @@ class Controller:
         last_rx = time.monotonic()
         cpu0 = time.process_time()
         link = self.link
+        uds = self.uds
         while not self.stop_requested:
             if link is not None and not link.connected:
                 self._link_hello()          # until the bench's socket is there
             self.bus.poll()
-            msg = self.bus.recv(0.2)
+            busy = uds is not None and uds.busy
+            if busy:
+                uds.service()               # consecutive frames, STmin, a pending answer
+            msg = self.bus.recv(0.0005 if busy else 0.2)
             now = time.monotonic()
+            if uds is not None and msg is not None and not msg.is_extended_id \
+                    and msg.arbitration_id in uds.ids:
+                uds.on_frame(msg.arbitration_id, msg.data)
+                uds.service()
+                continue
             if msg is None:
                 if self.k is None and now - wall0 > wait_first_s:
                     raise HilError(f"bus {self.bus.cfg.describe()}: no sensor frame from the bench "
@@ -709,12 +803,15 @@ class Controller:
                           flush=True)
                     if link is not None:        # the bench books it (event ecu_fault)
                         link.send({"op": "fault", **self.fault})
+            if self.dtcs is not None:
+                self._diagnose()
             if self.fault is not None:
                 # stopped: every command 0 (speed 0, valves closed); the cycle stays stopped
                 cmd = {ref: 0.0 for ref in self._cmd_names()}
                 self.cycle.phase = "fault"
             else:
                 cmd = self.cycle.step(t, self.meas)
+            self.last_cmd = cmd
             self._send(cmd)
             if record_every and (self.k % record_every == 0):
                 self.record.append((self.k, self.bench_state, self.meas.get(pos),
@@ -748,6 +845,7 @@ class Controller:
                     "path": self.link.path, "connected": self.link.connected,
                     "applied": self.link_applied},
                 "fault_detection": self.fault_detection, **self.cycle.report(),
+                "uds": None if self.uds is None else self.uds.report(),
                 "position_channel": (self.channels[self.cycle.position].describe()
                                      if getattr(self.cycle, "position", None) in self.channels
                                      and hasattr(self.channels[self.cycle.position], "describe")
@@ -854,6 +952,9 @@ def cmd_controller(args) -> int:
                          status=prof.contract.controller if prof.contract is not None else None,
                          source=str(prof.path))
         ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
+        desc = description_of(prof, channels=tuple(channels or ()), targets=tuple(_SCHEMA))
+        if desc is not None:
+            ctl.enable_diagnostics(desc, prof.diagnostics)
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
         if getattr(args, "ecu_link", None):
             ctl.link = EcuEnd(args.ecu_link)

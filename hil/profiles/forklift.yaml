@@ -221,6 +221,17 @@ bridge:
     hold: {value: 2, unit: s, source: "chosen: hold time at height with the poppet closed"}
     idle: {value: 0.2, unit: s, source: "chosen: wait before the lift starts"}
 
+# --- diagnostics (owner: hil.ecu's UDS server, hil.contract.uds): UDS over ISO-TP ---
+# docs/diagnostics.md. The ids are ISO 15765-4's first ECU: physical 0x7E0 / 0x7E8,
+# functional 0x7DF; the DIDs and DTCs are in the description beside this file.
+diagnostics:
+  description: forklift_diag.yaml
+  request_id: 0x7E0
+  response_id: 0x7E8
+  functional_id: 0x7DF
+  block_size: 0                # the ECU receives a request's consecutive frames without blocks
+  stmin: {value: 0, unit: ms, source: "chosen: the stand-in takes frames as fast as they come"}
+
 # --- logging (owner: hil io) ---
 logging:                       # read by hil.io.mcap_log (McapLogger)
   state_rate: {value: 1000, unit: Hz, source: "chosen: every 1 ms cycle, so that a logged run is a full-rate session and replays to the plant exactly (at 100 Hz the replay sees the 1 kHz commands only every 10 ms: fit 95-99 % on the demo instead of > 99.9 %)"}

@@ -36,7 +36,10 @@ import numpy as np
 
 from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
+from hil.contract.diagnostics import description_of
+from hil.contract.uds import UdsTester
 from hil.errors import HilError
+from hil.runtime.bus import bus_config, open_bus
 from hil.runtime.control import ControlClient
 
 MODES = ("fast", "realtime")
@@ -134,6 +137,8 @@ class HilBench:
         self.client: ControlClient | None = None
         self._silenced: list[tuple[float, float]] = []  # (from, to): the test silenced the ECU
         self._closed = False
+        self._uds: UdsTester | None = None
+        self.bus_args: list[str] = []
 
     # ---- start and stop ---------------------------------------------------------------
     @property
@@ -158,7 +163,7 @@ class HilBench:
 
     def start(self) -> "HilBench":
         s = self.spec
-        bus = self._bus_args()
+        bus = self.bus_args = self._bus_args()
         args = ["run", "--profile", s.profile, *bus, "--control", str(self.sock_path),
                 "--log", str(self.log_path), "--events-file", str(self.events_path),
                 "--summary", str(self.summary_path), *s.run_args]
@@ -226,11 +231,38 @@ class HilBench:
             self.ecu_proc.kill()
             self.ecu_proc.wait()
 
+    @property
+    def diagnostics(self):
+        """The profile's diagnostic description (hil.contract.diagnostics)."""
+        desc = description_of(self.profile)
+        if desc is None:
+            raise HilError(f"{self.profile.path}: diagnostics: missing (no UDS on this profile)")
+        return desc
+
+    @property
+    def uds(self):
+        """A UDS tester on the bench's bus (udsoncan's Client over can-isotp,
+        hil.contract.uds), opened at first use, closed with the bench."""
+        if self._uds is None:
+            opts = [self.bus_args[i + 1] for i, a in enumerate(self.bus_args) if a == "--bus-opt"]
+            cfg = bus_config(self.profile.bridge, self.spec.bus, self.spec.channel, opts,
+                             str(self.profile.path))
+            bus, _ = open_bus(cfg)
+            try:
+                self._uds = UdsTester(bus, self.profile.diagnostics, self.diagnostics).open()
+            except BaseException:
+                bus.shutdown()
+                raise
+        return self._uds.client
+
     def close(self) -> None:
         """Stop the bridge (its log is finished and kept) and the ECU."""
         if self._closed:
             return
         self._closed = True
+        if self._uds is not None:
+            self._uds.close()
+            self._uds.bus.shutdown()
         if self.client is not None:
             try:
                 self.client.request({"op": "stop"}, timeout=10)
