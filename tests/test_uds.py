@@ -306,3 +306,33 @@ def test_a_broken_description_is_one_line_naming_file_and_place(tmp_path):
             load_description(p, channels=("p_cyl",))
         msg = str(e.value)
         assert msg.startswith(f"{p}: {place}") and "\n" not in msg, msg
+
+
+# ---- hil uds ---------------------------------------------------------------------------
+def _hil_uds(port, *args):
+    return subprocess.run([sys.executable, "-m", "hil.cli", "uds", "--profile", "forklift",
+                           "--bus-opt", f"port={port}", *args], capture_output=True, text=True,
+                          timeout=60)
+
+
+def test_hil_uds_reads_a_did_and_the_dtcs_and_says_a_negative_response(ecu):
+    r = _hil_uds(ecu, "read-did", "software_version")
+    assert r.returncode == 0 and r.stdout.strip() == \
+        f"software_version (0xF195): {DESC.software_version}", r.stderr
+    r = _hil_uds(ecu, "read-dtc")
+    lines = r.stdout.strip().splitlines()
+    assert r.returncode == 0 and len(lines) == 18
+    assert "P_CYL_OPEN_WIRE 0x1A2013 status 0x50 testNotCompletedSinceLastClear " \
+           "testNotCompletedThisOperationCycle" in lines
+    r = _hil_uds(ecu, "read-did", "p_cyl_raw")         # of the extended session
+    assert r.returncode == 2 and r.stderr.strip().endswith(
+        "negative response 0x31 (RequestOutOfRange)"), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_hil_uds_without_an_ecu_fails_with_no_answer():
+    r = _hil_uds(free_udp_port(), "--timeout", "0.3", "read-dtc")
+    assert r.returncode == 2 and "no answer from the ECU" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = _hil_uds(free_udp_port(), "read-did", "no_such")
+    assert r.returncode == 2 and "no DID named 'no_such'" in r.stderr

@@ -6,17 +6,28 @@ the profile's ids (``diagnostics:``), decoded by its diagnostic description
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 
 from hil.config.profile import load_profile
 from hil.contract.diagnostics import description_of
-from hil.contract.uds import UdsTester, status_names, uds_error
 from hil.errors import HilError
+
+try:        # the diag extra (udsoncan, can-isotp)
+    from hil.contract.uds import UdsTester, status_names, uds_error
+    DIAG_MISSING = None
+except ModuleNotFoundError as e:
+    DIAG_MISSING = e.name
 from hil.runtime.bus import bus_config, open_bus
 
 
 def cmd_uds(args) -> int:
+    if DIAG_MISSING is not None:
+        raise HilError(f"uds: {DIAG_MISSING} is not installed (pip install "
+                       f"'hil-bench-bridge[diag]')")
+    # udsoncan logs each failure as well; the one line below says it
+    logging.getLogger().addHandler(logging.NullHandler())
     prof = load_profile(args.profile)
     desc = description_of(prof)
     if desc is None:

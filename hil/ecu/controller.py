@@ -77,7 +77,11 @@ from hil.contract.dbc import Contract, contract_for, profile_channels
 from hil.contract.diagnostics import description_of
 from hil.contract.endpoint import Endpoint
 from hil.ecu.dtc_memory import DtcMemory, channel_results
-from hil.ecu.uds_server import UdsServer
+try:        # the diag extra (udsoncan, can-isotp); without it the stand-in serves no UDS
+    from hil.ecu.uds_server import UdsServer
+    DIAG_MISSING = None
+except ModuleNotFoundError as e:
+    UdsServer, DIAG_MISSING = None, e.name
 from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.runtime.bridge import BridgeConfig
@@ -953,7 +957,11 @@ def cmd_controller(args) -> int:
                          source=str(prof.path))
         ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
         desc = description_of(prof, channels=tuple(channels or ()), targets=tuple(_SCHEMA))
-        if desc is not None:
+        if desc is not None and UdsServer is None:
+            print(f"controller: {prof.path}: diagnostics: no UDS server, {DIAG_MISSING} is "
+                  f"not installed (pip install 'hil-bench-bridge[diag]')", file=sys.stderr,
+                  flush=True)
+        elif desc is not None:
             ctl.enable_diagnostics(desc, prof.diagnostics)
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
         if getattr(args, "ecu_link", None):

@@ -37,7 +37,11 @@ import numpy as np
 from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
 from hil.contract.diagnostics import description_of
-from hil.contract.uds import UdsTester
+try:        # the diag extra (udsoncan, can-isotp): hil_bench.uds
+    from hil.contract.uds import UdsTester
+    DIAG_MISSING = None
+except ModuleNotFoundError as e:
+    UdsTester, DIAG_MISSING = None, e.name
 from hil.errors import HilError
 from hil.runtime.bus import bus_config, open_bus
 from hil.runtime.control import ControlClient
@@ -244,6 +248,9 @@ class HilBench:
         """A UDS tester on the bench's bus (udsoncan's Client over can-isotp,
         hil.contract.uds), opened at first use, closed with the bench."""
         if self._uds is None:
+            if UdsTester is None:
+                raise HilError(f"hil_bench.uds: {DIAG_MISSING} is not installed (pip install "
+                               f"'hil-bench-bridge[diag]')")
             opts = [self.bus_args[i + 1] for i, a in enumerate(self.bus_args) if a == "--bus-opt"]
             cfg = bus_config(self.profile.bridge, self.spec.bus, self.spec.channel, opts,
                              str(self.profile.path))
