@@ -325,3 +325,22 @@ def test_an_accuracy_only_channels_section_loads(tmp_path, raws):
     raw.get("bridge", {}).pop("frames", None)
     prof = load_profile(_write(tmp_path, raw))
     assert prof.channel_accuracy["p_cyl"] == pytest.approx(3e5)
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda d: d.update(request_id=0x800), "diagnostics.request_id: 2048 must be an integer 0..2047"),
+    (lambda d: d.update(response_id=0x7E0), "diagnostics.response_id: 0x7E0 is also the request_id"),
+    (lambda d: d.pop("description"), "diagnostics.description: missing"),
+    (lambda d: d.update(stmin={"value": 200, "unit": "ms"}), "diagnostics.stmin: "),
+    (lambda d: d.update(reqest_id=1), "diagnostics.reqest_id: unknown key (did you mean 'request_id'?)"),
+])
+def test_the_diagnostics_section_is_checked_at_load(tmp_path, raws, edit, expected):
+    """``diagnostics:`` (UDS ids, docs/diagnostics.md): a bad id, two equal ids, no
+    description, an STmin ISO-TP cannot carry, a misspelt key."""
+    raw = copy.deepcopy(raws["forklift"])
+    edit(raw["diagnostics"])
+    msg = _refused(tmp_path, raw)
+    assert msg.startswith(expected), msg
+    ok = load_profile("forklift").diagnostics
+    assert (ok.request_id, ok.response_id, ok.functional_id) == (0x7E0, 0x7E8, 0x7DF)
+    assert load_profile("wheel_loader").diagnostics is None
