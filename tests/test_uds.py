@@ -263,6 +263,27 @@ def test_the_debounce_sets_test_failed_at_the_fifth_sample_and_confirms_after_10
     assert not m.clear(0x123456)
 
 
+def test_the_memory_is_settled_only_while_every_test_passes_for_the_pass_debounce():
+    """The controller skips a tick while the memory is settled (nothing would change)."""
+    m = _mem()
+    keys = [("p_cyl", "open_wire"), ("p_cyl", "stale")]
+    for k in range(4):
+        m.evaluate(k, {key: False for key in keys}, lambda ch: [])
+        assert not m.settled
+    m.evaluate(4, {key: False for key in keys}, lambda ch: [])
+    assert m.settled and m.status_of("P_CYL_OPEN_WIRE") == 0
+    m.evaluate(5, {keys[0]: True, keys[1]: False}, lambda ch: [])
+    assert not m.settled                      # one bad sample: the next ticks must run
+    for k in range(6, 20):
+        m.evaluate(k, {key: False for key in keys}, lambda ch: [])
+    assert m.settled
+    m.new_operation_cycle()
+    assert not m.settled                      # testNotCompletedThisOperationCycle to clear
+    m.evaluate(20, {key: False for key in keys}, lambda ch: [])
+    assert m.settled and m.status_of("P_CYL_OPEN_WIRE") == 0      # one bad sample: no failure
+    assert m.clear(0xFFFFFF) and not m.settled
+
+
 def test_a_glitch_shorter_than_the_debounce_sets_nothing():
     m = _mem()
     key = ("p_pump", "open_wire")

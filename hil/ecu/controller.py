@@ -270,6 +270,9 @@ class Controller:
     def _diagnose(self) -> None:
         """This tick's test results into the DTC memory."""
         k, n = self.k, self.dtcs.description.stale_cycles
+        if self.dtcs.settled and not any(self._code_now.values()) and all(
+                k - self._seen_k[fid] <= n * every for fid, _, every in self._diag_frames):
+            return          # every test passes again: this tick changes nothing
         results = {}
         for fid, chans, every in self._diag_frames:
             stale = k - self._seen_k.setdefault(fid, k) > n * every

@@ -59,6 +59,9 @@ class DtcMemory:
         # (channel, fault) -> state, for the controller's results
         self.by_test = {(s.dtc.channel, s.dtc.fault): s for s in self.states.values()}
         self.channels = sorted({s.dtc.channel for s in self.states.values()})
+        # every test the last tick ran passed, long enough that another such tick changes
+        # nothing: the controller may skip it (the CPU per tick when nothing is wrong)
+        self.settled = False
 
     def evaluate(self, k: int, results: dict, snapshot) -> None:
         """One tick's results ``{(channel, fault): True failed | False passed}`` (a test not
@@ -88,6 +91,9 @@ class DtcMemory:
                     s.status &= ~(TF | TNCSLC | TNCTOC)
                     s.failed_at = None
                     s.completed_this_cycle = True
+        self.settled = all(not failed and key in self.by_test
+                           and self.by_test[key].passes >= self.n_pass
+                           for key, failed in results.items() if key in self.by_test)
 
     def by_mask(self, mask: int) -> list[tuple[int, int]]:
         """``[(number, status)]`` of every DTC whose status has a bit of ``mask``, in number
@@ -107,6 +113,7 @@ class DtcMemory:
         for s in targets:
             s.status, s.fails, s.passes, s.failed_at = CLEARED, 0, 0, None
             s.snapshot, s.occurrences, s.completed_this_cycle = None, 0, False
+        self.settled = False
         return True
 
     def new_operation_cycle(self) -> None:
@@ -115,6 +122,7 @@ class DtcMemory:
                 s.status &= ~PDTC
             s.status = (s.status & ~TFTOC) | TNCTOC
             s.completed_this_cycle = False
+        self.settled = False
 
     def status_of(self, name: str) -> int:
         return self.states[self.description.dtcs[name].number].status
