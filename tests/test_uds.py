@@ -357,3 +357,28 @@ def test_hil_uds_without_an_ecu_fails_with_no_answer():
     assert len(r.stderr.strip().splitlines()) == 1
     r = _hil_uds(free_udp_port(), "read-did", "no_such")
     assert r.returncode == 2 and "no DID named 'no_such'" in r.stderr
+
+
+def test_the_extended_session_ends_after_s3_without_a_request():
+    """The server alone (hil.ecu.uds_server) on a clock of the test's: S3 (5 s) after the
+    last request, the session is the default one again; a tester present keeps it."""
+    from hil.ecu.uds_server import UdsServer
+    now = [0.0]
+    sent = []
+    srv = UdsServer(DESC, SEC, _mem(), lambda cid, data: sent.append((cid, data)),
+                    lambda source: srv.session if source == "session" else 0,
+                    clock=lambda: now[0])
+
+    def ask(payload):
+        sent.clear()
+        srv.on_frame(SEC.request_id, bytes((len(payload),)) + payload + b"\xcc" * (7 - len(payload)))
+        srv.service()
+        return [d[1:1 + d[0]] for cid, d in sent if cid == SEC.response_id]
+
+    assert ask(b"\x10\x03")[0][:2] == b"\x50\x03"
+    now[0] = 4.0
+    assert ask(b"\x3E\x80") == []                       # suppressed, but it counts
+    now[0] = 8.5
+    assert ask(b"\x22\xF1\x86") == [b"\x62\xF1\x86\x03"]
+    now[0] = 13.6
+    assert ask(b"\x22\xF1\x86") == [b"\x62\xF1\x86\x01"]

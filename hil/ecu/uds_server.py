@@ -112,6 +112,8 @@ class UdsServer:
         self.phys.process()
         self.func.process()
         now = self.clock()
+        if self.session != SESSIONS["default"] and now - self.last_request > self.desc.s3_s:
+            self.session = SESSIONS["default"]      # S3 passed without a request
         while self.phys.available():
             self._request(bytes(self.phys.recv()), functional=False, now=now)
         while self.func.available():
@@ -120,8 +122,6 @@ class UdsServer:
             _, _, finish = self._pending
             self._pending = None
             self._answer(finish())
-        if self.session != SESSIONS["default"] and now - self.last_request > self.desc.s3_s:
-            self.session = SESSIONS["default"]
         self.phys.process(do_rx=False)
 
     def _answer(self, payload: bytes | None) -> None:
