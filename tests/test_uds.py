@@ -382,3 +382,46 @@ def test_the_extended_session_ends_after_s3_without_a_request():
     assert ask(b"\x22\xF1\x86") == [b"\x62\xF1\x86\x03"]
     now[0] = 13.6
     assert ask(b"\x22\xF1\x86") == [b"\x62\xF1\x86\x01"]
+
+
+# ---- scenario steps --------------------------------------------------------------------
+def _scenario(tmp_path, steps):
+    from hil.testing.scenario import load_scenario
+    p = tmp_path / "s.hil.yaml"
+    p.write_text("profile: forklift\nduration: 2.0\nsteps:\n" + "".join(f"  - {s}\n" for s in steps))
+    return p, load_scenario
+
+
+@pytest.mark.parametrize("step, where, problem", [
+    ("expect: {dtc: P_CYL_OPEN_WIER, status: confirmed, within: 0.5}", "steps[0].expect.dtc",
+     "'P_CYL_OPEN_WIER': not a DTC of profile forklift"),
+    ("expect: {dtc: P_CYL_OPEN_WIRE, status: confirmd, within: 0.5}", "steps[0].expect.status",
+     "'confirmd' must be failed, pending, confirmed"),
+    ("expect: {dtc: P_CYL_OPEN_WIRE, status: confirmed, after: 1.8, within: 0.5}",
+     "steps[0].expect.within", "after + within: 2.3 s is after the end"),
+    ("{at: 1.0, uds: {clear_dtc: P_CYL}}", "steps[0].uds.clear_dtc",
+     "'P_CYL': not a DTC of profile forklift"),
+])
+def test_a_scenario_dtc_step_is_checked_at_collection(tmp_path, step, where, problem):
+    from hil.testing.scenario import ScenarioError
+    p, load = _scenario(tmp_path, [step])
+    with pytest.raises(ScenarioError) as e:
+        load(p)
+    assert str(e.value).startswith(f"{p}: {where}: {problem}"), str(e.value)
+
+
+def test_a_dtc_expectation_fails_when_no_poll_saw_its_bit(tmp_path):
+    from hil.testing.bench import HilAssertion
+    from hil.testing.scenario import check
+    p, load = _scenario(tmp_path, ["expect: {dtc: P_CYL_OPEN_WIRE, status: confirmed, "
+                                   "after: 1.0, within: 0.5}"])
+    e = load(p).expects[0]
+    e["polls"] += [(1.0, TNCSLC | TNCTOC), (1.1, TF | TFTOC | PDTC | TFSLC)]
+    with pytest.raises(HilAssertion, match=r"not confirmed within 500 ms after t=1 s "
+                                           r"\(2 polls; last status 0x27 at t=1.100 s\)"):
+        check(None, e)
+    e["polls"].append((1.2, TF | TFTOC | PDTC | CDTC | TFSLC))
+    check(None, e)
+    e["polls"].clear()
+    with pytest.raises(HilAssertion, match="0 polls"):
+        check(None, e)

@@ -31,6 +31,11 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       - expect: {signal: u.speed_ref, band: [-1, 1], from: 3.1, to: 6} # stays in a band
       - expect: {signal: state, equals: 1, after: 4.0, within: 0.06}   # an event within a delay
       - expect: {event: watchdog, after: 4.0, within: 0.06}            # a bridge event
+      # diagnostics over UDS (the profile's diagnostics:, docs/diagnostics.md): a DTC of
+      # the description with a status bit (confirmed, pending, failed) within a delay,
+      # polled every 10 ms from ``after`` (default 0) on; a clear (all, or a DTC's name)
+      - expect: {dtc: P_CYL_OPEN_WIRE, status: confirmed, after: 3.0, within: 0.5}
+      - {at: 5.0, uds: {clear_dtc: all}}
 
 An expectation names exactly one check (reach, band, or one of equals/above/below) and only
 that check's keys; its window lies within the run (``by``, ``to``, ``after + within`` at most
@@ -62,6 +67,7 @@ from drivers.faults import FAULT_KINDS
 from hil.config.channels import parse_fault
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.config.yamlfile import read_yaml
+from hil.contract.diagnostics import description_of
 from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
@@ -69,7 +75,7 @@ from hil.runtime.control import ECU_PREFIX, _si_value
 from hil.testing.bench import ECUS, MODES, HilAssertion, HilBench
 from hil.testing.report import BENCH_ATTR, spec_for
 
-ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play")
+ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play", "uds")
 TOP = ("name", "profile", "mode", "ecu", "ecu_args", "duration", "steps", "description")
 # the kinds of event a bench run books (--events-file, the MCAP's /events): what an
 # ``expect: {event: ...}`` may name (tests/test_scenario_names.py reads the sources for
@@ -82,6 +88,11 @@ EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "
 CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
           "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
           "below": ("below", "after", "within")}
+
+
+# a DTC expectation's status: the ISO 14229-1 bit it asks for (docs/diagnostics.md)
+DTC_STATUS = {"failed": 0x01, "pending": 0x04, "confirmed": 0x08}
+DTC_POLL_S = 0.01
 
 
 class ScenarioError(HilError):
@@ -197,6 +208,11 @@ def _load_form(path: str | Path) -> Scenario:
             args = dict(_map(arg, aw, ("input", "value"), ("input", "value")))
         elif act == "release":
             args = dict(_map(arg or {}, aw, ("input",)))
+        elif act == "uds":
+            args = dict(_map(arg, aw, ("clear_dtc",), ("clear_dtc",)))
+            if not isinstance(args["clear_dtc"], str) or not args["clear_dtc"]:
+                raise ScenarioError(f"{aw}.clear_dtc: {args['clear_dtc']!r} must be all or "
+                                    f"a DTC's name")
         elif act == "pause_link":
             args = {"seconds": _num(arg, aw, 0.0)}
         elif act == "play":
@@ -249,6 +265,18 @@ def _end(x: float, where: str, duration: float) -> float:
 
 
 def _expect(e, w: str, duration: float) -> dict:
+    if isinstance(e, dict) and "dtc" in e:
+        e = _map(e, w, ("dtc", "status", "after", "within"), ("dtc", "status", "within"))
+        if not isinstance(e["dtc"], str) or not e["dtc"]:
+            raise ScenarioError(f"{w}.dtc: {e['dtc']!r} must be a DTC's name")
+        if e["status"] not in DTC_STATUS:
+            raise ScenarioError(f"{w}.status: {e['status']!r} must be "
+                                f"{', '.join(DTC_STATUS)}")
+        after = _num(e.get("after", 0.0), f"{w}.after", 0)
+        within = _num(e["within"], f"{w}.within", 0)
+        _end(after + within, f"{w}.within: after + within", duration)
+        return {"kind": "dtc", "dtc": e["dtc"], "status": e["status"], "after": after,
+                "within": within, "where": w, "polls": []}
     if isinstance(e, dict) and "event" in e:
         e = _map(e, w, ("event", "after", "within"), ("event", "after", "within"))
         if not isinstance(e["event"], str) or not e["event"]:
@@ -374,15 +402,38 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
                     _si_value(a["value"], None, f"{w}.value")
                 except HilError as e:
                     raise ScenarioError(str(e)) from None
+    dtc_names = None
+    for (_t, act, a), w in zip(sc.stimuli, sc.places):
+        if act == "uds":
+            dtc_names = _dtc_names(prof, w) if dtc_names is None else dtc_names
+            if a["clear_dtc"] != "all" and a["clear_dtc"] not in dtc_names:
+                raise ScenarioError(f"{w}.clear_dtc: {a['clear_dtc']!r}: not a DTC of "
+                                    f"{pname} (all, or one of {', '.join(dtc_names)})")
     for e in sc.expects:
         w = e["where"]
-        if e["kind"] == "event":
+        if e["kind"] == "dtc":
+            dtc_names = _dtc_names(prof, w) if dtc_names is None else dtc_names
+            if e["dtc"] not in dtc_names:
+                raise ScenarioError(f"{w}.dtc: {e['dtc']!r}: not a DTC of {pname} "
+                                    f"(DTCs: {', '.join(dtc_names)})")
+        elif e["kind"] == "event":
             if e["event"] not in EVENTS:
                 raise ScenarioError(f"{w}.event: {e['event']!r}: not an event of the bench "
                                     f"(events: {', '.join(EVENTS)})")
         elif e["signal"] not in nm.signals:
             raise ScenarioError(f"{w}.signal: {e['signal']!r}: not a signal of {pname} "
                                 f"(signals: {', '.join(nm.signals)})")
+
+
+def _dtc_names(prof, w: str) -> tuple[str, ...]:
+    """The DTC names of the profile's diagnostic description (a step that needs them)."""
+    try:
+        desc = description_of(prof)
+    except HilError as e:
+        raise ScenarioError(str(e)) from None
+    if desc is None:
+        raise ScenarioError(f"{w}: profile {prof.name} has no diagnostics: section (no UDS)")
+    return tuple(desc.dtcs)
 
 
 def _check_fault(channels: dict, a: dict, w: str) -> None:
@@ -454,7 +505,18 @@ def run_scenario(sc: Scenario, bench: HilBench) -> None:
         raise HilError(f"{sc.path}: play: needs the reference controller as the ECU "
                        f"(--hil-ecu {bench.spec.ecu} was given)")
     for t, act, args in sorted(sc.stimuli, key=lambda x: x[0]):
-        bench.at(t, act, **args)
+        if act == "uds":
+            group = args["clear_dtc"]
+            bench.at(t, lambda g=group: bench.uds.clear_dtc(
+                0xFFFFFF if g == "all" else bench.diagnostics.dtcs[g].number))
+        else:
+            bench.at(t, act, **args)
+    for e in sc.expects:
+        if e["kind"] == "dtc":
+            e["polls"].clear()
+            n = int(round(e["within"] / DTC_POLL_S))
+            for i in range(n + 1):
+                bench.at(e["after"] + i * DTC_POLL_S, lambda e=e: _poll_dtc(bench, e))
     bench.run_for(sc.duration - bench.t)
     failures = []
     for e in sc.expects:
@@ -467,8 +529,26 @@ def run_scenario(sc: Scenario, bench: HilBench) -> None:
                            + "\n".join(failures))
 
 
+def _poll_dtc(bench: HilBench, e: dict) -> None:
+    """One poll of a DTC expectation: (t, status) by 0x19 0x02 (0 when not reported)."""
+    number = bench.diagnostics.dtcs[e["dtc"]].number
+    r = bench.uds.get_dtc_by_status_mask(0xFF)
+    status = {d.id: d.status.get_byte_as_int() for d in r.service_data.dtcs}.get(number, 0)
+    e["polls"].append((bench.t, status))
+
+
 def check(bench: HilBench, e: dict) -> None:
     k = e["kind"]
+    if k == "dtc":
+        bit = DTC_STATUS[e["status"]]
+        hit = [t for t, st in e["polls"] if st & bit]
+        if not hit:
+            last = e["polls"][-1] if e["polls"] else None
+            raise HilAssertion(
+                f"DTC {e['dtc']}: not {e['status']} within {e['within'] * 1e3:g} ms after "
+                f"t={e['after']:g} s ({len(e['polls'])} polls; last status "
+                + (f"0x{last[1]:02X} at t={last[0]:.3f} s)" if last else "none)"))
+        return
     if k == "reach":
         bench.assert_reaches(e["signal"], e["target"], e["tol"], e["by"], e["hold_until"])
     elif k == "band":
