@@ -425,3 +425,17 @@ def test_a_dtc_expectation_fails_when_no_poll_saw_its_bit(tmp_path):
     e["polls"].clear()
     with pytest.raises(HilAssertion, match="0 polls"):
         check(None, e)
+
+
+def test_a_profile_on_a_shipped_base_finds_the_shipped_description(tmp_path):
+    """``base: forklift`` in a folder of the user's inherits ``diagnostics:``; its
+    description is the shipped one (not looked for beside the user's profile only)."""
+    p = tmp_path / "mine.yaml"
+    p.write_text("name: mine\nbase: forklift\n")
+    d = description_of(load_profile(p))
+    assert d is not None and d.path == str(DESC.path) and len(d.dtcs) == 18
+    (tmp_path / "other.yaml").write_text("name: other\nbase: forklift\n"
+                                         "diagnostics: {description: nowhere.yaml}\n")
+    with pytest.raises(HilError, match=r"other.yaml: diagnostics.description: nowhere.yaml: "
+                                       r"no such file"):
+        description_of(load_profile(tmp_path / "other.yaml"))

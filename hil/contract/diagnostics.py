@@ -25,6 +25,7 @@ from typing import Any
 from hil.config.quantity import bounds, quantity
 from hil.config.yamlfile import read_yaml
 from hil.errors import HilError
+from hil.profiles import PROFILE_DIR
 
 # the fault classes a transducer channel's DTC watches (hil.ecu.dtc_memory)
 FAULT_CLASSES = ("open_wire", "short", "out_of_range", "stale")
@@ -227,12 +228,14 @@ def load_description(path: str | Path, channels=(), targets=()) -> Description:
 
 def description_of(profile, channels=(), targets=()) -> Description | None:
     """The description a profile's ``diagnostics:`` names (None: it has none), its path
-    relative to the profile's folder."""
+    relative to the profile's folder, else the name of a shipped one (hil/profiles/)."""
     sec = getattr(profile, "diagnostics", None)
     if sec is None:
         return None
-    p = Path(profile.path).parent / sec.description
-    if not p.is_file():
-        raise HilError(f"{profile.path}: diagnostics.description: {sec.description}: no such "
-                       f"file (beside the profile)")
-    return load_description(p, channels=channels, targets=targets)
+    # beside the profile, else a shipped one (a profile whose base: is a shipped profile
+    # inherits its diagnostics: section, and with it the shipped description)
+    for p in (Path(profile.path).parent / sec.description, PROFILE_DIR / sec.description):
+        if p.is_file():
+            return load_description(p, channels=channels, targets=targets)
+    raise HilError(f"{profile.path}: diagnostics.description: {sec.description}: no such "
+                   f"file (beside the profile, nor a shipped one)")
