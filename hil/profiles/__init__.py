@@ -1,6 +1,8 @@
 """The rig profiles shipped with the package: ``forklift.yaml``, ``wheel_loader.yaml``, the
-sensor and ADC types ``sensors.yaml``, and the DBC built from each profile (``NAME.dbc``, the
-ECU team's contract, regenerated with ``hil dbc --profile NAME -o NAME.dbc``).
+sensor and ADC types ``sensors.yaml``, the DBC built from each profile (``NAME.dbc``, the
+ECU team's contract, regenerated with ``hil dbc --profile NAME -o NAME.dbc``), and the
+diagnostic descriptions a profile's ``diagnostics:`` names (``NAME_diag.yaml``,
+docs/diagnostics.md).
 
 Data only. They are package data, installed with ``pip install .`` and found through
 ``importlib.resources`` (:data:`PROFILE_DIR`), so a bare profile name

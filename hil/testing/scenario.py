@@ -136,7 +136,9 @@ def _profile_path(path: Path, name: str) -> str:
                  PROFILE_DIR / f"{name}.yaml", PROFILE_DIR / name):
         if cand.is_file():
             return str(cand.resolve())
-    shipped = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml") if p.stem != "sensors")
+    # not profiles: the sensor types and the diagnostic descriptions (NAME_diag.yaml)
+    shipped = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml")
+                     if p.stem != "sensors" and not p.stem.endswith("_diag"))
     raise ScenarioError(f"{path}: profile: {name}: no such profile file (relative to "
                         f"{path.parent}) nor a shipped profile ({', '.join(shipped)})")
 
