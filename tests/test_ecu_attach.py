@@ -95,7 +95,7 @@ def test_the_lcu_scenario_fails_without_its_open_wire_detection_naming_the_expec
     out = r.stdout + r.stderr
     assert r.returncode == 1, out[-3000:]
     assert "5 of 7 expectations failed" in out
-    assert "cmd.speed_ref: equals 0 did not hold within 100 ms after t=1 s" in out
+    assert "cmd.speed_ref: equals 0 rpm did not hold within 100 ms after t=1 s" in out
     assert "ecu.LCU_Diag.LcuActiveDtc: equals 1.26487e+07 did not hold within 150 ms" in out
     # and it was the LCU without its detection that ran: its output, kept beside the log
     log = Path(next(ln.split("MCAP log: ", 1)[1].strip() for ln in out.splitlines()
