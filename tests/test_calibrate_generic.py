@@ -165,3 +165,36 @@ def test_cli_bad_input_exit_code(rig_profile, tmp_path):
     from hil.cli import main
     assert main(["calibrate", str(tmp_path / "missing.csv"), "--profile", str(rig_profile.path),
                  "--out", str(tmp_path / "o")]) == 2
+
+
+def test_report_says_how_much_of_each_residual_was_removed(rig_profile, tmp_path):
+    """A pump leakage and, on p_cyl, a periodic disturbance no effect explains: report.json
+    gives each channel's held-out systematic residual before and after and the share the
+    selected effect removed, and report.md says which channel the effect explains and which
+    only in part (issue 25: a partial explanation must read as partial)."""
+    from hil.analysis.calibrate import calibrate
+    from tests.calib_cases import periodic_pressure
+    ov = {"effects.pump_leakage.on": 1.0, "effects.pump_leakage.K": 3e-12}
+    path = _session(rig_profile, tmp_path, "partial", ov,
+                    disturb=periodic_pressure(f_hz=7.0, amp=4e5, channel="p_cyl"))
+    rep = calibrate(path, rig_profile.path, tmp_path / "o", progress=lambda m: None, plots=False)
+    assert "pump_leakage" in rep["selected"], rep["selected"]
+    ch = rep["channels"]
+    for c, d in ch.items():
+        if d["residual_rms_before"] > 0:
+            assert d["share_removed"] == pytest.approx(1.0 - d["residual_rms"] / d["residual_rms_before"])
+    full = [c for c, d in ch.items() if d["verdict"] == "effect"]
+    assert full, ch
+    for c in full:
+        assert ch[c]["share_removed"] > 0.5
+    part = ch["p_cyl"]
+    assert part["verdict"] == "unexplained" and part["residual_rms"] > part["tolerance"]
+    assert part["share_removed"] < 0.5
+    md = (tmp_path / "o" / "report.md").read_text()
+    assert "| removed |" in md
+    line = next(ln for ln in md.splitlines() if ln.startswith("- p_cyl: "))
+    assert "partial" in line or "not explained" in line, line
+    assert f"{part['share_removed']:.0%} removed" in line, line
+    for c in full:
+        ln = next(ln for ln in md.splitlines() if ln.startswith(f"- {c}: "))
+        assert "explained: within its tolerance after" in ln and "pump_leakage" in ln, ln

@@ -43,6 +43,7 @@ DIR/residual.png, DIR/profile.yaml (the input profile with the selected effects 
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import multiprocessing as mp
@@ -62,8 +63,6 @@ from hil.analysis.metrics import indices
 from hil.analysis.replay import read_sensor_effects
 from hil.config.profile import load_profile
 from hil.config.units import from_si
-from hil.config.yamlfile import read_yaml
-from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.io.checks import check_session
 from plant import sensor_effects as se
@@ -255,10 +254,41 @@ def channel_verdicts(prob, sys0, sys_f, desc_f, selected) -> dict:
         u, f = DISPLAY.get(s.unit, (s.unit, 1.0))
         out[c] = {"verdict": v, "effects": carried, "unit": s.unit,
                   "residual_rms_before": float(sys0[j]), "residual_rms": float(sys_f[j]),
+                  "share_removed": share_removed(sys0[j], sys_f[j]),
                   "tolerance": float(tol),
                   "signature": dg.signature_text(c, desc_f[c], u, sys_f[j] * f, tol * f),
                   "correlations": {n: round(r, 3) for n, r in desc_f[c]["corr"][:4]},
                   "spectral_peak_hz": desc_f[c]["peak"]["f_hz"] if desc_f[c]["peak"] else None}
+    return out
+
+
+def share_removed(before: float, after: float) -> float | None:
+    """The share of a channel's held-out systematic residual (rms) that the selected effects
+    removed, 1 - after / before: 1 all of it, 0 none, negative where they made it larger;
+    None for a channel without a systematic residual before."""
+    if not (math.isfinite(before) and math.isfinite(after)) or before <= 0.0:
+        return None
+    return float(1.0 - after / before)
+
+
+def removed_text(report: dict) -> list[str]:
+    """report.md's lines on how much of each channel's residual the selected effects
+    removed, for the channels beyond their tolerance before: the rms before and after and
+    the share removed, and whether that explains the channel (within its tolerance after)
+    or only part of it."""
+    out = []
+    for c, d in report["channels"].items():
+        if d["residual_rms_before"] <= d["tolerance"]:
+            continue
+        u, f = DISPLAY.get(d["unit"], (d["unit"], 1.0))
+        sh = d.get("share_removed")
+        how = ("explained: within its tolerance after" if d["residual_rms"] <= d["tolerance"]
+               else "partial: still beyond its tolerance" if sh is not None and sh > 0.0
+               else "not explained")
+        by = f" by {', '.join(d['effects'])}" if d["effects"] else ""
+        out.append(f"- {c}: {d['residual_rms_before'] * f:.3g} {u} rms before, "
+                   f"{d['residual_rms'] * f:.3g} {u} after (tolerance {d['tolerance'] * f:.3g} "
+                   f"{u}): {'-' if sh is None else f'{sh:.0%}'} removed{by}; {how}")
     return out
 
 
@@ -1003,10 +1033,28 @@ def _clean(o):
     return o
 
 
+def complete_raw(profile_path: Path) -> dict:
+    """The profile as the loader read it, standing on its own: a ``base:``'s sections merged
+    in (hil.config.profile: each section of the file replaces the base's whole), ``base``
+    dropped, and a relative ``contract.file`` made absolute as the loader resolved it (from
+    the profile's folder), so that the written profile is complete and loads from any
+    folder."""
+    prof = load_profile(profile_path)
+    raw = copy.deepcopy(prof.raw)
+    raw.pop("base", None)
+    con = raw.get("contract")
+    if isinstance(con, dict) and isinstance(con.get("file"), str):
+        f = Path(con["file"])
+        if not f.is_absolute():
+            con["file"] = str((Path(prof.path).parent / f).resolve())
+    return raw
+
+
 def write_profile(profile_path: Path, report: dict, session_name: str, out: Path) -> Path:
-    """The input profile with the selected effects written under ``effects:`` (or, for
-    sensor effects of a rig that does not declare them, under ``sensor_effects:``)."""
-    raw = read_yaml(profile_path, HilError) or {}
+    """The input profile (complete: :func:`complete_raw`) with the selected effects written
+    under ``effects:`` (or, for sensor effects of a rig that does not declare them, under
+    ``sensor_effects:``)."""
+    raw = complete_raw(profile_path)
     internal = report["_internal"]
     prob = internal["prob"]
     model = prob.model
@@ -1059,7 +1107,7 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
                                                 "catalogue default, not fitted (hil calibrate)")}
         sec[e] = entry
         for fp in tunables_in(r, prob):
-            _set_leaf(raw, fp.name, float(r.values[fp.name]), src)
+            _set_leaf(raw, fp.name, float(r.values[fp.name]), src, fp.unit)
     path = out / "profile.yaml"
     head = (f"# {raw.get('name', '')}: calibrated by hil calibrate on {session_name} "
             f"(verdict {report['verdict']}); see report.md\n")
@@ -1071,16 +1119,21 @@ def tunables_in(r, prob):
     return [fp for fp in tunables(prob.profile) if fp.name in r.values]
 
 
-def _set_leaf(raw, dotted, value, src):
-    node = raw.get("params") or {}
+def _set_leaf(raw, dotted, value, src, si_unit):
+    """A parameter leaf under ``params:`` set to ``value`` (SI): in the leaf's own unit when
+    it has one, else in SI with ``si_unit`` written beside it (a value without its unit does
+    not load)."""
+    node = raw.setdefault("params", {})
     parts = dotted.split(".")
     for p in parts[:-1]:
         node = node.setdefault(p, {})
     leaf = node.get(parts[-1], {})
-    try:
-        leaf["value"] = float(from_si(value, leaf.get("unit", "")))
-    except Exception:
-        leaf["value"] = value
+    if not isinstance(leaf, dict):
+        leaf = {}
+    if leaf.get("unit"):
+        leaf["value"] = float(from_si(value, leaf["unit"]))
+    else:
+        leaf["value"], leaf["unit"] = float(value), si_unit
     leaf["source"] = src
     node[parts[-1]] = leaf
 
@@ -1147,13 +1200,18 @@ def write_markdown(report: dict, out: Path) -> Path:
                      f"{'; '.join(c['warnings'] + ([c['blocked']] if c.get('blocked') else []))} |")
     lines += _markdown_drift_known(report)
     lines += ["", "## Verdict per channel", "", "| channel | verdict | effects | held-out "
-              "systematic residual before | after | tolerance |", "|---|---|---|---|---|---|"]
+              "systematic residual before | after | removed | tolerance |",
+              "|---|---|---|---|---|---|---|"]
     for c, d in report["channels"].items():
         u, f = DISPLAY.get(d["unit"], (d["unit"], 1.0))
+        sh = d.get("share_removed")
         lines.append(f"| {c} | {d['verdict']} | {', '.join(d['effects']) or '-'} | "
                      f"{d['residual_rms_before'] * f:.3g} {u} | {d['residual_rms'] * f:.3g} {u} | "
-                     f"{d['tolerance'] * f:.3g} {u} |")
+                     f"{'-' if sh is None else f'{sh:.0%}'} | {d['tolerance'] * f:.3g} {u} |")
     lines += ["", report["method"]["leftover_rule"] + "."]
+    removed = removed_text(report)
+    if removed:
+        lines += ["", "## How much of the residual was removed (held-out part)", ""] + removed
     if report["unexplained"]:
         lines += ["", "## Unexplained residual", ""]
         for c, d in report["unexplained"].items():

@@ -105,6 +105,8 @@ E_PF, E_PF_VR, E_PF_FC, E_PF_VE, E_PF_FORM, E_PF_NOM = (
 PF_CAP_ONLY = SPEC.option_code("pressure_friction", "form", "cap_only")
 PF_REPLACED = SPEC.option_code("pressure_friction", "nominal", "replaced")
 
+U_VALVE, U_ERS, U_PUMP = indices(INPUTS, "valve_cmd", "ers_cmd", "pump_cmd")
+
 N_STATE = len(STATES)
 (S_TH, S_OM, S_Y, S_VY, S_PV, S_P3, S_P4, S_VS, S_TG, S_QPA, S_QAT, S_QPB, S_QBT, S_T) = indices(
     STATES, "theta", "omega", "y_base", "v_base", "p_v", "p3", "p4", "V_acc", "T_gas",
@@ -290,9 +292,9 @@ def _advance(x, u, p, dt, M, F, dP):
     cb = p[E_BC_C]
 
     # --- commands
-    ucmd = valve.deadband(u[0], p[E_VD], p[E_VD_D])
-    ers = 1.0 if u[1] > 0.5 else 0.0
-    pc = u[2]
+    ucmd = valve.deadband(u[U_VALVE], p[E_VD], p[E_VD_D])
+    ers = 1.0 if u[U_ERS] > 0.5 else 0.0
+    pc = u[U_PUMP]
     if pc < 0.0:
         pc = 0.0
     elif pc > 1.0:
@@ -544,7 +546,7 @@ def write_outputs(x, u, p, y):
     m_all, M1, J = mass_terms(p)
     th, om = x[S_TH], x[S_OM]
     h = boom.lever(th, a, rc, ph)
-    pc = min(max(u[2], 0.0), 1.0)
+    pc = min(max(u[U_PUMP], 0.0), 1.0)
     Qp = pc * p[P_QMAX]
     Qpl = p[E_PL_K] * x[S_PV] if p[E_PL] > 0.5 else 0.0
     pv = x[S_PV]
@@ -569,7 +571,7 @@ def write_outputs(x, u, p, y):
     y[O_QP] = Qp
     y[O_QCAP] = QL2
     y[O_QREL] = relief.flow(pv, p[P_RPC], p[P_RK], p[P_RQ])
-    A_ers = p[P_ERSA] * (1.0 if u[1] > 0.5 else 0.0) + p[P_ALEAK]
+    A_ers = p[P_ERSA] * (1.0 if u[U_ERS] > 0.5 else 0.0) + p[P_ALEAK]
     y[O_QERS] = orifice.flow(p3 - pa, A_ers, p[P_ERSCD], rho, nu, ReT)
     y[O_VACC] = x[S_VS]
     y[O_TG] = x[S_TG]
