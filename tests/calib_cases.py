@@ -140,11 +140,13 @@ def profile_without(rig: str, effect: str | None, tmp_dir) -> "Path":
 
 
 def run_case(rig, tmp_path, cid, effect, overrides, *, disturb=None, seed=11, commands=None,
-             fs=500.0, plots=False):
+             fs=500.0, plots=False, hidden_start=None):
     """Generate a session (secret: overrides/disturb) and calibrate it against the profile
     without ``effect``. Returns (report, secret). Without the plots (``hil calibrate
     --no-plots``) unless asked: the report's figures are checked once
-    (test_calibrate_forklift.py), and they cost a few CPU seconds a case."""
+    (test_calibrate_forklift.py), and they cost a few CPU seconds a case.
+    ``hidden_start``: the session starts at rest at this ``init.x0`` [m], which its sidecar
+    does not say (a secret too)."""
     from hil.analysis.calibrate import calibrate
     from hil.config.profile import load_profile
     from hil.analysis.synthetic import generate
@@ -154,7 +156,15 @@ def run_case(rig, tmp_path, cid, effect, overrides, *, disturb=None, seed=11, co
     if commands is None:
         commands = forklift_commands() if rig == "forklift" else wheel_loader_commands(fs)
     path = tmp_path / f"{cid}.csv"
-    secret = generate(prof, commands, fs, path, overrides=overrides, disturb=disturb, seed=seed)
+    cond = None if hidden_start is None else {"init.x0": {"value": float(hidden_start), "unit": "m"}}
+    secret = generate(prof, commands, fs, path, overrides=overrides, disturb=disturb, seed=seed,
+                      conditions=cond)
+    if cond is not None:
+        import yaml
+        side = path.with_suffix(".yaml")
+        raw = yaml.safe_load(side.read_text())
+        raw.pop("conditions", None)
+        side.write_text(yaml.safe_dump(raw, sort_keys=False))
     t0 = time.perf_counter()
     rep = calibrate(path, str(pp), tmp_path / f"out_{cid}", progress=lambda m: None, plots=plots)
     record(rig, cid, effect, rep, time.perf_counter() - t0)
@@ -196,3 +206,19 @@ def check_found(rep, effect, truth, tol=0.15):
     # and the held-out mean absolute error fell on the channel whose fit improved most
     best = max(rep["before"], key=lambda c: (rep["after"][c]["fit_pct"] or 0) - (rep["before"][c]["fit_pct"] or 0))
     assert rep["after"][best]["mae"] < rep["before"][best]["mae"]
+
+
+def forklift_commands_to_stop(row_dt: float = 2e-3) -> dict:
+    """The forklift's two lift-lower cycles (as forklift_commands) with lowerings long enough
+    to put the fork back on its bottom stop, where it rests before the next lift: a start
+    elsewhere then washes out at the first stop, a sensor's offset shows there (it reads
+    the offset where the fork rests at 0)."""
+    from hil.analysis.cycles import forklift_lift_cycle
+    parts = []
+    for up, dn, t_dn in ((2500, 2000, 3.5), (1800, 2600, 2.5)):
+        parts.append(forklift_lift_cycle(speed_rpm=up, t_acc=0.5, t_const=2.0, t_dec=0.5,
+                                         row_dt=row_dt)[1])
+        parts.append(forklift_lift_cycle(speed_rpm=dn, t_acc=0.5, t_const=t_dn, t_dec=0.5,
+                                         row_dt=row_dt, lower=True)[1])
+    U = np.vstack(parts)
+    return {"speed_ref": U[:, 0], "valve_open": U[:, 1]}

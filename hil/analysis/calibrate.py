@@ -58,6 +58,7 @@ import yaml
 from hil.analysis import diagnose as dg
 from hil.analysis import drift as dr
 from hil.analysis import known as kn
+from hil.analysis import start as sa
 from hil.analysis import fit as ft
 from hil.analysis.metrics import indices
 from hil.analysis.replay import read_sensor_effects
@@ -182,7 +183,9 @@ def sensor_beyond_accuracy(prob, r) -> str | None:
     accuracies off fits something else (a draw wire whose gain and offset follow a creeping
     boom): the residual is then another effect's, or unexplained."""
     c = r.candidate
-    if c.effect != "sensor_offset":
+    if c.effect != "sensor_offset" or c.channel in prob.sensor_evidenced:
+        # (a position read elsewhere at the start, taken as the sensor's against a start
+        # elsewhere on every channel: hil.analysis.start)
         return None
     j = prob.channels.index(c.channel)
     s = prob.specs[j]
@@ -336,7 +339,7 @@ def _start_mismatch(prob, Y) -> dict:
     return out
 
 
-def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
+def initial_state(prob, progress=_progress, explained: dict | None = None) -> tuple[str, str | None]:
     """How the replay starts, and a warning when the session does not start there.
 
     The replay starts from the rig's initial state; a rig with ``init.x0`` starts at rest at
@@ -345,8 +348,15 @@ def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
     channel's first samples). A session cut from a longer recording can still start in
     motion or under a pressure that position does not set (the line of a stopped pump):
     the difference would be fitted as an offset. Such a start is reported in a warning that
-    names the channels (see :func:`_start_mismatch`). Returns (note, warning or None)."""
-    if getattr(prob, "x0_from_start", False):
+    names the channels (see :func:`_start_mismatch`; ``explained``: the overrides of a
+    sensor error hil.analysis.start took the position's start for). Returns (note, warning
+    or None)."""
+    if prob.x0_fitted:
+        u, f = DISPLAY.get("m", ("m", 1.0))
+        note = (f"at rest at init.x0 = {prob.profile.values['init.x0'] * f:.4g} {u}, fitted: "
+                "the position read elsewhere at the start, taken as a start elsewhere "
+                "(hil.analysis.start)")
+    elif getattr(prob, "x0_from_start", False):
         u, f = DISPLAY.get("m", ("m", 1.0))
         note = (f"at rest at init.x0 = {prob.profile.values['init.x0'] * f:.4g} {u}, from the "
                 f"first samples of the position channel (pressure in equilibrium)")
@@ -354,7 +364,7 @@ def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
         note = "the session's conditions (init.x0 from its sidecar)"
     else:
         note = "the profile's initial state"
-    bad = _start_mismatch(prob, prob.simulate({}))
+    bad = _start_mismatch(prob, prob.simulate(explained or {}))
     if not bad:
         return note, None
     parts = []
@@ -368,6 +378,30 @@ def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
            "is fitted on this session")
     progress(f"warning: {w}")
     return note, w
+
+
+def _start_or_sensor(prob, pos, progress):
+    """The position reads elsewhere at the start (hil.analysis.start): a start elsewhere,
+    the sensor's gain and offset, or both, chosen against every channel. A chosen start
+    sets the replay's ``init.x0``; a chosen sensor error makes the channel's sensor_offset
+    a candidate the rounds may select whatever its size in stated accuracies
+    (``prob.sensor_evidenced``). Returns (note, warning or None, the report's entry)."""
+    d = sa.decide(prob, pos, GAIN_MIN, MAX_NFEV, progress)
+    vals = d["alternatives"][d["chosen"]]["params"]
+    if d["chosen"] != "sensor_gain_offset":
+        prob.profile = prob.profile.with_conditions(
+            {"init.x0": {"value": vals["init.x0"], "unit": "m"}},
+            source="hil calibrate: the start fitted (hil.analysis.start)")
+        prob._cache.clear()
+        prob.x0_fitted = True
+    explained = {}
+    if d["chosen"] != "start_elsewhere":
+        prob.sensor_evidenced = {pos}
+        explained = {"effects.sensor_offset.on": 1.0,
+                     **{k: v for k, v in vals.items() if k.startswith("effects.sensor_offset.")}}
+    progress(f"  {sa.text(d)}")
+    note, warning = initial_state(prob, progress, explained=explained)
+    return note, warning, d
 
 
 def _to_fit(ranked) -> list:
@@ -721,6 +755,10 @@ def run_calibration(session, profile, progress=_progress) -> dict:
              f"{len(prob.channels)} channels; train t < {prob.t[prob.n_train]:.2f} s, held out after")
     base: dict = {}
     start_note, start_warning = initial_state(prob, progress)
+    start_rep = None
+    pos = sa.position_channel(prob)
+    if start_warning and pos is not None and pos in _start_mismatch(prob, prob.simulate({})):
+        start_note, start_warning, start_rep = _start_or_sensor(prob, pos, progress)
     Y0 = prob.simulate(base)
     progress(f"nominal replay: {prob.sim_time:.2f} s wall")
     base_val = ft.robust_cost(prob.residual(Y0, prob.val_rows))
@@ -740,6 +778,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     current = dict(base)
     Ycur, cur_val = Y0, base_val
     warnings: list[str] = [start_warning] if start_warning else []
+    if start_rep is not None:
+        warnings.append(sa.text(start_rep))
     warnings += [f"command {u}: {n}" for u, n in prob.command_notes.items()
                  if "held for each logged sample" in n]
     done_keys: set[str] = set()
@@ -816,6 +856,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             progress("  no candidate explains the residual on the held-out part")
             break
         best = max(ok, key=lambda r: r.validation_gain)
+        picked = best
         if best.candidate.kind == "plant" and best.nfev >= MAX_NFEV:
             progress(f"  polishing {best.candidate.effect} ...")
             x0 = {fp.name: best.values[fp.name] for fp in best.candidate.params}
@@ -855,9 +896,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         if best.candidate.effect == "sensor_offset":
             prob.no_nuisance.add(best.candidate.channel)
         Ycur, cur_val = best.Y, best.val_cost
-        for j, cj in enumerate(candidates_report):
-            if cj["effect"] == best.candidate.effect and cj.get("channel") == best.candidate.channel \
-                    and cj["round"] == rnd + 1 and cj.get("kind") == best.candidate.kind:
+        for cj, r in zip(candidates_report[-len(results):], results):
+            if r is picked:
                 cj["selected"] = True
 
     joint_rep = None
@@ -948,6 +988,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                               "signature": d["signature"]}
                           for c, d in channels.items() if d["verdict"] == "imperfection"},
         "indistinguishable": {k: t[0] for k, t in ties.items() if k in kept_keys},
+        "initial_state": ({k: v for k, v in start_rep.items() if not k.startswith("_")}
+                          if start_rep else None),
         "warnings": warnings + [t[1] for k, t in ties.items() if k in kept_keys],
         "method": {
             "split": f"train: first {ft.TRAIN_FRAC:.0%} (t < {prob.t[prob.n_train]:.3f} s), "
@@ -1106,6 +1148,16 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
                                                 "(hil calibrate)" if left_out else
                                                 "catalogue default, not fitted (hil calibrate)")}
         sec[e] = entry
+        for other in _carried_effects(r):
+            # an effect the selected one carries (a laminar leakage a viscosity drift scales)
+            oe = {}
+            for p in CATALOGUE[other].params:
+                full = f"effects.{other}.{p.name}"
+                if full in r.values:
+                    lo, hi = r.ci95.get(full, (math.nan, math.nan))
+                    oe[p.name] = {"value": float(r.values[full]), "unit": model.params.get(full).unit,
+                                  "source": f"{src}, ci95 [{lo:.4g}, {hi:.4g}] (fitted with {e})"}
+            sec[other] = oe
         for fp in tunables_in(r, prob):
             _set_leaf(raw, fp.name, float(r.values[fp.name]), src, fp.unit)
     path = out / "profile.yaml"
@@ -1113,6 +1165,14 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
             f"(verdict {report['verdict']}); see report.md\n")
     path.write_text(head + yaml.safe_dump(raw, sort_keys=False, allow_unicode=True))
     return path
+
+
+def _carried_effects(r) -> list[str]:
+    """The effects a selected result switches on beside its own (hil.analysis.drift: the
+    leakage a viscosity drift carries)."""
+    e = r.candidate.effect
+    return [k.split(".")[1] for k in r.candidate.fixed
+            if k.startswith("effects.") and k.endswith(".on") and k.split(".")[1] != e]
 
 
 def tunables_in(r, prob):
@@ -1199,6 +1259,9 @@ def write_markdown(report: dict, out: Path) -> Path:
                      f"{'yes' if c['selected'] else ''} | "
                      f"{'; '.join(c['warnings'] + ([c['blocked']] if c.get('blocked') else []))} |")
     lines += _markdown_drift_known(report)
+    ist = report.get("initial_state")
+    if ist:
+        lines += ["", "## Where the session starts", "", sa.text(ist) + ".", "", ist["rule"] + "."]
     lines += ["", "## Verdict per channel", "", "| channel | verdict | effects | held-out "
               "systematic residual before | after | removed | tolerance |",
               "|---|---|---|---|---|---|---|"]

@@ -292,6 +292,54 @@ def _drift_candidate(c, spec, x0):
                         kind="drift")
 
 
+LEAKAGES = ("pump_leakage", "cylinder_leakage")   # the rigs' laminar gap flows, Q = K*dp
+TAU_STARTS = (1 / 6, 1 / 3, 2 / 3)   # a carried drift's tau held first (of the session)
+CARRIED_CONTINUE = 2        # continuations of the full fit while its training cost falls
+CARRIED_GAIN = 0.2          # held-out gain a carried drift needs over the plain one
+
+
+def leakage_carriers(prob, results: list, base: dict) -> list[tuple[str, dict]]:
+    """The laminar leakage a viscosity drift is to scale when the current model has none.
+
+    viscosity_drift scales the leakages the model has by nu0/nu(t) (gap flow, Hagen-
+    Poiseuille: Q = K*dp with K proportional to 1/mu). A model without a laminar leakage
+    switched on has only the forklift pump's volumetric loss, given as an efficiency on the
+    flow, (1 - eta_vol)*|Q_th|: it follows the speed, not the pressure, so it cannot set the
+    pump's pressure while the valve is closed, and a drift of it explains a position lost to
+    a growing leak but none of the pressure that leak sets (nor the torque, power and speed
+    that follow the pressure). So the drift carries a plain leakage fit of the round
+    (``pump_leakage`` and ``cylinder_leakage``: with the valve closed only the pump's sets
+    the pump's pressure, so the two are each tried), its K freed beside r and tau. Returns
+    [(leakage effect, its overrides at the plain fit)], best plain fit first; none when the
+    model has a leakage on, the rig has none, or the round fitted none."""
+    vals = prob.values(base)
+    if any(vals.get(f"effects.{e}.on", 0.0) > 0.5 for e in LEAKAGES):
+        return []
+    out = []
+    for r in sorted(results, key=lambda r: -r.validation_gain):
+        e = r.candidate.effect
+        if (e in LEAKAGES and r.candidate.kind == "plant" and f"effects.{e}.K" in r.values
+                and e not in [o[0] for o in out]):
+            out.append((e, {f"effects.{e}.on": 1.0, f"effects.{e}.K": float(r.values[f"effects.{e}.K"])}))
+    return out
+
+
+def _carried_candidate(c, leak: str, x0: dict, lo_hi: tuple) -> ft.Candidate:
+    """viscosity_drift with a laminar leakage it scales: r and tau as the catalogue
+    candidate's, the leakage's K (log10, the fit table's range) beside them; kind ``drift``."""
+    full = f"effects.{leak}.K"
+    params = list(c.params) + [ft.FitParam(full, lo_hi[0], lo_hi[1], True,
+                                           min(max(x0[full], lo_hi[0]), lo_hi[1]), "m^3/(s*Pa)")]
+    return ft.Candidate(c.effect, params, fixed={**c.fixed, f"effects.{leak}.on": 1.0},
+                        strength_exp=None, kind="drift")
+
+
+def _leak_growth(values: dict, t_end: float) -> float:
+    """How much a laminar leakage the drift scales has grown over the session: K(t_end)/K(0)
+    = nu0/nu(t_end)."""
+    return 1.0 / _viscosity_rate(values, t_end)["ratio_end"]
+
+
 def review(prob, results: list, cands: list, base: dict, base_val: float, fit_fn,
            progress, pmap=None) -> dict:
     """The drift rule on one round's fitted candidates (see the module docstring).
@@ -322,6 +370,8 @@ def review(prob, results: list, cands: list, base: dict, base_val: float, fit_fn
         if not tr["trend"]:
             for r in mine:
                 r.blocked = f"not a drift: {tr.get('why', '')}"
+            if c.effect == "viscosity_drift":
+                _review_carried(prob, results, c, spec, base, fit_fn, progress, pmap, report, T)
             continue
         if not mine:
             info = [w for w in tr["windows"] if w["informative"]]
@@ -354,4 +404,84 @@ def review(prob, results: list, cands: list, base: dict, base_val: float, fit_fn
                          f"over the session (at least {fmt(spec.min_change)} needed)")
             for r in mine:
                 r.blocked = f"not a drift: {tr['why']}"
+        if c.effect == "viscosity_drift":
+            _review_carried(prob, results, c, spec, base, fit_fn, progress, pmap, report, T)
     return report
+
+
+def _review_carried(prob, results, c, spec, base, fit_fn, progress, pmap, report, T):
+    """viscosity_drift carrying a laminar leakage (:func:`leakage_carriers`): its own window
+    test (the leakage at its plain fit in every window), and with a trend its fit (r, tau and
+    the leakage's K), which then competes with the plain drift and the static effects on the
+    held-out part. The report's entry is the carried drift's when it predicts the held-out
+    part better than the plain one, with ``carrier`` (the leakage) and ``leakage_growth``
+    (K(t_end)/K(0))."""
+    for leak, inherited in leakage_carriers(prob, results, base):
+        _carried_one(prob, results, c, spec, base, fit_fn, progress, pmap, report, T, leak,
+                     inherited)
+
+
+def _carried_one(prob, results, c, spec, base, fit_fn, progress, pmap, report, T, leak, inherited):
+    tr = window_trend(prob, spec, base, pmap, inherited)
+    progress(f"  drift test of {c.effect} carrying {leak}: {spec.quantity} in {N_WINDOWS} "
+             "windows, " + (f"slope {tr['slope_per_s']:+.3g}/s, t = {tr['t_stat']:+.2f} "
+                            f"(critical {tr['t_crit']:.2f})" if tr["t_stat"] is not None
+                            else tr.get("why", "")))
+    if not tr["trend"]:
+        return
+    # started from the windows (the leak at the first window's level: the plain fit's K over
+    # its viscosity ratio there; r the last window's ratio to the first's). r, tau and K
+    # trade off and the cost has local minima in tau (a leak integrates into the position
+    # since the last stop), so tau is first held at a third of the session and at half and
+    # twice that, r and K fitted, then all three from the best (on the training cost: the
+    # held-out part stays unseen)
+    info = [w for w in tr["windows"] if w["informative"]]
+    full = f"effects.{leak}.K"
+    x0 = {f"effects.{c.effect}.{spec.param}": info[-1]["value"] / info[0]["value"],
+          f"effects.{leak}.on": 1.0, full: inherited[full] / info[0]["value"]}
+    lo, hi = ft.PLANT_SPECS[leak]["params"][0][1:3]
+    cand = _carried_candidate(c, leak, x0, (lo, hi))
+    tau = next(fp for fp in cand.params if fp.name.endswith(".tau"))
+    stage = []
+    for k in TAU_STARTS:
+        t0 = min(max(k * T, tau.lo), tau.hi)
+        held = ft.Candidate(c.effect, [fp for fp in cand.params if fp is not tau],
+                            fixed={**cand.fixed, tau.name: t0}, strength_exp=None, kind="drift")
+        stage.append(fit_fn(held, x0))
+    start = min(stage, key=lambda q: q.train_cost)
+    r = fit_fn(cand, start.values)
+    for _ in range(CARRIED_CONTINUE):         # a fit that still gains goes on from its end
+        r2 = fit_fn(cand, r.values)
+        if not r2.train_cost < (1.0 - 1e-3) * r.train_cost:
+            break
+        r = r2
+    if start.train_cost < r.train_cost:       # the full fit wandered off: tau as held
+        r = ft.FitResult(cand, start.values, start.ci95, start.train_cost, start.val_cost,
+                             start.base_val_cost, start.validation_gain, start.nfev,
+                         start.wall_s, start.warnings, start.corr, start.Y)
+    plain = [q for q in results if q.candidate.effect == c.effect and q.candidate.kind == "plant"]
+    if plain and 1.0 - r.val_cost / min(q.val_cost for q in plain) < CARRIED_GAIN:
+        r.blocked = (f"not more than the plain drift: carrying {leak} lowers its held-out cost "
+                     f"by {1.0 - r.val_cost / min(q.val_cost for q in plain):+.0%} (at least "
+                     f"{CARRIED_GAIN:.0%} needed)")
+    r.signature_r2 = None
+    progress(f"    {c.effect} carrying {leak} (drift): held-out gain {r.validation_gain:+.1%}")
+    results.append(r)
+    tr["carrier"] = leak
+    tr["fitted"] = {k.removeprefix("effects."): float(v) for k, v in r.values.items()
+                    if not k.endswith(".on")}
+    tr.update(RATES[c.effect](r.values, T))
+    tr["leakage_growth"] = _leak_growth(r.values, T)
+    tr["rate_unit"] = spec.rate_unit
+    tr["rate_definition"] = RATE_TEXT[c.effect]
+    tr["significant"] = bool(abs(tr["change"]) >= spec.min_change)
+    if not tr["significant"]:
+        tr["why"] = (f"the fitted drift changes the {spec.quantity} by {tr['change']:+.0%} "
+                     f"over the session (at least {spec.min_change:+.0%} needed)")
+        r.blocked = f"not a drift: {tr['why']}"
+    others = [q for q in results if q is not r and q.candidate.effect == c.effect
+              and not getattr(q, "blocked", None)]
+    prev = report.get(c.effect)
+    if (not prev or not prev.get("significant") or not others
+            or r.validation_gain > max(q.validation_gain for q in others)):
+        report[c.effect] = tr

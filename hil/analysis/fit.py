@@ -231,6 +231,8 @@ class Problem:
         self.sim_time = 0.0
         self._cache = {}       # last plant runs (sensor-only changes re-use them)
         self.no_nuisance: set = set()   # channels whose sensor_offset is on
+        self.sensor_evidenced: set = set()   # channels whose sensor error the start showed (hil.analysis.start)
+        self.x0_fitted = False          # init.x0 fitted to the start (hil.analysis.start)
 
     # ---- simulation
     def values(self, overrides: dict | None) -> dict:
