@@ -204,3 +204,33 @@ def test_a_warming_accumulator_is_named_with_its_rate_a_static_one_is_not(tmp_pa
     d2 = rep2["drift"]["accumulator_heat"]
     assert not d2["trend"] and not d2["selected"]
     assert [c["kind"] for c in rep2["candidates"] if c["selected"]] == ["plant"]
+
+
+def test_a_laminar_leakage_growing_with_the_oil_warming_is_explained(tmp_path):
+    """Forklift, a pump leakage K = 1e-12 m^3/(s*Pa) that grows as the oil warms
+    (viscosity_drift r = 0.5, tau = 6 s: K*nu0/nu(t), 1.82 times larger at the end); the
+    profile has neither. The model's own volumetric loss is an efficiency on the flow (it
+    follows the speed), so a drift of it alone explains the position lost but not the
+    pressure the leak sets with the valve closed, nor the torque, power and speed that
+    follow it (the old verdict: cylinder_leakage, unexplained on five channels). The drift
+    carries a laminar leakage it scales (drift.leakage_carriers): every channel explained,
+    the leakage's growth over the session within 15 % (observed 0.1 %). Kills: a drift
+    without a leakage, the cylinder's leakage as the carrier (its fit leaves the pump's
+    pressure), a tau fitted from one start (a local minimum at 0.24 training cost against
+    the truth's 0.068). About 2-4 minutes: the windows' trend test runs three times (plain,
+    with each leakage) and the carried fits start from three time constants."""
+    rep, _ = cc.run_case("forklift", tmp_path, "leakgrow", None,
+                         {**_on("pump_leakage", K=1e-12), **_on("viscosity_drift", r=0.5, tau=6.0)})
+    assert rep["verdict"] == "effect_found", (rep["selected"], rep["unexplained"])
+    assert rep["selected"] == ["viscosity_drift"], rep["selected"]
+    for c in ("speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el"):
+        assert rep["channels"][c]["verdict"] in ("effect", "within_tolerance"), (c, rep["channels"][c])
+    d = rep["drift"]["viscosity_drift"]
+    assert d["selected"] and d["carrier"] == "pump_leakage", d
+    T = (len(cc.forklift_commands()["speed_ref"]) - 1) / 500.0     # the plant's last row
+    truth = 1.0 / (1.0 + (0.5 - 1.0) * (1.0 - math.exp(-T / 6.0)))
+    assert abs(d["leakage_growth"] / truth - 1.0) < 0.15, (d["leakage_growth"], truth)
+    assert abs(rep["params"]["pump_leakage.K"]["value"] / 1e-12 - 1.0) < 0.15
+    # the written profile switches the carried leakage on with the drift
+    prof = load_profile(tmp_path / "out_leakgrow" / "profile.yaml")
+    assert {"viscosity_drift", "pump_leakage"} <= set(prof.enabled_effects())

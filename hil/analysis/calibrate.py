@@ -27,7 +27,11 @@ Steps (issue 8):
    held-out error against the others without it (joint_refit).
 6. Verdict: ``effect_found`` when effects were selected and what remains is within
    tolerance or shows no structure; ``unexplained_residual`` otherwise, with each remaining
-   channel's signature (what it correlates with, its spectral peak).
+   channel's signature (what it correlates with, its spectral peak), and per channel the
+   share of its residual the selected effects removed (``share_removed``).
+
+Before the rounds, a position that reads elsewhere at the start is told apart as a start
+elsewhere, the position sensor's gain and offset, or both (hil.analysis.start).
 
 Declared tunables: a profile parameter leaf may carry ``tunable: true`` (optionally
 ``bounds: [lo, hi]`` in the leaf's unit; default +-30 % of the value); tunables are fitted
