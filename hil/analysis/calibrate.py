@@ -27,7 +27,11 @@ Steps (issue 8):
    held-out error against the others without it (joint_refit).
 6. Verdict: ``effect_found`` when effects were selected and what remains is within
    tolerance or shows no structure; ``unexplained_residual`` otherwise, with each remaining
-   channel's signature (what it correlates with, its spectral peak).
+   channel's signature (what it correlates with, its spectral peak), and per channel the
+   share of its residual the selected effects removed (``share_removed``).
+
+Before the rounds, a position that reads elsewhere at the start is told apart as a start
+elsewhere, the position sensor's gain and offset, or both (hil.analysis.start).
 
 Declared tunables: a profile parameter leaf may carry ``tunable: true`` (optionally
 ``bounds: [lo, hi]`` in the leaf's unit; default +-30 % of the value); tunables are fitted
@@ -43,6 +47,7 @@ DIR/residual.png, DIR/profile.yaml (the input profile with the selected effects 
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import multiprocessing as mp
@@ -57,13 +62,12 @@ import yaml
 from hil.analysis import diagnose as dg
 from hil.analysis import drift as dr
 from hil.analysis import known as kn
+from hil.analysis import start as sa
 from hil.analysis import fit as ft
 from hil.analysis.metrics import indices
 from hil.analysis.replay import read_sensor_effects
 from hil.config.profile import load_profile
 from hil.config.units import from_si
-from hil.config.yamlfile import read_yaml
-from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.io.checks import check_session
 from plant import sensor_effects as se
@@ -183,7 +187,9 @@ def sensor_beyond_accuracy(prob, r) -> str | None:
     accuracies off fits something else (a draw wire whose gain and offset follow a creeping
     boom): the residual is then another effect's, or unexplained."""
     c = r.candidate
-    if c.effect != "sensor_offset":
+    if c.effect != "sensor_offset" or c.channel in prob.sensor_evidenced:
+        # (a position read elsewhere at the start, taken as the sensor's against a start
+        # elsewhere on every channel: hil.analysis.start)
         return None
     j = prob.channels.index(c.channel)
     s = prob.specs[j]
@@ -255,10 +261,41 @@ def channel_verdicts(prob, sys0, sys_f, desc_f, selected) -> dict:
         u, f = DISPLAY.get(s.unit, (s.unit, 1.0))
         out[c] = {"verdict": v, "effects": carried, "unit": s.unit,
                   "residual_rms_before": float(sys0[j]), "residual_rms": float(sys_f[j]),
+                  "share_removed": share_removed(sys0[j], sys_f[j]),
                   "tolerance": float(tol),
                   "signature": dg.signature_text(c, desc_f[c], u, sys_f[j] * f, tol * f),
                   "correlations": {n: round(r, 3) for n, r in desc_f[c]["corr"][:4]},
                   "spectral_peak_hz": desc_f[c]["peak"]["f_hz"] if desc_f[c]["peak"] else None}
+    return out
+
+
+def share_removed(before: float, after: float) -> float | None:
+    """The share of a channel's held-out systematic residual (rms) that the selected effects
+    removed, 1 - after / before: 1 all of it, 0 none, negative where they made it larger;
+    None for a channel without a systematic residual before."""
+    if not (math.isfinite(before) and math.isfinite(after)) or before <= 0.0:
+        return None
+    return float(1.0 - after / before)
+
+
+def removed_text(report: dict) -> list[str]:
+    """report.md's lines on how much of each channel's residual the selected effects
+    removed, for the channels beyond their tolerance before: the rms before and after and
+    the share removed, and whether that explains the channel (within its tolerance after)
+    or only part of it."""
+    out = []
+    for c, d in report["channels"].items():
+        if d["residual_rms_before"] <= d["tolerance"]:
+            continue
+        u, f = DISPLAY.get(d["unit"], (d["unit"], 1.0))
+        sh = d.get("share_removed")
+        how = ("explained: within its tolerance after" if d["residual_rms"] <= d["tolerance"]
+               else "partial: still beyond its tolerance" if sh is not None and sh > 0.0
+               else "not explained")
+        by = f" by {', '.join(d['effects'])}" if d["effects"] else ""
+        out.append(f"- {c}: {d['residual_rms_before'] * f:.3g} {u} rms before, "
+                   f"{d['residual_rms'] * f:.3g} {u} after (tolerance {d['tolerance'] * f:.3g} "
+                   f"{u}): {'-' if sh is None else f'{sh:.0%}'} removed{by}; {how}")
     return out
 
 
@@ -306,7 +343,7 @@ def _start_mismatch(prob, Y) -> dict:
     return out
 
 
-def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
+def initial_state(prob, progress=_progress, explained: dict | None = None) -> tuple[str, str | None]:
     """How the replay starts, and a warning when the session does not start there.
 
     The replay starts from the rig's initial state; a rig with ``init.x0`` starts at rest at
@@ -315,8 +352,15 @@ def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
     channel's first samples). A session cut from a longer recording can still start in
     motion or under a pressure that position does not set (the line of a stopped pump):
     the difference would be fitted as an offset. Such a start is reported in a warning that
-    names the channels (see :func:`_start_mismatch`). Returns (note, warning or None)."""
-    if getattr(prob, "x0_from_start", False):
+    names the channels (see :func:`_start_mismatch`; ``explained``: the overrides of a
+    sensor error hil.analysis.start took the position's start for). Returns (note, warning
+    or None)."""
+    if prob.x0_fitted:
+        u, f = DISPLAY.get("m", ("m", 1.0))
+        note = (f"at rest at init.x0 = {prob.profile.values['init.x0'] * f:.4g} {u}, fitted: "
+                "the position read elsewhere at the start, taken as a start elsewhere "
+                "(hil.analysis.start)")
+    elif getattr(prob, "x0_from_start", False):
         u, f = DISPLAY.get("m", ("m", 1.0))
         note = (f"at rest at init.x0 = {prob.profile.values['init.x0'] * f:.4g} {u}, from the "
                 f"first samples of the position channel (pressure in equilibrium)")
@@ -324,7 +368,7 @@ def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
         note = "the session's conditions (init.x0 from its sidecar)"
     else:
         note = "the profile's initial state"
-    bad = _start_mismatch(prob, prob.simulate({}))
+    bad = _start_mismatch(prob, prob.simulate(explained or {}))
     if not bad:
         return note, None
     parts = []
@@ -338,6 +382,30 @@ def initial_state(prob, progress=_progress) -> tuple[str, str | None]:
            "is fitted on this session")
     progress(f"warning: {w}")
     return note, w
+
+
+def _start_or_sensor(prob, pos, progress):
+    """The position reads elsewhere at the start (hil.analysis.start): a start elsewhere,
+    the sensor's gain and offset, or both, chosen against every channel. A chosen start
+    sets the replay's ``init.x0``; a chosen sensor error makes the channel's sensor_offset
+    a candidate the rounds may select whatever its size in stated accuracies
+    (``prob.sensor_evidenced``). Returns (note, warning or None, the report's entry)."""
+    d = sa.decide(prob, pos, GAIN_MIN, MAX_NFEV, progress)
+    vals = d["alternatives"][d["chosen"]]["params"]
+    if d["chosen"] != "sensor_gain_offset":
+        prob.profile = prob.profile.with_conditions(
+            {"init.x0": {"value": vals["init.x0"], "unit": "m"}},
+            source="hil calibrate: the start fitted (hil.analysis.start)")
+        prob._cache.clear()
+        prob.x0_fitted = True
+    explained = {}
+    if d["chosen"] != "start_elsewhere":
+        prob.sensor_evidenced = {pos}
+        explained = {"effects.sensor_offset.on": 1.0,
+                     **{k: v for k, v in vals.items() if k.startswith("effects.sensor_offset.")}}
+    progress(f"  {sa.text(d)}")
+    note, warning = initial_state(prob, progress, explained=explained)
+    return note, warning, d
 
 
 def _to_fit(ranked) -> list:
@@ -691,6 +759,10 @@ def run_calibration(session, profile, progress=_progress) -> dict:
              f"{len(prob.channels)} channels; train t < {prob.t[prob.n_train]:.2f} s, held out after")
     base: dict = {}
     start_note, start_warning = initial_state(prob, progress)
+    start_rep = None
+    pos = sa.position_channel(prob)
+    if start_warning and pos is not None and pos in _start_mismatch(prob, prob.simulate({})):
+        start_note, start_warning, start_rep = _start_or_sensor(prob, pos, progress)
     Y0 = prob.simulate(base)
     progress(f"nominal replay: {prob.sim_time:.2f} s wall")
     base_val = ft.robust_cost(prob.residual(Y0, prob.val_rows))
@@ -710,6 +782,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     current = dict(base)
     Ycur, cur_val = Y0, base_val
     warnings: list[str] = [start_warning] if start_warning else []
+    if start_rep is not None:
+        warnings.append(sa.text(start_rep))
     warnings += [f"command {u}: {n}" for u, n in prob.command_notes.items()
                  if "held for each logged sample" in n]
     done_keys: set[str] = set()
@@ -786,6 +860,7 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             progress("  no candidate explains the residual on the held-out part")
             break
         best = max(ok, key=lambda r: r.validation_gain)
+        picked = best
         if best.candidate.kind == "plant" and best.nfev >= MAX_NFEV:
             progress(f"  polishing {best.candidate.effect} ...")
             x0 = {fp.name: best.values[fp.name] for fp in best.candidate.params}
@@ -825,9 +900,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         if best.candidate.effect == "sensor_offset":
             prob.no_nuisance.add(best.candidate.channel)
         Ycur, cur_val = best.Y, best.val_cost
-        for j, cj in enumerate(candidates_report):
-            if cj["effect"] == best.candidate.effect and cj.get("channel") == best.candidate.channel \
-                    and cj["round"] == rnd + 1 and cj.get("kind") == best.candidate.kind:
+        for cj, r in zip(candidates_report[-len(results):], results):
+            if r is picked:
                 cj["selected"] = True
 
     joint_rep = None
@@ -918,6 +992,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
                               "signature": d["signature"]}
                           for c, d in channels.items() if d["verdict"] == "imperfection"},
         "indistinguishable": {k: t[0] for k, t in ties.items() if k in kept_keys},
+        "initial_state": ({k: v for k, v in start_rep.items() if not k.startswith("_")}
+                          if start_rep else None),
         "warnings": warnings + [t[1] for k, t in ties.items() if k in kept_keys],
         "method": {
             "split": f"train: first {ft.TRAIN_FRAC:.0%} (t < {prob.t[prob.n_train]:.3f} s), "
@@ -1003,10 +1079,28 @@ def _clean(o):
     return o
 
 
+def complete_raw(profile_path: Path) -> dict:
+    """The profile as the loader read it, standing on its own: a ``base:``'s sections merged
+    in (hil.config.profile: each section of the file replaces the base's whole), ``base``
+    dropped, and a relative ``contract.file`` made absolute as the loader resolved it (from
+    the profile's folder), so that the written profile is complete and loads from any
+    folder."""
+    prof = load_profile(profile_path)
+    raw = copy.deepcopy(prof.raw)
+    raw.pop("base", None)
+    con = raw.get("contract")
+    if isinstance(con, dict) and isinstance(con.get("file"), str):
+        f = Path(con["file"])
+        if not f.is_absolute():
+            con["file"] = str((Path(prof.path).parent / f).resolve())
+    return raw
+
+
 def write_profile(profile_path: Path, report: dict, session_name: str, out: Path) -> Path:
-    """The input profile with the selected effects written under ``effects:`` (or, for
-    sensor effects of a rig that does not declare them, under ``sensor_effects:``)."""
-    raw = read_yaml(profile_path, HilError) or {}
+    """The input profile (complete: :func:`complete_raw`) with the selected effects written
+    under ``effects:`` (or, for sensor effects of a rig that does not declare them, under
+    ``sensor_effects:``)."""
+    raw = complete_raw(profile_path)
     internal = report["_internal"]
     prob = internal["prob"]
     model = prob.model
@@ -1058,8 +1152,18 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
                                                 "(hil calibrate)" if left_out else
                                                 "catalogue default, not fitted (hil calibrate)")}
         sec[e] = entry
+        for other in _carried_effects(r):
+            # an effect the selected one carries (a laminar leakage a viscosity drift scales)
+            oe = {}
+            for p in CATALOGUE[other].params:
+                full = f"effects.{other}.{p.name}"
+                if full in r.values:
+                    lo, hi = r.ci95.get(full, (math.nan, math.nan))
+                    oe[p.name] = {"value": float(r.values[full]), "unit": model.params.get(full).unit,
+                                  "source": f"{src}, ci95 [{lo:.4g}, {hi:.4g}] (fitted with {e})"}
+            sec[other] = oe
         for fp in tunables_in(r, prob):
-            _set_leaf(raw, fp.name, float(r.values[fp.name]), src)
+            _set_leaf(raw, fp.name, float(r.values[fp.name]), src, fp.unit)
     path = out / "profile.yaml"
     head = (f"# {raw.get('name', '')}: calibrated by hil calibrate on {session_name} "
             f"(verdict {report['verdict']}); see report.md\n")
@@ -1067,20 +1171,33 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
     return path
 
 
+def _carried_effects(r) -> list[str]:
+    """The effects a selected result switches on beside its own (hil.analysis.drift: the
+    leakage a viscosity drift carries)."""
+    e = r.candidate.effect
+    return [k.split(".")[1] for k in r.candidate.fixed
+            if k.startswith("effects.") and k.endswith(".on") and k.split(".")[1] != e]
+
+
 def tunables_in(r, prob):
     return [fp for fp in tunables(prob.profile) if fp.name in r.values]
 
 
-def _set_leaf(raw, dotted, value, src):
-    node = raw.get("params") or {}
+def _set_leaf(raw, dotted, value, src, si_unit):
+    """A parameter leaf under ``params:`` set to ``value`` (SI): in the leaf's own unit when
+    it has one, else in SI with ``si_unit`` written beside it (a value without its unit does
+    not load)."""
+    node = raw.setdefault("params", {})
     parts = dotted.split(".")
     for p in parts[:-1]:
         node = node.setdefault(p, {})
     leaf = node.get(parts[-1], {})
-    try:
-        leaf["value"] = float(from_si(value, leaf.get("unit", "")))
-    except Exception:
-        leaf["value"] = value
+    if not isinstance(leaf, dict):
+        leaf = {}
+    if leaf.get("unit"):
+        leaf["value"] = float(from_si(value, leaf["unit"]))
+    else:
+        leaf["value"], leaf["unit"] = float(value), si_unit
     leaf["source"] = src
     node[parts[-1]] = leaf
 
@@ -1146,14 +1263,22 @@ def write_markdown(report: dict, out: Path) -> Path:
                      f"{'yes' if c['selected'] else ''} | "
                      f"{'; '.join(c['warnings'] + ([c['blocked']] if c.get('blocked') else []))} |")
     lines += _markdown_drift_known(report)
+    ist = report.get("initial_state")
+    if ist:
+        lines += ["", "## Where the session starts", "", sa.text(ist) + ".", "", ist["rule"] + "."]
     lines += ["", "## Verdict per channel", "", "| channel | verdict | effects | held-out "
-              "systematic residual before | after | tolerance |", "|---|---|---|---|---|---|"]
+              "systematic residual before | after | removed | tolerance |",
+              "|---|---|---|---|---|---|---|"]
     for c, d in report["channels"].items():
         u, f = DISPLAY.get(d["unit"], (d["unit"], 1.0))
+        sh = d.get("share_removed")
         lines.append(f"| {c} | {d['verdict']} | {', '.join(d['effects']) or '-'} | "
                      f"{d['residual_rms_before'] * f:.3g} {u} | {d['residual_rms'] * f:.3g} {u} | "
-                     f"{d['tolerance'] * f:.3g} {u} |")
+                     f"{'-' if sh is None else f'{sh:.0%}'} | {d['tolerance'] * f:.3g} {u} |")
     lines += ["", report["method"]["leftover_rule"] + "."]
+    removed = removed_text(report)
+    if removed:
+        lines += ["", "## How much of the residual was removed (held-out part)", ""] + removed
     if report["unexplained"]:
         lines += ["", "## Unexplained residual", ""]
         for c, d in report["unexplained"].items():
