@@ -20,8 +20,9 @@ from hil.analysis import fit as ft
 from hil.analysis import known as kn
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.io.session import Session
+from hil.profiles import shipped_profiles
 
-SHIPPED = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml") if p.stem != "sensors")
+SHIPPED = shipped_profiles()
 
 
 def _problem(profile):

@@ -9,8 +9,9 @@ import pytest
 
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.contract.dbc import contract_for
+from hil.profiles import shipped_profiles
 
-PROFILES = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml") if p.stem != "sensors")
+PROFILES = shipped_profiles()
 
 
 @pytest.mark.parametrize("name", PROFILES)

@@ -14,3 +14,10 @@ from pathlib import Path
 
 # a wheel installs the profiles as files, so the resource folder is a real directory
 PROFILE_DIR = Path(str(importlib.resources.files(__name__)))
+
+
+def shipped_profiles() -> list[str]:
+    """The names of the shipped rig profiles: every YAML here but the sensor types
+    (``sensors.yaml``) and the diagnostic descriptions (``NAME_diag.yaml``)."""
+    return sorted(p.stem for p in PROFILE_DIR.glob("*.yaml")
+                  if p.stem != "sensors" and not p.stem.endswith("_diag"))

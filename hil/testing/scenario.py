@@ -75,6 +75,7 @@ from hil.contract.diagnostics import description_of
 from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
+from hil.profiles import shipped_profiles
 from hil.runtime.control import ECU_PREFIX, _si_value, sensor_slots
 from hil.testing.bench import ECUS, MODES, PLACEHOLDERS, HilAssertion, HilBench, ecu_command
 from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
@@ -143,9 +144,7 @@ def _profile_path(path: Path, name: str) -> str:
                  PROFILE_DIR / f"{name}.yaml", PROFILE_DIR / name):
         if cand.is_file():
             return str(cand.resolve())
-    # not profiles: the sensor types and the diagnostic descriptions (NAME_diag.yaml)
-    shipped = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml")
-                     if p.stem != "sensors" and not p.stem.endswith("_diag"))
+    shipped = shipped_profiles()
     raise ScenarioError(f"{path}: profile: {name}: no such profile file (relative to "
                         f"{path.parent}) nor a shipped profile ({', '.join(shipped)})")
 
