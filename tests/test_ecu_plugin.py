@@ -176,9 +176,15 @@ steps:
         "frames); profile5 data id 0x00C1 in the mapping" in out
     assert "the ECU under test never connected: no valid command frame in 0.100 s " \
            "(FL_Cmd 0 received)" in out
-    assert out.count("the ECU under test never connected") == 3   # 2 tests and the scenario
-    assert "the ECU under test fell silent: the bench's watchdog fired at t=0.4" in out
+    # each case's own error, from the JUnit XML (the terminal repeats a message in its short
+    # summary, cut to the terminal's width or, with CI set, whole)
     cases = {tc.get("name"): tc for tc in ET.parse(pytester.path / "report.xml").iter("testcase")}
+    never = {name for name, tc in cases.items() if tc.find("error") is not None
+             and "the ECU under test never connected" in (tc.find("error").get("message") or "")
+             + (tc.find("error").text or "")}
+    assert never == {"test_nobody_commands", "test_every_command_rejected",
+                     "speed command stays 0 after the fault"}, never
+    assert "the ECU under test fell silent: the bench's watchdog fired at t=0.4" in out
     for name in ("test_nobody_commands", "test_the_ecu_dies_behind_the_bench",
                  "test_every_command_rejected", "speed command stays 0 after the fault"):
         assert cases[name].find("error") is not None, name
