@@ -314,7 +314,7 @@ class Control:
             raise HilError(f"set: {name}: not tunable (the profile's bridge.tunable: "
                            f"{', '.join(tun) or 'none'})")
         decl = br.model.params.get(name)
-        value = _si_value(self._arg(msg, "value"), decl.unit, f"set: {name}")
+        value = si_value(self._arg(msg, "value"), decl.unit, f"set: {name}")
         check_bounds(f"set: {name}", value, decl.unit, decl.min, decl.max, decl.positive)
         i = br.model.params.index(name)
         old = float(br.plant.p[i])
@@ -338,7 +338,7 @@ class Control:
         if spec is None:
             have = ", ".join(ECU_PREFIX + n for n in link.targets) or "none yet"
             raise HilError(f"set: {name}: not a target of the ECU (targets: {have})")
-        value = _si_value(self._arg(msg, "value"), spec["unit"], f"set: {name}")
+        value = si_value(self._arg(msg, "value"), spec["unit"], f"set: {name}")
         check_bounds(f"set: {name}", value, spec["unit"],
                      -math.inf if spec.get("lo") is None else spec["lo"],
                      math.inf if spec.get("hi") is None else spec["hi"], bool(spec.get("positive")))
@@ -357,7 +357,7 @@ class Control:
 
     def _op_force(self, msg, k):
         name = self._input(msg, "force")
-        value = _si_value(self._arg(msg, "value"), None, f"force: {name}")
+        value = si_value(self._arg(msg, "value"), None, f"force: {name}")
         lo, hi = self.input_range.get(name, (-math.inf, math.inf))
         check_bounds(f"force: {name}", value, self.input_unit.get(name, "(SI)"), lo, hi)
         self.bridge.forced[self.inputs[name]] = value
@@ -378,7 +378,7 @@ class Control:
 
     def _op_pause_link(self, msg, k):
         br = self.bridge
-        s = _si_value(self._arg(msg, "seconds"), "s", "pause_link")
+        s = si_value(self._arg(msg, "seconds"), "s", "pause_link")
         run_s = self.run_s
         check_bounds("pause_link", s, "s", 0.0, MAX_PAUSE_S if run_s is None else run_s,
                      why=("the stated maximum for a run without a duration" if run_s is None
@@ -472,7 +472,7 @@ class Control:
         if msg.get("until_k") is not None:
             target = int(msg["until_k"])
         elif msg.get("seconds") is not None:
-            s = _si_value(msg["seconds"], "s", "advance")
+            s = si_value(msg["seconds"], "s", "advance")
             target = k + int(round(s / self.bridge.period_s))
         else:
             target = k + int(self._arg(msg, "cycles"))
@@ -529,7 +529,7 @@ def sensor_slots(chan_slots: dict) -> dict[str, int]:
 _NUM = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S*)\s*$")
 
 
-def _si_value(v, dim: str | None, where: str) -> float:
+def si_value(v, dim: str | None, where: str) -> float:
     """A number (SI) or a text, a number with an optional unit (``"250 bar"``, ``"3"``),
     in SI; ``dim`` the SI unit it must have (None: a bare number only, taken as SI)."""
     if isinstance(v, bool):

@@ -76,7 +76,7 @@ from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
 from hil.profiles import shipped_profiles
-from hil.runtime.control import ECU_PREFIX, _si_value, sensor_slots
+from hil.runtime.control import ECU_PREFIX, si_value, sensor_slots
 from hil.testing.bench import ECUS, MODES, PLACEHOLDERS, HilAssertion, HilBench, ecu_command
 from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
 
@@ -436,7 +436,7 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
                                     f"{', '.join(inputs)})")
             if act == "force":
                 try:
-                    _si_value(a["value"], None, f"{w}.value")
+                    si_value(a["value"], None, f"{w}.value")
                 except HilError as e:
                     raise ScenarioError(str(e)) from None
     dtc_names = None
@@ -516,7 +516,7 @@ def _check_set(nm: Names, a: dict, w: str, ecu: str) -> None:
                 have = ", ".join(ECU_PREFIX + n for n in nm.targets) or "none"
                 raise ScenarioError(f"{w}.name: {name}: not a target of the reference "
                                     f"controller (targets: {have})")
-            why = check_target(spec, _si_value(v, spec["unit"], f"{w}.value"))
+            why = check_target(spec, si_value(v, spec["unit"], f"{w}.value"))
             if why:
                 raise ScenarioError(f"{w}.value: {why}")
             return
@@ -525,7 +525,7 @@ def _check_set(nm: Names, a: dict, w: str, ecu: str) -> None:
             raise ScenarioError(f"{w}.name: {name}: not tunable (profile {prof.name}'s "
                                 f"bridge.tunable: {', '.join(tun) or 'none'})")
         decl = prof.model.params.get(name)
-        value = _si_value(v, decl.unit, f"{w}.value")
+        value = si_value(v, decl.unit, f"{w}.value")
     except ScenarioError:
         raise
     except HilError as e:
