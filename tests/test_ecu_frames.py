@@ -27,6 +27,7 @@ from hil.contract.dbc import contract_for
 from hil.errors import HilError
 from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
 from hil.runtime.bus import BusConfig, ManagedBus
+from hil.runtime.ecu_frames import INTERVALS_KEPT, EcuFrameReader
 from hil.runtime.busio import BusIO
 from hil.runtime.ecu_frames import EcuFrames
 from hil.testing.bench import BenchSpec, HilAssertion, HilBench
@@ -404,3 +405,26 @@ def test_the_stand_in_writes_only_unmapped_signals_of_frames_the_ecu_sends():
         status_plan(c, {"LIFT_CTRL_REQ.PumpMotSpdReq": "mode"}, 1e-3, "p.yaml")
     with pytest.raises(HilError, match=r"HIL_LIFT_SENS is not a frame the ECU sends"):
         status_plan(c, {"HIL_LIFT_SENS.ForkPos": "phase"}, 1e-3, "p.yaml")
+
+
+def test_a_frame_s_timing_runs_over_the_whole_run_in_bounded_memory():
+    """A long run keeps a ring of the last INTERVALS_KEPT intervals for the jitter
+    percentiles, and counts, mean, min, max, missed cycles and bursts over every one: a
+    missed cycle and a burst early in the run stay counted after the ring has moved on."""
+    c = contract_for(load_profile("forklift_ecu"), warn=None)
+    ef = next(e for e in c.ecu_frames if e.cycle_ms)
+    r = EcuFrameReader(ef, 10)
+    T = int(round(ef.cycle_ms * 1e6))
+    t = 0
+    r.stamp(t)
+    for d in [3 * T, T // 4] + [T] * (INTERVALS_KEPT + 100):   # two cycles missed, a burst
+        t += d
+        r.stamp(t)
+    tm = r.timing()
+    assert len(r.intervals) == INTERVALS_KEPT
+    assert tm["frames"] == INTERVALS_KEPT + 103
+    assert tm["missed"] == 2 and tm["bursts"] == 1
+    assert tm["interval_max_ms"] == round(3 * T / 1e6, 4)
+    assert tm["interval_min_ms"] == round(T / 4 / 1e6, 4)
+    assert tm["jitter_max_ms"] == round(2 * T / 1e6, 4) and tm["jitter_p99_ms"] == 0.0
+    assert tm["interval_mean_ms"] == round(t / (INTERVALS_KEPT + 102) / 1e6, 4)

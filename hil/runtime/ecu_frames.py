@@ -23,7 +23,9 @@ lockstep by the cycle that took it (``k * period``: exact, the same on every run
 the DBC's cycle time T (``GenMsgCycleTime``), over the intervals d between arrivals:
 ``jitter = |d - T|`` (p50, p99, max), ``missed`` cycles (an interval over 1.5 T counts
 ``round(d / T) - 1``), ``bursts`` (an interval under 0.5 T: two frames in one cycle), and the
-intervals' mean, min and max. Every interval is kept (8 bytes a frame) for the summary.
+intervals' mean, min and max. The count, mean, min, max, missed cycles, bursts and the
+largest jitter run over the whole run; the p50 and p99 of the jitter are over the last
+``INTERVALS_KEPT`` intervals (a ring: a day at 1 kHz would otherwise hold 690 MB).
 """
 
 from __future__ import annotations
@@ -31,11 +33,12 @@ from __future__ import annotations
 import collections
 import math
 import time
-from array import array
 
 import numpy as np
 
 from hil.contract.codec import FrameCodec
+
+INTERVALS_KEPT = 1 << 16      # the jitter percentiles' window, intervals (512 KiB a frame)
 
 PREFIX = "ecu."
 PENDING_MAX = 100_000
@@ -78,7 +81,14 @@ class EcuFrameReader:
         self.cycle_ns = None if not ef.cycle_ms else int(round(ef.cycle_ms * 1e6))
         self.arrivals = 0
         self.last_ns = None
-        self.intervals = array("q")
+        self.intervals: collections.deque = collections.deque(maxlen=INTERVALS_KEPT)
+        self.n_int = 0            # running over the whole run (the module text)
+        self.sum_int = 0
+        self.min_int = None
+        self.max_int = None
+        self.max_jit = 0
+        self.missed = 0
+        self.bursts = 0
         self.rejected: dict[str, int] = {}
         self.accepted = 0
         self.values = [math.nan] * len(self.names)
@@ -88,7 +98,19 @@ class EcuFrameReader:
     def stamp(self, t_ns: int) -> None:
         last = self.last_ns
         if last is not None:
-            self.intervals.append(t_ns - last)
+            d = t_ns - last
+            self.intervals.append(d)
+            self.n_int += 1
+            self.sum_int += d
+            self.min_int = d if self.min_int is None else min(self.min_int, d)
+            self.max_int = d if self.max_int is None else max(self.max_int, d)
+            T = self.cycle_ns
+            if T:
+                self.max_jit = max(self.max_jit, abs(d - T))
+                if d > 1.5 * T:
+                    self.missed += int(round(d / T)) - 1
+                elif d < 0.5 * T:
+                    self.bursts += 1
         self.last_ns = t_ns
         self.arrivals += 1
 
@@ -121,24 +143,20 @@ class EcuFrameReader:
 
     def timing(self) -> dict:
         """The frame's arrivals against its cycle time (the module text)."""
-        d = np.frombuffer(self.intervals, dtype=np.int64) if len(self.intervals) else \
-            np.zeros(0, dtype=np.int64)
         out = {"id": f"0x{self.ef.frame_id:X}", "cycle_ms": self.ef.cycle_ms,
                "mapped": self.ef.command is not None, "frames": self.arrivals,
                "accepted": self.accepted, "unreadable": dict(self.rejected)}
-        if len(d):
-            out.update(interval_mean_ms=round(float(d.mean()) / 1e6, 4),
-                       interval_min_ms=round(float(d.min()) / 1e6, 4),
-                       interval_max_ms=round(float(d.max()) / 1e6, 4))
+        if self.n_int:
+            out.update(interval_mean_ms=round(self.sum_int / self.n_int / 1e6, 4),
+                       interval_min_ms=round(self.min_int / 1e6, 4),
+                       interval_max_ms=round(self.max_int / 1e6, 4))
             T = self.cycle_ns
             if T:
-                jit = np.abs(d - T)
-                late = d[d > 1.5 * T]
+                jit = np.abs(np.fromiter(self.intervals, dtype=np.int64) - T)
                 out.update(jitter_p50_ms=round(float(np.percentile(jit, 50)) / 1e6, 4),
                            jitter_p99_ms=round(float(np.percentile(jit, 99)) / 1e6, 4),
-                           jitter_max_ms=round(float(jit.max()) / 1e6, 4),
-                           missed=int(np.sum(np.rint(late / T) - 1)),
-                           bursts=int(np.sum(d < 0.5 * T)))
+                           jitter_max_ms=round(self.max_jit / 1e6, 4),
+                           missed=self.missed, bursts=self.bursts)
         return out
 
 
