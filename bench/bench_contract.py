@@ -28,11 +28,10 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from hil.commands.demo import free_udp_port, hil_command  # noqa: E402  (after the path set-up)
 from hil.config.profile import load_profile  # noqa: E402
 from hil.contract.dbc import contract_for, profile_channels  # noqa: E402
 from hil.contract.endpoint import Endpoint  # noqa: E402
-from hil.procs import Child  # noqa: E402
+from hil.procs import Child, free_udp_port, hil_command  # noqa: E402  (after the path set-up)
 
 PROFILES = ("forklift", "forklift_ecu", "forklift_fd", "wheel_loader", "wheel_loader_j1939")
 DURATION_S = float(os.environ.get("HIL_BENCH_CONTRACT_S", "20"))

@@ -6,11 +6,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hil.commands.demo import free_udp_port, hil_command
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.errors import HilError
-from hil.procs import Child
+from hil.procs import Child, free_udp_port, hil_command
 from hil.runtime.bus import ManagedBus, bus_config
 
 ROOT = Path(__file__).resolve().parent.parent

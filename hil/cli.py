@@ -1,7 +1,8 @@
 """The one entry point, ``hil``.
 
-Each sub-command's parser sets ``target="module:function"``; :func:`main` imports that
-module when the command runs. This is a dispatch table, not a hidden import loop: nothing
+Each sub-command's parser sets ``target="module:function"``, a module of hil.commands (one
+a sub-command: its arguments, then the library); :func:`main` imports that module when the
+command runs. This is a dispatch table, not a hidden import loop: nothing
 imports this module, and importing a command on use keeps ``hil --help`` instant and makes a
 command load only the libraries it needs.
 
@@ -243,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     _output(p, "--ecu-link", default=None, metavar="PATH",
             help="the reference controller's side channel (hil controller --ecu-link PATH): its targets as parameters (set ecu.NAME), its fault reports as events")
     _add_live(p)
-    p.set_defaults(target="hil.runtime.run:cmd_run")
+    p.set_defaults(target="hil.commands.run:cmd_run")
 
     p = sub.add_parser("ctl", help="control a running bridge (hil run --control PATH)")
     p.add_argument("--socket", required=True, metavar="PATH", help="the bridge's control socket")
@@ -272,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = csub.add_parser("advance", help="wait until the bridge has run S more simulated seconds (with --hold: run them)")
     c.add_argument("seconds", type=finite_nonneg)
     csub.add_parser("stop", help="end the run")
-    p.set_defaults(target="hil.runtime.control:cmd_ctl")
+    p.set_defaults(target="hil.commands.ctl:cmd_ctl")
 
     p = sub.add_parser("test", help="run YAML scenarios (*.hil.yaml) through the pytest plugin",
                        description="Run YAML scenarios (hil.testing.scenario) with pytest and the "
@@ -280,7 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(--junitxml F, --hil-mode realtime, --hil-ecu none, ...).")
     p.add_argument("scenario", metavar="SCENARIO.hil.yaml")
     p.add_argument("pytest_args", nargs=argparse.REMAINDER, metavar="...")
-    p.set_defaults(target="hil.testing.scenario:cmd_test")
+    p.set_defaults(target="hil.commands.test:cmd_test")
 
     p = sub.add_parser("export", help="a run's MCAP log as MF4, BLF or ASC (CANape, CANoe, asammdfgui, Vector viewers)")
     p.add_argument("mcap", metavar="RUN.mcap")
@@ -317,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where in the recording to start (s from its start; default 0)")
     p.add_argument("--play-to", type=positive_float, default=None, metavar="S",
                    help="where in the recording to end (default: its end); the last command is then held")
-    p.set_defaults(target="hil.ecu.controller:cmd_controller")
+    p.set_defaults(target="hil.commands.controller:cmd_controller")
 
     p = sub.add_parser("uds", help="UDS diagnostics (ISO 14229) with any ECU on the bus: DTCs, DIDs, sessions")
     p.add_argument("--profile", required=True)
@@ -340,13 +341,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("dbc", help="export the profile's DBC (the ECU contract)")
     p.add_argument("--profile", required=True)
     _output(p, "-o", "--output", default=None, metavar="F.dbc")
-    p.set_defaults(target="hil.contract.dbc:cmd_dbc")
+    p.set_defaults(target="hil.commands.dbc:cmd_dbc")
 
     p = sub.add_parser("contract", help="the ECU contract of a profile")
     csub = p.add_subparsers(dest="contract_cmd", required=True, parser_class=HilArgumentParser)
     p = csub.add_parser("check", help="the mapped frame set, its bus load and any problem")
     p.add_argument("--profile", required=True)
-    p.set_defaults(target="hil.contract.dbc:cmd_contract_check")
+    p.set_defaults(target="hil.commands.contract:cmd_contract_check")
 
     p = sub.add_parser("tables", help="the papers' tables, measured beside ours")
     _output(p, "--out", kind="dir", default="out/tables", metavar="DIR")

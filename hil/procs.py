@@ -31,6 +31,10 @@ benchmarks (a bridge and a peer) all start their children as a :class:`Child`:
 - **Its stderr kept** in a file (given, or a temporary one removed at the end), and its last
   lines (with a traceback's last line) go into every error about the child
   (:meth:`Child.why`): a bench that dies says why.
+
+The command line of a child (:func:`hil_command`: ``hil`` run with this interpreter) and a
+free port for the children's loopback bus (:func:`free_udp_port`) are here too, for every
+caller that starts a bridge and its peer.
 """
 
 from __future__ import annotations
@@ -39,7 +43,9 @@ import atexit
 import ctypes
 import os
 import signal
+import socket
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -75,6 +81,20 @@ def _die_with_parent(parent: int) -> Callable[[], None]:
         if os.getppid() != parent:              # the parent died before the request
             os._exit(128 + int(signal.SIGTERM))
     return preexec
+
+
+def hil_command(*args) -> list[str]:
+    """A ``hil`` command line run with this interpreter (no console script needed). Run it in
+    this process's directory (the default): the child then imports the same ``hil`` (installed,
+    or found from this directory) and reads relative ``--out``/``--profile`` paths as we do."""
+    return [sys.executable, "-m", "hil.cli", *args]
+
+
+def free_udp_port() -> int:
+    """A UDP port nobody on this host uses now (for the loopback multicast bus)."""
+    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
+        s.bind(("::", 0))
+        return s.getsockname()[1]
 
 
 def error_tail(text: str, n: int = 5) -> str:

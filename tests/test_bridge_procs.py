@@ -22,7 +22,7 @@ from hil.contract.dbc import contract_for, profile_channels
 from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
 from hil.runtime.bus import (BusConfig, ManagedBus, bus_config, kernel_drops, open_bus,
                              underlying_socket, with_fd)
-from hil.commands.demo import free_udp_port
+from hil.procs import free_udp_port
 
 import bridge_tiny
 

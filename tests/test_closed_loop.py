@@ -31,7 +31,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.commands.demo import free_udp_port, hil_command
+from hil.procs import free_udp_port, hil_command
 
 ROOT = Path(__file__).resolve().parent.parent
 SCALE = float(os.environ.get("HIL_TEST_TIMEOUT_SCALE", "1") or 1)

@@ -16,7 +16,7 @@ import pytest
 
 from hil.config.profile import load_profile
 from hil.contract.dbc import profile_channels
-from hil.commands.demo import free_udp_port, hil_command
+from hil.procs import free_udp_port, hil_command
 from hil.io.mcap_read import read_mcap
 from hil.runtime.bridge import STATE_SAFE, Bridge, BridgeConfig
 from hil.runtime.bus import BusConfig, ManagedBus

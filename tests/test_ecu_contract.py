@@ -32,7 +32,7 @@ import pytest
 import yaml
 from cantools.autosar import end_to_end as ae2e
 
-from hil.commands.demo import free_udp_port, hil_command
+from hil.procs import free_udp_port, hil_command
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.config.units import UNITS
 from hil.contract import e2e

@@ -20,7 +20,7 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 
-from hil.commands.demo import hil_command
+from hil.procs import hil_command
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for

@@ -124,6 +124,41 @@ def test_arrows_point_down(importer, forbidden):
     assert not bad, bad
 
 
+def test_only_the_entry_point_reaches_the_commands():
+    """A sub-command's module is a leaf under hil.cli: no library module (the plugin, the
+    runtime, another room) imports one; what two of them share lives in the library."""
+    bad = []
+    for m, (top, local) in IMPORTS.items():
+        if m == "hil.cli" or m == "hil.commands" or m.startswith("hil.commands."):
+            continue
+        for line, n in top + local:
+            if n == "hil.commands" or n.startswith("hil.commands."):
+                bad.append(f"{MODULES[m].relative_to(ROOT)}:{line}: imports {n}")
+    assert not bad, bad
+
+
+def test_every_sub_command_is_a_module_of_the_commands():
+    """``hil``'s parser dispatches each sub-command to a function of hil.commands, and that
+    function exists (read from the source: the parser's ``target=`` strings)."""
+    targets = [c.value for c in ast.walk(ast.parse(MODULES["hil.cli"].read_text()))
+               if isinstance(c, ast.keyword) and c.arg == "target" and isinstance(c.value, ast.Constant)]
+    targets = [t.value for t in targets]
+    assert len(targets) >= 14, targets
+    bad = []
+    for t in targets:
+        mod, _, fn = t.partition(":")
+        defs = ({d.name for d in ast.parse(MODULES[mod].read_text()).body
+                 if isinstance(d, ast.FunctionDef)} if mod in MODULES else set())
+        if not mod.startswith("hil.commands.") or fn not in defs:
+            bad.append(t)
+    assert not bad, bad
+    outside = sorted(f"{MODULES[m].relative_to(ROOT)}:{d.lineno}: {d.name}"
+                     for m in MODULES if not m.startswith("hil.commands")
+                     for d in ast.parse(MODULES[m].read_text()).body
+                     if isinstance(d, ast.FunctionDef) and d.name.startswith("cmd_"))
+    assert not outside, outside
+
+
 def test_offline_rooms_import_at_module_top():
     bad = []
     for m, (_, local) in IMPORTS.items():

@@ -377,7 +377,7 @@ def test_a_target_of_the_reference_controller_set_over_the_connection(tmp_path):
     control path (event ``control`` at that cycle), the controller applies it at that tick
     (event ``ecu_param``), the client sees the bench's value, and the fork comes down to
     the new bottom instead of the profile's."""
-    from hil.commands.demo import free_udp_port
+    from hil.procs import free_udp_port
     from hil.runtime.control import ControlClient
     bus = ["--bus", "udp_multicast", "--bus-opt", f"port={free_udp_port()}"]
     sock, link, events = tmp_path / "ctl.sock", tmp_path / "ecu.sock", tmp_path / "events.jsonl"

@@ -15,12 +15,11 @@ import sys
 
 import can
 
-from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for, profile_channels
 from hil.io.mcap_read import read_mcap
-from hil.procs import Child
+from hil.procs import Child, free_udp_port
 from hil.runtime.bus import ManagedBus, bus_config
 from hil.testing.bench import BenchSpec, HilBench
 

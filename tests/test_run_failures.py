@@ -31,7 +31,7 @@ import can
 import pytest
 from mcap.reader import make_reader
 
-from hil.commands.demo import free_udp_port, hil_command
+from hil.procs import free_udp_port, hil_command
 from hil.io.mcap_read import read_mcap
 from hil.runtime.bridge import FOREIGN_LIMIT, Bridge, BridgeConfig
 from hil.runtime.bus import BusConfig, ManagedBus

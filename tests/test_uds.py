@@ -17,7 +17,7 @@ import can
 import pytest
 from udsoncan.exceptions import NegativeResponseException
 
-from hil.commands.demo import free_udp_port
+from hil.procs import free_udp_port
 from hil.config.profile import load_profile
 from hil.contract.diagnostics import DescriptionError, description_of, load_description
 from hil.contract.uds import UdsTester

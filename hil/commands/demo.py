@@ -18,8 +18,6 @@ import json
 import os
 import secrets
 import shutil
-import socket
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,22 +26,8 @@ from hil.config.profile import load_profile
 from hil.errors import HilError
 from hil.live.feed import parse_live
 from hil.live.guard import TOKEN_ENV, check_origin_text, is_loopback
-from hil.procs import Child
+from hil.procs import Child, free_udp_port, hil_command
 from hil.runtime.report import SIMULATED_TIME_NOTE, interruptions_line, io_line
-
-
-def free_udp_port() -> int:
-    """A UDP port nobody on this host uses now (for the loopback multicast bus)."""
-    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
-        s.bind(("::", 0))
-        return s.getsockname()[1]
-
-
-def hil_command(*args) -> list[str]:
-    """A ``hil`` command line run with this interpreter (no console script needed). Run it in
-    this process's directory (the default): the child then imports the same ``hil`` (installed,
-    or found from this directory) and reads relative ``--out``/``--profile`` paths as we do."""
-    return [sys.executable, "-m", "hil.cli", *args]
 
 
 def energy_by_phase(bridge: dict, ctl: dict, period_s: float) -> list[dict]:

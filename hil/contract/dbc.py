@@ -32,18 +32,13 @@ DBC start bit. Cycle times go into the DBC as ``GenMsgCycleTime``.
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-import cantools
 from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
 from hil.config.schema import BridgeSection
 from hil.config.channels import build_channels
-from hil.config.profile import load_profile
 from hil.contract.busload import check_bus_load
-from hil.contract.external import describe as external_describe, external_contract
+from hil.contract.external import external_contract
 from hil.contract.model import Contract, FrameDef, SignalDef, set_fail
 from hil.errors import HilError
 
@@ -271,58 +266,3 @@ def ecu_frames_lines(c: Contract) -> list[str]:
     if c.ecu_own:
         out.append(f"with the ECU's own frames: {full.summary()}")
     return out
-
-
-def cmd_contract_check(args) -> int:
-    """``hil contract check --profile P``: the mapped frame set, its bus load at the
-    profile's bit rate, and every problem, one line each (exit 2 when there is one)."""
-    prof = load_profile(args.profile)
-    problems: list[str] = []
-    warnings: list[str] = []
-    try:
-        c = contract_for(prof, warn=warnings.append, problems=problems)
-    except HilError as e:           # the bus load refused: still a problem to show
-        problems.append(str(e))
-        c = None
-    src = prof.contract.file if prof.contract is not None else f"{prof.path} (bridge.frames)"
-    print(f"contract of {prof.name}: {src}")
-    if c is not None:
-        for line in external_describe(c):
-            print(line)
-        bl = c.bus_load()
-        print(bl.summary())
-        for r in bl.rows:
-            print(f"    {r['frame']:<18} {r['bits']:>7g} bits x {r['per_s']:>6g}/s = "
-                  f"{r['bits_per_s'] / 1e3:8.2f} kbit/s{'  (FD)' if r.get('fd') else ''}")
-    if c is not None:
-        warnings += contract_warnings(c, prof, profile_channels(prof))
-        for line in ecu_frames_lines(c):
-            print(line)
-    for w in warnings:
-        print(w)
-    for p in problems:
-        print(f"problem: {p}")
-    if problems:
-        raise HilError(f"{prof.path}: contract: {len(problems)} problem"
-                       f"{'s' if len(problems) > 1 else ''} (listed above)")
-    print("no problem")
-    return 0
-
-
-def cmd_dbc(args) -> int:
-    prof = load_profile(args.profile)
-    if prof.contract is not None:
-        raise HilError(f"{prof.path}: contract.file: the contract is the ECU's own "
-                       f"({prof.contract.file}); hil dbc exports the bench's own contract "
-                       f"(bridge.frames)")
-    c = contract_for(prof, warn=lambda m: print(m, file=sys.stderr))
-    text = c.dbc_text()
-    # cantools must read back what it wrote
-    cantools.database.load_string(text, "dbc")
-    if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(text)
-        print(f"wrote {args.output}: {len(c.frames)} frames, {c.bus_load().summary()}", file=sys.stderr)
-    else:
-        sys.stdout.write(text)
-    return 0

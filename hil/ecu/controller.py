@@ -49,19 +49,14 @@ run and in its summary.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import signal
 import sys
 import time
-from pathlib import Path
 
 import can
 
-from hil.config.profile import load_profile
-from hil.contract.dbc import Contract, contract_for, profile_channels
-from hil.contract.diagnostics import description_of
+from hil.contract.dbc import Contract
 from hil.contract.endpoint import Endpoint
 from hil.ecu.cycles import (_SCHEMA, ForkliftCycle, PlaybackCycle, WheelLoaderCycle,  # noqa: F401
                             _si, check_target, cycle_targets, make_cycle)
@@ -72,11 +67,19 @@ try:        # the diag extra (udsoncan, can-isotp); without it the stand-in serv
 except ModuleNotFoundError as e:
     UdsServer, DIAG_MISSING = None, e.name
 from hil.errors import HilError
-from hil.io.sessions import load_session
-from hil.runtime.bridge import BridgeConfig
-from hil.runtime.bus import ManagedBus, bus_config, with_fd
+from hil.runtime.bus import ManagedBus
 from hil.runtime.ecu_link import EcuEnd
-from hil.runtime.loop import realtime_setup
+
+
+# the ``bridge.controller:`` keys, the targets a diagnostics description may name
+TARGET_KEYS = tuple(_SCHEMA)
+
+
+def fault_debounce_cycles(profile, period_s: float) -> int:
+    """The profile's ``bridge.controller.fault_debounce`` (default 5 ms) in cycles of
+    ``period_s``, at least one."""
+    return max(1, int(round(_si(profile.controller, "fault_debounce", 5e-3, str(profile.path))
+                            / period_s)))
 
 
 class Controller:
@@ -332,6 +335,12 @@ class Controller:
             else:
                 self.send_failed += 1
 
+    def attach_link(self, path: str) -> None:
+        """The bench's side channel at ``path`` (``--ecu-link``, hil.runtime.ecu_link): this
+        cycle's targets offered at once, and again until the bench's socket is there."""
+        self.link = EcuEnd(path)
+        self._link_hello()
+
     def _link_hello(self) -> None:
         self.link.hello({"cycle": self.cycle.name, "targets": cycle_targets(self.cycle)})
 
@@ -577,73 +586,3 @@ def off_the_bridge_cpu() -> dict:
         return {"applied": True, "cpus": sorted(rest), "avoid": cpus[-1]}
     except (AttributeError, OSError) as e:
         return {"applied": False, "why": getattr(e, "strerror", None) or str(e)}
-
-
-def cmd_controller(args) -> int:
-    # the profile with its rig's numba-free spec: the ECU side compiles no plant step
-    prof = load_profile(args.profile)
-    bridge_sec = prof.bridge
-    channels = profile_channels(prof)
-    contract = contract_for(prof, channels=channels, warn=None)
-    cfg = BridgeConfig.from_section(bridge_sec)
-    # the cycle steps once per tick frame, at that frame's cycle time
-    ticks = [f.cycle_ms * 1e-3 for f in contract.sensors if f.by_kind("tick")]
-    step_s = max(ticks[0] if ticks else 0.0, cfg.period_ns * 1e-9)
-    cycle = make_cycle(prof, args.cycle, target=getattr(args, "target_height", None),
-                       hold=getattr(args, "hold", None), period=step_s)
-    if getattr(args, "play", None):
-        # a recorded session's commands as this ECU's, from --play-at on (loaded before
-        # the bus opens: the loop never waits for a file)
-        cycle = PlaybackCycle(cycle, load_session(args.play, prof), at=args.play_at,
-                              from_s=args.play_from, to_s=args.play_to,
-                              inputs=prof.model.inputs, period=step_s)
-    bcfg = with_fd(bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None),
-                              str(prof.path)), contract.has_fd)
-    bus = ManagedBus(bcfg)
-    # from here on every exit, a HilError included, closes the bus (an open python-can bus
-    # left to the garbage collector says it "was not properly shut down")
-    ctl = None
-    try:
-        bus.open()
-        ctl = Controller(contract, channels, cycle, bus, cfg.period_ns * 1e-9,
-                         status=prof.contract.controller if prof.contract is not None else None,
-                         source=str(prof.path))
-        ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
-        desc = description_of(prof, channels=tuple(channels or ()), targets=tuple(_SCHEMA))
-        if desc is not None and UdsServer is None:
-            print(f"controller: {prof.path}: diagnostics: no UDS server, {DIAG_MISSING} is "
-                  f"not installed (pip install 'hil-bench-bridge[diag]')", file=sys.stderr,
-                  flush=True)
-        elif desc is not None:
-            ctl.enable_diagnostics(desc, prof.diagnostics)
-        ctl.fault_detection = not getattr(args, "no_fault_detection", False)
-        if getattr(args, "ecu_link", None):
-            ctl.link = EcuEnd(args.ecu_link)
-            ctl._link_hello()
-        ctl.fault_debounce_cycles = max(1, int(round(
-            _si(prof.controller, "fault_debounce", 5e-3, str(prof.path)) / (cfg.period_ns * 1e-9))))
-
-        def stop(*_):
-            ctl.stop_requested = True
-        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-            signal.signal(sig, stop)
-        rt = ({"sched_fifo": {"applied": False, "why": "--no-rt"}} if getattr(args, "no_rt", False)
-              else {"sched_fifo": realtime_setup(priority=40, cpu=None, mlock=False)["sched_fifo"],
-                    "affinity": off_the_bridge_cpu()})
-        print(f"hil controller: {prof.name} cycle {cycle.name} on {bcfg.describe()}; SCHED_FIFO "
-              f"{'applied' if rt['sched_fifo']['applied'] else 'not applied'}", file=sys.stderr, flush=True)
-        s = ctl.run(duration_s=args.duration, linger_s=getattr(args, "linger", 0.5),
-                    wait_first_s=getattr(args, "wait", 60.0))
-    finally:
-        bus.close()
-        if ctl is not None and ctl.link is not None:
-            ctl.link.close()
-    print(f"controller: {s['sensor_frames']} sensor frames, {s['commands_sent']} commands, "
-          f"{s['tick_gaps']} missed ticks, kernel drops {s['kernel_drops']}, "
-          f"rejected {s['rejected']}, done {s['done']}; "
-          f"reached {s['reached']}", file=sys.stderr)
-    s["realtime"] = rt
-    if getattr(args, "record", None):
-        Path(args.record).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.record).write_text(json.dumps(s))
-    return 0 if s["done"] or s["fault"] or args.duration is not None else 1

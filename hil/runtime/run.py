@@ -111,10 +111,9 @@ def mode_of(args) -> tuple[str, float]:
     return "realtime", 1.0
 
 
-def cmd_run(args) -> int:
-    if getattr(args, "live", None) is None and (getattr(args, "live_write", False)
-                                                or getattr(args, "live_allow_origin", None)):
-        raise HilError("--live-write, --live-allow-origin: only with --live")
+def run_from_args(args) -> int:
+    """The run ``hil run``'s arguments ask for (hil.commands.run), start to summary; its
+    exit code."""
     prof = load_profile(args.profile)
     bridge_sec = prof.bridge
     channels = profile_channels(prof)

@@ -42,7 +42,6 @@ from typing import Callable
 
 import numpy as np
 
-from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
 from hil.contract.diagnostics import description_of
 try:        # the diag extra (udsoncan, can-isotp): hil_bench.uds
@@ -51,7 +50,7 @@ try:        # the diag extra (udsoncan, can-isotp): hil_bench.uds
 except ModuleNotFoundError as e:
     UdsTester, DIAG_MISSING = None, e.name
 from hil.errors import HilError
-from hil.procs import Child, error_tail
+from hil.procs import Child, error_tail, free_udp_port
 from hil.runtime.bridge import all_rejected_lines
 from hil.runtime.bus import bus_config, open_bus
 from hil.runtime.control import ControlClient
