@@ -31,6 +31,7 @@ if str(ROOT) not in sys.path:
 from hil.config.profile import load_profile  # noqa: E402
 from hil.contract.dbc import contract_for, profile_channels  # noqa: E402
 from hil.contract.endpoint import Endpoint  # noqa: E402
+from hil.contract.model import E2E_KINDS, SignalKind  # noqa: E402
 from hil.procs import Child, free_udp_port, hil_command  # noqa: E402  (after the path set-up)
 
 PROFILES = ("forklift", "forklift_ecu", "forklift_fd", "wheel_loader", "wheel_loader_j1939")
@@ -45,9 +46,10 @@ def _codec_figures(name: str, c) -> dict:
     for f in c.sensors:
         ep = Endpoint(f)
         vals = {s.name: (s.minimum + s.maximum) / 2 if s.kind not in ("mux",) else s.ref[0]
-                for s in f.signals if s.kind not in ("crc", "counter")}
+                for s in f.signals if s.kind not in E2E_KINDS}
         for s in f.signals:
-            if s.kind in ("tick", "state", "mux", "const") or s.channel_form == "counts":
+            if (s.kind in (SignalKind.TICK, SignalKind.STATE, SignalKind.MUX, SignalKind.CONST)
+                    or s.channel_form == "counts"):
                 vals[s.name] = round(vals[s.name])
         data = bytes(ep.encode(vals))
         t0 = time.perf_counter()

@@ -12,6 +12,7 @@ import yaml
 from hil.contract import e2e
 from hil.contract.busload import bus_load, check_bus_load, frame_bits
 from hil.contract.dbc import build_contract
+from hil.contract.model import E2E_KINDS, SignalKind
 from hil.errors import HilError
 from hil.config.profile import PROFILE_DIR
 
@@ -200,7 +201,7 @@ def test_precompiled_codec_equals_cantools_on_every_signal(name):
                 assert got == reread.decode(payload, decode_choices=False, scaling=True)
                 n_dec += 1
         # the bridge's input-only decode plan gives the same values as the full decode
-        names = [s.name for s in f.signals if s.kind == "input"]
+        names = [s.name for s in f.signals if s.kind == SignalKind.INPUT]
         if names:
             plan = codec.decoder(names)
             for _ in range(200):
@@ -241,7 +242,7 @@ def test_command_frames_carry_crc_and_counter():
     crc, cnt = cmd.signals[0], cmd.signals[1]
     assert (crc.start, crc.length) == (0, 8) and (cnt.start, cnt.length) == (8, 4)
     for s in c.sensors:
-        assert not any(x.kind in ("crc", "counter") for x in s.signals)
+        assert not any(x.kind in E2E_KINDS for x in s.signals)
 
 
 def test_bad_spec_one_line_errors():

@@ -39,6 +39,7 @@ from hil.contract import e2e
 from hil.contract.busload import bus_load, frame_bits
 from hil.contract.dbc import contract_for, profile_channels
 from hil.contract.endpoint import Endpoint
+from hil.contract.model import SignalKind
 from hil.errors import HilError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -116,6 +117,32 @@ BAD = [
 def test_a_mapping_problem_is_one_line_naming_the_place(tmp_path, edit, dbc_edit, expected):
     msg = _problem(tmp_path, edit=edit, dbc_edit=dbc_edit)
     assert msg.startswith(f"{tmp_path / 'p.yaml'}: {expected}"), msg
+
+
+MISSPELT_KINDS = [
+    # a role no signal has, a kind key misspelt, a kind of our own frames given as a role
+    ({"role": "tik"}, "contract.frames.HIL_LIFT_SENS.signals.HilTick.role: 'tik' must be "
+                      "'tick' or 'state' or 'crc' or 'counter'"),
+    ({"rol": "tick"}, "contract.frames.HIL_LIFT_SENS.signals.HilTick.rol: unknown key "
+                      "(did you mean 'role'?)"),
+    ({"role": "channel"}, "contract.frames.HIL_LIFT_SENS.signals.HilTick.role: 'channel' "
+                          "must be 'tick' or 'state' or 'crc' or 'counter'"),
+]
+
+
+@pytest.mark.parametrize("binding, expected", MISSPELT_KINDS, ids=["role", "key", "kind-as-role"])
+def test_a_misspelt_signal_kind_is_one_line_naming_file_and_place(tmp_path, binding, expected):
+    """A signal kind the bench does not know (hil.contract.model.SignalKind) stops the
+    profile at load: one line, the file, the dotted place of the binding, the kinds it may
+    be; never a contract built with a signal of no kind."""
+    def edit(r):
+        r["contract"]["frames"]["HIL_LIFT_SENS"]["signals"]["HilTick"] = binding
+    p = _profile(tmp_path, edit=edit)
+    with pytest.raises(HilError) as e:
+        load_profile(p)
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert msg == f"{p}: {expected}", msg
 
 
 def test_the_shape_of_the_section_is_checked_when_the_profile_loads(tmp_path):
@@ -643,9 +670,10 @@ def test_the_same_contract_from_a_kcd_file(tmp_path, ecu):
         assert (g.identity, g.cycle_ms, g.dlc, g.direction) == (f.identity, f.cycle_ms, f.dlc, f.direction)
         assert [(s.name, s.kind, s.ref) for s in g.signals] == [(s.name, s.kind, s.ref) for s in f.signals]
         for _ in range(50):
-            vals = {s.name: (rng.choice(s.ref) if s.kind == "mux" else
+            vals = {s.name: (rng.choice(s.ref) if s.kind == SignalKind.MUX else
                              rng.randint(int(s.minimum), int(s.maximum))
-                             if s.kind in ("tick", "state", "crc", "counter", "const")
+                             if s.kind in (SignalKind.TICK, SignalKind.STATE, SignalKind.CRC,
+                                           SignalKind.COUNTER, SignalKind.CONST)
                              or s.channel_form == "counts" else rng.uniform(s.minimum, s.maximum))
                     for s in f.signals}
             assert g.message.encode(vals, strict=False) == f.message.encode(vals, strict=False)

@@ -10,6 +10,7 @@ import can
 import numpy as np
 import pytest
 
+from hil.contract.model import SignalKind
 from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.io.session_csv import load_csv, write_csv
@@ -304,14 +305,14 @@ def test_forklift_trace_through_the_contract_and_the_drivers(tmp_path):
         for j, fr in enumerate((drive, sens)):
             d = {}
             for sg in fr.signals:
-                if sg.kind == "output":
+                if sg.kind == SignalKind.OUTPUT:
                     d[sg.name] = float(truth[sg.ref][k])
-                elif sg.kind == "channel":
+                elif sg.kind == SignalKind.CHANNEL:
                     ch = chans[sg.ref]
                     d[sg.name] = (ch.to_counts(float(truth[sg.ref][k]), 1e-3) if ch.encoding == "counts"
                                   else ch.to_volts(float(truth[sg.ref][k]), 1e-3))
                 else:
-                    d[sg.name] = k % 4 if sg.kind == "tick" else 0
+                    d[sg.name] = k % 4 if sg.kind == SignalKind.TICK else 0
             w.on_message_received(can.Message(timestamp=ts + 2e-4 * (j + 1), arbitration_id=fr.frame_id,
                                               data=fr.message.encode(d, strict=False),
                                               is_extended_id=fr.extended, channel=0))

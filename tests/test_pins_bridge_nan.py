@@ -22,6 +22,7 @@ import pytest
 
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.contract.dbc import contract_for, profile_channels
+from hil.contract.model import SignalKind
 from hil.runtime.bridge import Bridge, BridgeConfig
 from hil.runtime.bus import BusConfig, ManagedBus
 from plant.rig import Plant
@@ -64,8 +65,8 @@ def _received(tmp_path, encoding, n_cycles=6, k_nan=3):
     channels = profile_channels(prof)
     assert channels[CH].encoding == encoding
     c = contract_for(prof, channels=channels, warn=None)
-    frame = next(f for f in c.sensors if any(s.kind == "channel" and s.ref == CH for s in f.signals))
-    sig = next(s for s in frame.signals if s.kind == "channel" and s.ref == CH)
+    frame = next(f for f in c.sensors if any(s.kind == SignalKind.CHANNEL and s.ref == CH for s in f.signals))
+    sig = next(s for s in frame.signals if s.kind == SignalKind.CHANNEL and s.ref == CH)
     chan = uuid.uuid4().hex
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
     bus.open()

@@ -12,6 +12,7 @@ from pathlib import Path
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.contract.diagnostics import description_of
+from hil.contract.model import SignalKind
 from hil.ecu.controller import (DIAG_MISSING, TARGET_KEYS, Controller, UdsServer,
                                 fault_debounce_cycles, off_the_bridge_cpu)
 from hil.ecu.cycles import PlaybackCycle, make_cycle
@@ -29,7 +30,7 @@ def cmd_controller(args) -> int:
     contract = contract_for(prof, channels=channels, warn=None)
     cfg = BridgeConfig.from_section(bridge_sec)
     # the cycle steps once per tick frame, at that frame's cycle time
-    ticks = [f.cycle_ms * 1e-3 for f in contract.sensors if f.by_kind("tick")]
+    ticks = [f.cycle_ms * 1e-3 for f in contract.sensors if f.by_kind(SignalKind.TICK)]
     step_s = max(ticks[0] if ticks else 0.0, cfg.period_ns * 1e-9)
     cycle = make_cycle(prof, args.cycle, target=getattr(args, "target_height", None),
                        hold=getattr(args, "hold", None), period=step_s)

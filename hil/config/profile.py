@@ -43,7 +43,7 @@ import numpy as np
 
 from hil.config import schema
 from hil.config.channels import build_channels_from_raw
-from hil.config.schema import ProfileError, flatten, param_leaf, unknown_key
+from hil.config.schema import ProfileError, SignalKind, flatten, param_leaf, unknown_key
 from hil.config.yamlfile import read_yaml
 from hil.profiles import PROFILE_DIR  # noqa: F401  (the shipped profiles; imported from here by users)
 from plant import sensor_effects as se
@@ -114,8 +114,8 @@ class Profile:
                                                 Path(self.path).parent)
         for fr in (self.contract.frames.values() if self.contract else ()):
             for sg in fr.signals.values():
-                if sg.kind in ("input", "output"):
-                    names = model.inputs if sg.kind == "input" else model.outputs
+                if sg.kind in (SignalKind.INPUT, SignalKind.OUTPUT):
+                    names = model.inputs if sg.kind == SignalKind.INPUT else model.outputs
                     if sg.ref not in names:
                         raise ProfileError(f"{spath}: contract.frames.{fr.name}.signals."
                                            f"{sg.name}.{sg.kind}: {sg.ref!r} is not an "

@@ -18,6 +18,7 @@ from __future__ import annotations
 import difflib
 import math
 from dataclasses import dataclass, field, fields
+from enum import StrEnum
 from pathlib import Path
 from typing import Any, Callable
 
@@ -257,6 +258,26 @@ def fail_value(v: Any, file: str, place: str) -> FailValue:
                        f"DBC's value table or {{raw: N}}")
 
 
+# ------------------------------------------------------------------------------ signal kinds
+class SignalKind(StrEnum):
+    """What a signal of a frame carries for the rig (``SignalDef.kind``, hil.contract.model).
+    A ``str``: a member equals, hashes and formats as its word in the profile's YAML
+    (``role: tick``), so ``SignalKind("tick")`` reads one and a message prints it bare."""
+    INPUT = "input"         # a plant input the ECU commands (command frames), SI
+    OUTPUT = "output"       # a plant output the bench sends (sensor frames), SI
+    CHANNEL = "channel"     # a transducer channel: its counts, volts or measured value
+    TICK = "tick"           # the bench tick, a cycle counter; the frame with it ends a cycle
+    STATE = "state"         # the bench's state: 0 running, 1 safe state
+    CRC = "crc"             # the frame's E2E checksum (written by its scheme)
+    COUNTER = "counter"     # the frame's E2E alive counter (written by its scheme)
+    MUX = "mux"             # a multiplexed frame's multiplexer: its pages in turn
+    CONST = "const"         # a DBC signal the mapping leaves out: sent at its initial value
+
+
+# the bench's own signals, ``role: NAME`` in a mapping
+FRAME_ROLES = (SignalKind.TICK, SignalKind.STATE)       # bridge.frames
+CONTRACT_ROLES = FRAME_ROLES + (SignalKind.CRC, SignalKind.COUNTER)   # contract.frames
+
 # ------------------------------------------------------------------------------ bridge.frames
 FRAME_KINDS = ("input", "output", "channel", "role")
 
@@ -268,7 +289,7 @@ class FrameSignalSpec:
     input: str | None = text("input", "a plant input the command carries (SI)")
     output: str | None = text("output", "a plant output the sensor frame carries (SI)")
     channel: str | None = text("channel", "a transducer channel (its counts or volts)")
-    role: str | None = choice("role", None, "a bench signal", ("tick", "state"))
+    role: str | None = choice("role", None, "a bench signal", FRAME_ROLES)
     start: int = required(n("start", None, "the DBC start bit", lo=0, hi=511, unit="bit"))
     length: int = required(n("length", None, "bits", lo=1, hi=64, unit="bits"))
     signed: bool = flag("signed", False, "a signed raw value")
@@ -281,12 +302,12 @@ class FrameSignalSpec:
                                      fail_value)
 
     @property
-    def kind(self) -> tuple[str, str]:
+    def kind(self) -> tuple[SignalKind, str | None]:
         """(kind, ref): input | output | channel with its name, or tick | state."""
         for k in FRAME_KINDS:
             ref = getattr(self, k)
             if ref is not None:
-                return (ref, None) if k == "role" else (k, ref)
+                return (SignalKind(ref), None) if k == "role" else (SignalKind(k), ref)
         raise AssertionError("checked at load")
 
 
@@ -414,7 +435,6 @@ class BridgeSection:
 # are sent at their initial value; a multiplexed frame's multiplexer needs no mapping.
 CONTRACT_FORMATS = {".dbc": "dbc", ".arxml": "arxml", ".kcd": "kcd"}
 CONTRACT_KINDS = ("input", "output", "channel", "role")
-CONTRACT_ROLES = ("tick", "state", "crc", "counter")
 CHANNEL_FORMS = ("counts", "volts", "value")
 E2E_SCHEMES = ("none", "ours", "profile2", "profile5")
 STAND_IN_VALUES = ("phase", "dtc", "mode")   # contract.controller: what the stand-in writes
@@ -423,7 +443,7 @@ STAND_IN_VALUES = ("phase", "dtc", "mode")   # contract.controller: what the sta
 @dataclass(frozen=True)
 class ContractSignal:
     name: str
-    kind: str                 # input | output | channel | tick | state | crc | counter
+    kind: SignalKind          # input | output | channel | tick | state | crc | counter
     ref: str | None           # plant input / output / channel name
     carries: str | None       # channel signals: counts | volts | value
     unit: str | None          # override of the DBC unit
@@ -551,10 +571,11 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
                     raise ProfileError(f"{file}: {sp}.role: {ref!r} must be "
                                        + " or ".join(f"'{o}'" for o in CONTRACT_ROLES))
                 kind, ref = ref, None
+            kind = SignalKind(kind)
             carries = sspec.get("as")
-            if carries is not None and kind != "channel":
+            if carries is not None and kind != SignalKind.CHANNEL:
                 raise ProfileError(f"{file}: {sp}.as: only a channel signal says what it carries")
-            if kind == "channel":
+            if kind == SignalKind.CHANNEL:
                 carries = carries or "counts"
                 if carries not in CHANNEL_FORMS:
                     raise ProfileError(f"{file}: {sp}.as: {carries!r} must be "
@@ -564,7 +585,7 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
                 raise ProfileError(f"{file}: {sp}.unit: unknown unit '{unit}'")
             fail = None
             if sspec.get("fail") is not None:
-                if kind != "channel":
+                if kind != SignalKind.CHANNEL:
                     raise ProfileError(f"{file}: {sp}.fail: only a channel signal fails")
                 fail = fail_value(sspec["fail"], file, f"{sp}.fail")
             sigs[str(sname)] = ContractSignal(str(sname), kind, ref, carries,

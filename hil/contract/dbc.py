@@ -39,12 +39,11 @@ from hil.config.schema import BridgeSection
 from hil.config.channels import build_channels
 from hil.contract.busload import check_bus_load
 from hil.contract.external import external_contract
-from hil.contract.model import Contract, FrameDef, SignalDef, set_fail
+from hil.contract.model import SENSOR_KINDS, Contract, FrameDef, SignalDef, SignalKind, set_fail
 from hil.errors import HilError
 
 NODE_ECU = "ECU"
 NODE_BENCH = "BENCH"
-KINDS = ("input", "output", "channel", "role")
 
 
 def _channel_layout(where: str, ch, length: int) -> tuple[float, float, float, str]:
@@ -102,18 +101,22 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
         dlc = spec.dlc
         sigs: list[SignalDef] = []
         if direction == "command":
-            sigs.append(SignalDef("CRC", "crc", None, 0, 8, False, 1.0, 0.0, 0, 255, ""))
-            sigs.append(SignalDef("AliveCounter", "counter", None, 8, 4, False, 1.0, 0.0, 0, 15, ""))
+            sigs.append(SignalDef(name="CRC", kind=SignalKind.CRC, ref=None, start=0, length=8,
+                                  signed=False, scale=1.0, offset=0.0, minimum=0, maximum=255,
+                                  unit=""))
+            sigs.append(SignalDef(name="AliveCounter", kind=SignalKind.COUNTER, ref=None, start=8,
+                                  length=4, signed=False, scale=1.0, offset=0.0, minimum=0,
+                                  maximum=15, unit=""))
         for sname, s in (spec.signals or {}).items():
             w = f"{where}.signals.{sname}"
             kind, ref = s.kind
-            if kind == "input" and direction != "command":
+            if kind == SignalKind.INPUT and direction != "command":
                 raise HilError(f"{w}: a plant input belongs in a command frame")
-            if kind in ("output", "channel", "tick", "state") and direction != "sensor":
+            if kind in SENSOR_KINDS and direction != "sensor":
                 raise HilError(f"{w}: {kind} signals belong in a sensor frame")
-            if kind == "input" and ref not in inputs:
+            if kind == SignalKind.INPUT and ref not in inputs:
                 raise HilError(f"{w}.input: {ref!r} is not an input of the rig ({', '.join(inputs)})")
-            if kind == "output" and ref not in outputs:
+            if kind == SignalKind.OUTPUT and ref not in outputs:
                 raise HilError(f"{w}.output: {ref!r} is not an output of the rig")
             start, length = s.start, s.length
             if start + length > 8 * dlc:
@@ -122,13 +125,13 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
             scale = float(s.scale)
             offset = float(s.offset)
             unit = str(s.unit if s.unit is not None else "-")
-            if kind == "channel":
+            if kind == SignalKind.CHANNEL:
                 if channels is None or ref not in channels:
                     raise HilError(f"{w}.channel: {ref!r} is not a transducer channel of the profile")
                 scale, lo, hi, unit = _channel_layout(w, channels[ref], length)
                 signed = lo < 0          # volts of a bipolar channel (-1..1 drive signals)
                 offset = 0.0
-            elif kind in ("tick", "state"):
+            elif kind in (SignalKind.TICK, SignalKind.STATE):
                 lo, hi, unit = 0.0, float((1 << length) - 1), "-"
                 scale, offset = 1.0, 0.0
             else:
@@ -138,11 +141,13 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
                 lo, hi = float(s.minimum), float(s.maximum)
                 if not lo < hi:
                     raise HilError(f"{w}: min {lo} must be below max {hi}")
-            sd = SignalDef(sname, kind, ref, start, length, signed, scale, offset, lo, hi, unit)
+            sd = SignalDef(name=sname, kind=kind, ref=ref, start=start, length=length,
+                           signed=signed, scale=scale, offset=offset, minimum=lo, maximum=hi,
+                           unit=unit)
             rlo, rhi = sd.raw_limits()
             if (lo - offset) / scale < rlo - 1e-6 or (hi - offset) / scale > rhi + 1e-6:
                 raise HilError(f"{w}: range {lo}..{hi} {unit} does not fit {length} bits at scale {scale}")
-            if kind == "channel":
+            if kind == SignalKind.CHANNEL:
                 set_fail(sd, s.fail, w)
             sigs.append(sd)
         # overlap check
@@ -155,7 +160,7 @@ def build_contract(name: str, bridge: BridgeSection | dict, *, inputs, outputs, 
         sender, receiver = (NODE_ECU, NODE_BENCH) if direction == "command" else (NODE_BENCH, NODE_ECU)
         csigs = []
         for sd in sigs:
-            choices = {0: "running", 1: "safe_state"} if sd.kind == "state" else None
+            choices = {0: "running", 1: "safe_state"} if sd.kind == SignalKind.STATE else None
             conv = BaseConversion.factory(scale=sd.scale, offset=sd.offset, choices=choices,
                                           is_float=False)
             sd.signal = Signal(sd.name, sd.start, sd.length, "little_endian", sd.signed,
@@ -213,19 +218,19 @@ def contract_warnings(c: Contract, prof, channels) -> list[str]:
     ECU cannot see the fault."""
     src = str(prof.path)
     out = []
-    mapped = {s.ref for f in c.commands for s in f.by_kind("input")}
+    mapped = {s.ref for f in c.commands for s in f.by_kind(SignalKind.INPUT)}
     safe = dict(zip(prof.model.inputs, prof.model.safe_inputs))
     for name in prof.model.inputs:
         if name not in mapped:
             out.append(f"hil: warning: {src}: plant input {name}: no command frame maps it; "
                        f"it stays at its safe value {float(safe.get(name, 0.0)):g} all run "
                        f"(the ECU can never move it)")
-    if c.sensors and not any(f.by_kind("tick") for f in c.sensors):
+    if c.sensors and not any(f.by_kind(SignalKind.TICK) for f in c.sensors):
         out.append(f"hil: warning: {src}: no sensor frame carries the bench tick (role: tick): "
                    f"the ECU cannot tell which bench cycle a frame is of, and the reference "
                    f"controller cannot run on this contract")
     for f in c.sensors:
-        for s in f.by_kind("channel"):
+        for s in f.by_kind(SignalKind.CHANNEL):
             if s.channel_form != "volts":
                 continue
             ch = (channels or {}).get(s.ref)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from hil.contract import e2e
 from hil.contract.dbc import FrameDef
+from hil.contract.model import E2E_KINDS
 
 ACCEPTED = None
 RESYNC = "resync"
@@ -52,7 +53,7 @@ class Endpoint:
         self.e2e = frame.e2e
         scheme = frame.e2e_scheme
         if signals is None:
-            signals = [s.name for s in frame.signals if s.kind not in ("crc", "counter")]
+            signals = [s.name for s in frame.signals if s.kind not in E2E_KINDS]
         by = {s.name: s for s in frame.signals}
         self.names = tuple(signals)
         self._limits = tuple((n, float(by[n].minimum), float(by[n].maximum)) for n in self.names)
@@ -71,9 +72,9 @@ class Endpoint:
         self._plan = self._codec.decoder(self.names)
         self.encode = self._codec.encode       # the precompiled encoder, values in range
         self._sender = e2e.SchemeSender(scheme) if self.e2e else None
-        self._e2e_zero = {s.name: 0 for s in frame.signals if s.kind in ("crc", "counter")}
+        self._e2e_zero = {s.name: 0 for s in frame.signals if s.kind in E2E_KINDS}
         self._send_names = tuple((s.name, float(s.minimum), float(s.maximum))
-                                 for s in frame.signals if s.kind not in ("crc", "counter"))
+                                 for s in frame.signals if s.kind not in E2E_KINDS)
 
     @property
     def identity(self) -> tuple[int, bool, bool]:

@@ -33,7 +33,8 @@ from cantools.database.conversion import BaseConversion
 from hil.config.schema import ContractSection
 from hil.config.units import UNITS
 from hil.contract import e2e, j1939
-from hil.contract.model import Contract, EcuFrame, FrameDef, SignalDef, set_fail
+from hil.contract.model import (E2E_KINDS, SENSOR_KINDS, Contract, EcuFrame, FrameDef, SignalDef,
+                                SignalKind, set_fail)
 from hil.errors import HilError
 
 CYCLE_MIN_MS, CYCLE_MAX_MS = 1, 1000
@@ -161,19 +162,19 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
                     f"{', '.join(sigs_by_name)})")
                 continue
             kind = sm.kind
-            if kind == "input" and direction != "command":
+            if kind == SignalKind.INPUT and direction != "command":
                 bad(f"{w}: a plant input belongs in a command frame (wrong direction)")
                 continue
-            if kind in ("output", "channel", "tick", "state") and direction != "sensor":
+            if kind in SENSOR_KINDS and direction != "sensor":
                 bad(f"{w}: a {kind} signal belongs in a sensor frame (wrong direction)")
                 continue
-            if kind == "input" and sm.ref not in inputs:
+            if kind == SignalKind.INPUT and sm.ref not in inputs:
                 bad(f"{w}.input: {sm.ref!r} is not an input of the rig ({', '.join(inputs)})")
                 continue
-            if kind == "output" and sm.ref not in outputs:
+            if kind == SignalKind.OUTPUT and sm.ref not in outputs:
                 bad(f"{w}.output: {sm.ref!r} is not an output of the rig")
                 continue
-            if kind in ("crc", "counter"):
+            if kind in E2E_KINDS:
                 if fmap.e2e == "none":
                     bad(f"{w}.role: {kind}, but the frame has e2e: none")
                     continue
@@ -184,23 +185,24 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
             f_si, o_si = 1.0, 0.0
             lo, hi = _scaled_range(sig)
             carries = None
-            if kind in ("tick", "state", "crc", "counter") or (kind == "channel"
-                                                               and sm.carries == "counts"):
+            if (kind in (SignalKind.TICK, SignalKind.STATE, *E2E_KINDS)
+                    or (kind == SignalKind.CHANNEL and sm.carries == "counts")):
                 if sig.conversion.is_float or sig.scale != 1 or sig.offset != 0:
-                    what = "counts" if kind == "channel" else kind
+                    what = "counts" if kind == SignalKind.CHANNEL else kind
                     bad(f"{w}: {what} must be an unscaled integer (scale {sig.scale:g}, offset "
                         f"{sig.offset:g} in {section.file.name})")
                     continue
-            if kind == "tick" and (sig.is_signed or sig.length < 8):
+            if kind == SignalKind.TICK and (sig.is_signed or sig.length < 8):
                 bad(f"{w}: a tick must be unsigned with at least 8 bits")
                 continue
-            if kind in ("input", "output") or (kind == "channel" and sm.carries != "counts"):
+            if (kind in (SignalKind.INPUT, SignalKind.OUTPUT)
+                    or (kind == SignalKind.CHANNEL and sm.carries != "counts")):
                 if unit not in UNITS:
                     bad(f"{w}: unit '{unit}' of {section.file.name} is not one hil knows "
                         f"(hil.config.units); give the mapping a unit:")
                     continue
                 dim, f_si, o_si = UNITS[unit]
-            if kind == "channel":
+            if kind == SignalKind.CHANNEL:
                 ch = (channels or {}).get(sm.ref)
                 if ch is None:
                     bad(f"{w}.channel: {sm.ref!r} is not a transducer channel of the profile")
@@ -236,14 +238,15 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
                 v.maximum = None if sig.maximum is None else sig.maximum * f_si + o_si
                 v.unit = UNITS[unit][0]
             slo, shi = lo * f_si + o_si, hi * f_si + o_si
-            if kind == "tick":
+            if kind == SignalKind.TICK:
                 slo, shi = 0.0, float((1 << sig.length) - 1)
-            sd = SignalDef(sname, kind, sm.ref, sig.start, sig.length, bool(sig.is_signed),
-                           sig.scale * f_si, sig.offset * f_si + o_si, slo, shi,
-                           "counts" if carries == "counts" else ("V" if carries == "volts"
-                                                                  else UNITS.get(unit, ("-",))[0]),
-                           v, carries)
-            if kind == "channel":
+            sd = SignalDef(name=sname, kind=kind, ref=sm.ref, start=sig.start, length=sig.length,
+                           signed=bool(sig.is_signed), scale=sig.scale * f_si,
+                           offset=sig.offset * f_si + o_si, minimum=slo, maximum=shi,
+                           unit=("counts" if carries == "counts" else
+                                 "V" if carries == "volts" else UNITS.get(unit, ("-",))[0]),
+                           signal=v, carries=carries)
+            if kind == SignalKind.CHANNEL:
                 try:
                     set_fail(sd, sm.fail, w, choices=sig.choices,
                              is_float=bool(sig.conversion.is_float))
@@ -260,7 +263,7 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
             if msg.length < need:
                 bad(f"{where}.e2e: {fmap.e2e} needs at least {need} bytes, the frame has "
                     f"{msg.length}")
-            for role, (start, length) in zip(("crc", "counter"), scheme.signals):
+            for role, (start, length) in zip(E2E_KINDS, scheme.signals):
                 sig = roles.get(role)
                 if sig is None:
                     bad(f"{where}.signals: e2e {fmap.e2e} needs the {role} signal mapped "
@@ -282,16 +285,19 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
             if sig.is_multiplexer:
                 pages = sorted({i for s in view.signals for i in (s.multiplexer_ids or ())
                                 if s.multiplexer_signal == sig.name})
-                defs.append(SignalDef(sig.name, "mux", tuple(pages), sig.start, sig.length,
-                                      bool(sig.is_signed), 1.0, 0.0, lo, hi, "-", sig))
+                defs.append(SignalDef(name=sig.name, kind=SignalKind.MUX, ref=tuple(pages),
+                                      start=sig.start, length=sig.length,
+                                      signed=bool(sig.is_signed), scale=1.0, offset=0.0,
+                                      minimum=lo, maximum=hi, unit="-", signal=sig))
                 continue
             # a signal the bench does not use: the sending side (the bench, or the ECU
             # stand-in on a command frame) sends its initial value
             init = (sig.raw_initial * sig.scale + sig.offset if sig.raw_initial is not None
                     else min(max(sig.offset, lo), hi))
-            defs.append(SignalDef(sig.name, "const", init, sig.start, sig.length,
-                                  bool(sig.is_signed), sig.scale, sig.offset, lo, hi,
-                                  sig.unit or "-", sig))
+            defs.append(SignalDef(name=sig.name, kind=SignalKind.CONST, ref=init, start=sig.start,
+                                  length=sig.length, signed=bool(sig.is_signed), scale=sig.scale,
+                                  offset=sig.offset, minimum=lo, maximum=hi, unit=sig.unit or "-",
+                                  signal=sig))
         if problems is not None and len(problems) > n0:
             continue
         view.refresh()

@@ -10,17 +10,47 @@ from dataclasses import dataclass, field
 from cantools.database.can import Database, Message, Signal
 from cantools.database.can.formats.dbc import DbcSpecifics
 
+from hil.config.schema import SignalKind
 from hil.contract import e2e
 from hil.contract.busload import BusLoad, bus_load
 from hil.contract.codec import FrameCodec
 from hil.errors import HilError
 
 
-@dataclass
+# the kinds only a sensor frame carries (the bench sends them), and the E2E scheme's own
+SENSOR_KINDS = (SignalKind.OUTPUT, SignalKind.CHANNEL, SignalKind.TICK, SignalKind.STATE)
+E2E_KINDS = (SignalKind.CRC, SignalKind.COUNTER)
+
+
+@dataclass(kw_only=True)
 class SignalDef:
+    """One signal of a frame as both ends use it: its bits, its scaling to the bench's
+    units and what it carries for the rig. Built by keyword only (hil.contract.dbc from
+    ``bridge.frames``, hil.contract.external from the ECU's DBC and the mapping).
+
+    - ``name``: the signal's name in the DBC.
+    - ``kind``: what it carries (:class:`SignalKind`: input, output, channel, tick, state,
+      crc, counter, mux, const).
+    - ``ref``: what the kind refers to: the plant input's or output's name, the transducer
+      channel's name; a mux's pages (a tuple of multiplexer values); a const's value in
+      bench units; None for tick, state, crc and counter.
+    - ``start``: the DBC start bit (bit).
+    - ``length``: the signal's length (bits).
+    - ``signed``: a signed raw value.
+    - ``scale``: bench units per raw step (SI per bit; 1 for counts and bench signals).
+    - ``offset``: the bench value at raw 0 (SI).
+    - ``minimum``, ``maximum``: the signal's range in bench units (SI; counts for a counts
+      channel, V for a volts channel); a value outside is clamped and counted.
+    - ``unit``: the signal's unit as the bench reads it (an SI unit, ``counts``, ``V`` or
+      ``-``).
+    - ``signal``: its cantools signal (our DBC's, or the ECU DBC's in bench units).
+    - ``carries``: channel signals: ``counts``, ``volts`` or ``value`` (None: by the unit).
+    - ``fail``: channel signals: what a failed channel sends, as a label for the events
+      (:func:`set_fail`); ``fail_value``: that value in bench units (None: the maximum).
+    """
     name: str
-    kind: str            # input | output | channel | tick | state | crc | counter
-    ref: str | None      # plant input / output / channel name
+    kind: SignalKind
+    ref: str | float | tuple | None
     start: int
     length: int
     signed: bool
@@ -30,9 +60,9 @@ class SignalDef:
     maximum: float
     unit: str
     signal: Signal | None = None
-    carries: str | None = None   # channel signals: counts | volts | value (default: by unit)
-    fail: str = "max"            # channel signals: what a failed channel sends (set_fail)
-    fail_value: float | None = None   # ... in SI (None: the maximum)
+    carries: str | None = None
+    fail: str = "max"
+    fail_value: float | None = None
 
     @property
     def channel_form(self) -> str:
@@ -125,9 +155,9 @@ class FrameDef:
 
     @property
     def multiplexed(self) -> bool:
-        return any(s.kind == "mux" for s in self.signals)
+        return any(s.kind == SignalKind.MUX for s in self.signals)
 
-    def by_kind(self, kind: str) -> list[SignalDef]:
+    def by_kind(self, kind: SignalKind) -> list[SignalDef]:
         return [s for s in self.signals if s.kind == kind]
 
 

@@ -58,6 +58,7 @@ import can
 
 from hil.contract.dbc import Contract
 from hil.contract.endpoint import Endpoint
+from hil.contract.model import SignalKind
 from hil.ecu.cycles import (_SCHEMA, ForkliftCycle, PlaybackCycle, WheelLoaderCycle,  # noqa: F401
                             _si, check_target, cycle_targets, make_cycle)
 from hil.ecu.dtc_memory import DtcMemory, channel_results
@@ -98,15 +99,15 @@ class Controller:
         # (hil.contract.endpoint: identity, DLC, decode, clamp; encode, clamp, E2E)
         self.rx = {f.frame_id: Endpoint(f) for f in contract.sensors}
         self.tx = [Endpoint(f) for f in contract.commands]
-        trig = [f for f in contract.sensors if f.by_kind("tick")]
+        trig = [f for f in contract.sensors if f.by_kind(SignalKind.TICK)]
         if not trig:
             raise HilError(f"{contract.name}: bridge.frames: no sensor frame has a tick signal")
         self.trigger = trig[0]
-        self.tick_mod = 1 << self.trigger.by_kind("tick")[0].length
-        self._tick_name = self.trigger.by_kind("tick")[0].name
+        self.tick_mod = 1 << self.trigger.by_kind(SignalKind.TICK)[0].length
+        self._tick_name = self.trigger.by_kind(SignalKind.TICK)[0].name
         self.cmd_frames = contract.commands
         # command signal name -> the plant input it carries, per command frame
-        self._inputs = [[(s.name, s.ref) for s in f.by_kind("input")] for f in self.cmd_frames]
+        self._inputs = [[(s.name, s.ref) for s in f.by_kind(SignalKind.INPUT)] for f in self.cmd_frames]
         self.meas: dict[str, float] = {}
         self.raw: dict[str, float] = {}
         self.bench_state = None
@@ -137,7 +138,7 @@ class Controller:
         # state (another ECU stopped), then take over; found from the raw state bits
         self.join_after_watchdog = False
         self.joined_at_k = None
-        st = [(f.frame_id, s) for f in contract.sensors for s in f.signals if s.kind == "state"]
+        st = [(f.frame_id, s) for f in contract.sensors for s in f.signals if s.kind == SignalKind.STATE]
         self._state_sig = st[0] if st else None
         self._seen_running = False
         self.stop_requested = False
@@ -166,15 +167,15 @@ class Controller:
         for f in contract.sensors:
             conv = []
             for s in f.signals:
-                if s.kind == "channel":
+                if s.kind == SignalKind.CHANNEL:
                     ch = self.channels[s.ref]
                     form = s.channel_form          # counts, volts, or the value in SI
                     cnt = form == "counts"
                     conv.append((s.name, s.ref, ch.from_counts if cnt else
                                  ch.from_volts if form == "volts" else None, cnt))
-                elif s.kind == "output":
+                elif s.kind == SignalKind.OUTPUT:
                     conv.append((s.name, s.ref, None, False))
-                elif s.kind == "state":
+                elif s.kind == SignalKind.STATE:
                     conv.append((s.name, "_state", None, False))
             self._dec[f.frame_id] = conv
 
@@ -239,7 +240,7 @@ class Controller:
                              reset_refused=self._reset_refused)
         watched = set(self.dtcs.channels)
         for f, every in zip(self.contract.sensors, self._every):
-            chans = tuple(s.ref for s in f.signals if s.kind == "channel" and s.ref in watched)
+            chans = tuple(s.ref for s in f.signals if s.kind == SignalKind.CHANNEL and s.ref in watched)
             if chans:
                 self._diag_frames.append((f.frame_id, chans, every))
 
@@ -520,7 +521,7 @@ class Controller:
                            + sorted(self._cmd_names()), "rows": self.record}}
 
     def _cmd_names(self):
-        return [s.ref for f in self.cmd_frames for s in f.by_kind("input")]
+        return [s.ref for f in self.cmd_frames for s in f.by_kind(SignalKind.INPUT)]
 
 
 def status_plan(contract: Contract, status: dict, period_s: float, source: str):
@@ -541,7 +542,7 @@ def status_plan(contract: Contract, status: dict, period_s: float, source: str):
         sig = next((x for x in ef.message.signals if x.name == sname), None)
         if sig is None:
             raise HilError(f"{where}: no signal {sname} in {fname}")
-        if ef.command is not None and any(d.name == sname and d.kind != "const"
+        if ef.command is not None and any(d.name == sname and d.kind != SignalKind.CONST
                                           for d in ef.command.signals):
             raise HilError(f"{where}: {sname} is mapped (the bench reads it as a command)")
         if not sig.choices:

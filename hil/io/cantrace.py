@@ -30,6 +30,7 @@ import numpy as np
 from drivers.faults import moving
 from hil.config.units import UNITS
 from hil.contract.dbc import build_contract, contract_for, profile_channels
+from hil.contract.model import SignalKind
 from hil.config.textfile import decode_text
 from hil.errors import HilError
 from hil.io.session import Session
@@ -156,11 +157,11 @@ def signal_map(profile, contract=None, db=None, channels=None) -> tuple[object, 
         for fr in contract.frames:
             lst = []
             for s in fr.signals:
-                if s.kind == "input" and s.ref in inputs:
+                if s.kind == SignalKind.INPUT and s.ref in inputs:
                     lst.append((s.name, "command", s.ref, ("si", 1.0, 0.0)))
-                elif s.kind == "output" and s.ref in chans:
+                elif s.kind == SignalKind.OUTPUT and s.ref in chans:
                     lst.append((s.name, "measurement", s.ref, ("si", 1.0, 0.0)))
-                elif s.kind == "channel" and s.ref in chans:
+                elif s.kind == SignalKind.CHANNEL and s.ref in chans:
                     ch = channels.get(s.ref)
                     form = s.channel_form
                     lst.append((s.name, "measurement", s.ref,

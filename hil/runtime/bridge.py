@@ -53,6 +53,7 @@ import numpy as np
 from hil.config.schema import BridgeSection
 from hil.contract.dbc import Contract
 from hil.contract.endpoint import RESYNC, Endpoint
+from hil.contract.model import E2E_KINDS, SignalKind
 from hil.errors import HilError
 from hil.runtime.bus import ManagedBus
 from hil.runtime.busio import BusIO, OwnFrames
@@ -181,11 +182,11 @@ class Bridge:
         self.stats = LoopStats(capacity=2_000_000, period_ns=cfg.period_ns)
         # the receiving end of each command frame (hil.contract.endpoint): identity, DLC,
         # E2E, decode and clamp of its input signals; and where each value goes in u
-        self.cmd_rx = {f.frame_id: Endpoint(f, [s.name for s in f.by_kind("input")],
+        self.cmd_rx = {f.frame_id: Endpoint(f, [s.name for s in f.by_kind(SignalKind.INPUT)],
                                             cfg.counter_max_delta)
                        for f in contract.commands}
         self._cmd_idx = {f.frame_id: tuple((s.name, self.model.inputs.index(s.ref))
-                                           for s in f.by_kind("input"))
+                                           for s in f.by_kind(SignalKind.INPUT))
                          for f in contract.commands}
         self.sensor_ids = {f.frame_id for f in contract.sensors}
         # each command frame's watchdog, a time: the frame's own (contract.frames.F.watchdog,
@@ -213,7 +214,7 @@ class Bridge:
         # lockstep: the ECU answers the tick frame of cycle k in cycle k + 1 when its
         # command is due, i.e. when the tick value is a multiple of the command's cycle
         self._lock_every = min(self._cmd_every.values(), default=1)
-        ticks = [int(s.maximum) for f in contract.sensors for s in f.by_kind("tick")]
+        ticks = [int(s.maximum) for f in contract.sensors for s in f.by_kind(SignalKind.TICK)]
         self._tick_mask = ticks[0] if ticks else (1 << 62) - 1
         # the sensor frames this bridge sent lately: the bus's echo of them is not another
         # bench's (hil.runtime.busio.OwnFrames)
@@ -294,12 +295,12 @@ class Bridge:
         chan_used = {}
         # the frame with the tick goes last: it ends the cycle for the ECU, whose task then
         # has every value of the cycle (the others keep the contract's order)
-        sensors = sorted(self.contract.sensors, key=lambda f: bool(f.by_kind("tick")))
+        sensors = sorted(self.contract.sensors, key=lambda f: bool(f.by_kind(SignalKind.TICK)))
         # each channel is sampled once a cycle, whatever forms (counts, volts, measured
         # value) the frames carry it in: its slots in the cycle's list are contiguous
         forms: dict[str, list[str]] = {}
         for f in sensors:
-            for s in f.by_kind("channel"):
+            for s in f.by_kind(SignalKind.CHANNEL):
                 fl = forms.setdefault(s.ref, [])
                 if s.channel_form not in fl:
                     fl.append(s.channel_form)
@@ -316,7 +317,7 @@ class Bridge:
                                f"multiple of the period {period_ms:g} ms")
             sigs = []
             for s in f.signals:
-                if s.kind == "channel":
+                if s.kind == SignalKind.CHANNEL:
                     ch = self.channels[s.ref]
                     if s.ref not in chan_used:
                         chan_used[s.ref] = (ch, outs.index(s.ref), slot[(s.ref, forms[s.ref][0])])
@@ -324,19 +325,19 @@ class Bridge:
                     fv = s.maximum if s.fail_value is None else s.fail_value
                     sigs.append((s.name, "channel", slot[(s.ref, s.channel_form)],
                                  s.minimum, s.maximum, (fv, s.fail, f.name, s.ref)))
-                elif s.kind == "mux":                 # a multiplexed frame: its pages in turn
+                elif s.kind == SignalKind.MUX:         # a multiplexed frame: its pages in turn
                     sigs.append((s.name, "mux", tuple(s.ref), s.minimum, s.maximum, None))
-                elif s.kind == "const":               # an unmapped signal: its initial value
+                elif s.kind == SignalKind.CONST:       # an unmapped signal: its initial value
                     sigs.append((s.name, "const", float(s.ref), s.minimum, s.maximum, None))
-                elif s.kind == "output":
+                elif s.kind == SignalKind.OUTPUT:
                     sigs.append((s.name, "output", outs.index(s.ref), s.minimum, s.maximum,
                                  (s.maximum, "max", f.name, None)))
-                elif s.kind == "tick":
+                elif s.kind == SignalKind.TICK:
                     sigs.append((s.name, "tick", int(s.maximum), s.minimum, s.maximum, None))
-                elif s.kind in ("crc", "counter"):
+                elif s.kind in E2E_KINDS:
                     continue                          # written by the frame's E2E scheme
                 else:
-                    sigs.append((s.name, s.kind, None, s.minimum, s.maximum, None))
+                    sigs.append((s.name, str(s.kind), None, s.minimum, s.maximum, None))
             msg = can.Message(arbitration_id=f.frame_id, data=bytes(f.dlc),
                               is_extended_id=f.extended, is_fd=f.is_fd, bitrate_switch=f.is_fd)
             # the sending end of the frame (hil.contract.endpoint): its precompiled encoder;
@@ -607,6 +608,8 @@ class Bridge:
         for f, n_every, sigs, data, msg, encode in self.tx:
             if k % n_every and not (asked and f.frame_id in asked):
                 continue
+            # the plan's tags are plain words (the plan is built from the SignalKinds in
+            # _build_tx): a str compare here, no enum lookup per signal and cycle
             for sname, kind, ref, lo, hi, fail in sigs:
                 if kind == "channel":
                     v = cv[ref]

@@ -91,6 +91,7 @@ import numpy as np
 
 from hil.config import units
 from hil.config.channels import parse_fault
+from hil.contract.model import SignalKind
 from hil.errors import HilError
 
 MAX_PER_CYCLE = 16          # requests applied per cycle at most; the rest wait a cycle
@@ -177,7 +178,7 @@ class Control:
         self.input_range: dict[str, tuple[float, float]] = {}
         self.input_unit: dict[str, str] = {}
         for f in getattr(getattr(bridge, "contract", None), "commands", ()):
-            for s in f.by_kind("input"):
+            for s in f.by_kind(SignalKind.INPUT):
                 lo, hi = self.input_range.get(s.ref, (s.minimum, s.maximum))
                 self.input_range[s.ref] = (min(lo, s.minimum), max(hi, s.maximum))
                 self.input_unit.setdefault(s.ref, s.unit)

@@ -24,6 +24,7 @@ import math
 
 from hil.config.units import UNITS
 from hil.contract.dbc import contract_for, profile_channels
+from hil.contract.model import SignalKind
 
 FORMS = ("counts", "volts", "value")
 
@@ -52,8 +53,8 @@ class Display:
         # sensor.CH: the first form the frames carry (the bridge's order: the frame with the
         # tick last); sensor.CH.FORM each form
         first: dict[str, str] = {}
-        for f in sorted(contract.sensors, key=lambda f: bool(f.by_kind("tick"))):
-            for s in f.by_kind("channel"):
+        for f in sorted(contract.sensors, key=lambda f: bool(f.by_kind(SignalKind.TICK))):
+            for s in f.by_kind(SignalKind.CHANNEL):
                 first.setdefault(s.ref, s.channel_form)
         for name, form in first.items():
             for n, fm in ((f"sensor.{name}", form),
@@ -66,7 +67,7 @@ class Display:
                     self.units[n] = self.units[name]
         for f in contract.commands:
             src = {s.name: s for s in (f.source_message.signals if f.source_message else ())}
-            for s in f.by_kind("input"):
+            for s in f.by_kind(SignalKind.INPUT):
                 si = s.unit
                 dbc = getattr(src.get(s.name), "unit", None) or ""
                 if dbc and dbc != si and _same_dim(dbc, si):

@@ -72,6 +72,7 @@ from hil.config.profile import PROFILE_DIR, load_profile
 from hil.config.yamlfile import read_yaml
 from hil.contract.diagnostics import description_of
 from hil.contract.dbc import contract_for, profile_channels
+from hil.contract.model import SignalKind
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
 from hil.profiles import shipped_profiles
@@ -385,7 +386,7 @@ def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
     # the control path's sensor names (hil.runtime.control.sensor_slots): sensor.CH and
     # sensor.CH.FORM for each form a frame carries the channel in
     forms = dict.fromkeys((s.ref, s.channel_form) for f in contract.sensors
-                          for s in f.by_kind("channel"))
+                          for s in f.by_kind(SignalKind.CHANNEL))
     sensors = sensor_slots({key: i for i, key in enumerate(forms)})
     m = prof.model
     signals = (tuple(m.outputs) + tuple(f"u.{n}" for n in m.inputs)
