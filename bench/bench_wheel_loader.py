@@ -1,6 +1,6 @@
 """Wheel-loader benchmarks: real-time factor of the plant with ERS at the profile's step,
 wall time of ``hil sweep accumulator`` (2 processes), and the step-size convergence figure
-behind ``solver.dt`` in hil/profiles/wheel_loader.yaml.
+behind ``solver.dt`` in profiles/wheel_loader.yaml.
 
     wheel_loader_rtf           simulated s / wall s, Figure 11 cycle (1400 kg, 2 L, 60 bar),
                                one simulate() call per 1 ms row (as the bridge calls it)

@@ -1,7 +1,7 @@
 """Signal conditioning: engineering units <-> transducer volts <-> ADC counts.
 
 One generic channel type (:class:`AnalogChannel`); sensors (Kobold SEN-8600, Kuebler D8, a
-converter's scaled signals) and digitisers are data in ``hil/profiles/sensors.yaml``, built into
+converter's scaled signals) and digitisers are data in ``profiles/sensors.yaml``, built into
 channels by :func:`build_channel` from plain dicts. drivers/ imports only numpy and drivers.*:
 no CAN, no plant, no hil, no files.
 """

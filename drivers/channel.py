@@ -1,7 +1,7 @@
 """The one generic analogue channel: engineering value <-> transducer volts <-> ADC counts.
 
 A Kobold SEN-8600 pressure transmitter, a Kuebler D8 draw-wire encoder and a converter's
-scaled drive signal are all this class with different numbers (``hil/profiles/sensors.yaml``,
+scaled drive signal are all this class with different numbers (``profiles/sensors.yaml``,
 built by :func:`drivers.config.build_channel`).
 
 Forward path (plant -> ECU), one sample, :meth:`AnalogChannel.to_volts`::
@@ -72,7 +72,7 @@ class _Stream:
 class AnalogChannel:
     """One transducer channel. All values SI; ``out_unit`` is ``V`` for analogue signals.
 
-    Parameters (all SI; see ``hil/profiles/sensors.yaml`` for what each sensor type gives):
+    Parameters (all SI; see ``profiles/sensors.yaml`` for what each sensor type gives):
       name, unit: channel name and SI unit of the engineering value.
       eng_min, eng_max: engineering range mapped linearly onto out_min..out_max.
       out_min, out_max, out_unit: output span (0..10 V), or (-1..1, "-") for a scaled

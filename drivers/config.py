@@ -1,7 +1,7 @@
 """Build an :class:`~drivers.channel.AnalogChannel` from plain dicts (the profile's data).
 
-drivers/ reads no file: the hil side loads ``hil/profiles/sensors.yaml`` and the profile and hands
-the dicts here. Layout (see ``hil/profiles/sensors.yaml`` for the real entries)::
+drivers/ reads no file: the hil side loads ``profiles/sensors.yaml`` and the profile and hands
+the dicts here. Layout (see ``profiles/sensors.yaml`` for the real entries)::
 
     sensors:                                 # sensor types
       kobold_sen8600:

@@ -2,7 +2,7 @@
 
 Rudzki 2025 sec. 2.2 models the half attachment in Adams: seven rigid bodies (Table 6 masses
 and inertias), g = 9.81 m/s^2, the base massless. Figure 6's link dimensions are not in the
-text; every dimension here is an assumption stated in hil/profiles/wheel_loader.yaml with its
+text; every dimension here is an assumption stated in profiles/wheel_loader.yaml with its
 reason. The model is the *whole* attachment: both halves (Table 6 values x 2) and both lift
 cylinders.
 

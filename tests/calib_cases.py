@@ -125,7 +125,7 @@ WHEEL_LOADER_CASES = [
 
 
 def profile_without(rig: str, effect: str | None, tmp_dir) -> "Path":
-    """A snapshot of ``hil/profiles/<rig>.yaml`` in ``tmp_dir`` with ``effect`` set to none (the
+    """A snapshot of ``profiles/<rig>.yaml`` in ``tmp_dir`` with ``effect`` set to none (the
     profile under test must not declare the effect the session holds). The snapshot also
     keeps a test run stable while the repository profile is being edited."""
     from pathlib import Path

@@ -263,7 +263,7 @@ def test_bad_spec_one_line_errors():
 
 @pytest.mark.parametrize("name", ["forklift", "wheel_loader"])
 def test_shipped_dbc_matches_the_profile(name):
-    """hil/profiles/NAME.dbc (for the ECU team) is what the bridge builds from the profile;
+    """profiles/NAME.dbc (for the ECU team) is what the bridge builds from the profile;
     after a change to the frames or the channels' encoding: hil dbc --profile NAME -o it."""
     c = _profile_contract(name)
     shipped = cantools.database.load_file(str(PROFILE_DIR / f"{name}.dbc"))
@@ -271,12 +271,12 @@ def test_shipped_dbc_matches_the_profile(name):
     for f in c.frames:
         m = shipped.get_message_by_frame_id(f.frame_id)
         assert (m.name, m.length, m.cycle_time) == (f.name, f.dlc, int(f.cycle_ms)), \
-            f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o hil/profiles/{name}.dbc"
+            f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o profiles/{name}.dbc"
         got = {(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.minimum, s.maximum, s.unit or "")
                for s in m.signals}
         want = {(s.name, s.start, s.length, s.signed, s.scale, s.offset, s.minimum, s.maximum, s.unit or "")
                 for s in f.signals}
-        assert got == want, f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o hil/profiles/{name}.dbc"
+        assert got == want, f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o profiles/{name}.dbc"
 
 
 @pytest.mark.parametrize("name", ["forklift", "wheel_loader"])

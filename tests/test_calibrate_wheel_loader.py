@@ -1,7 +1,7 @@
 """hil calibrate on wheel-loader sessions with one undeclared catalogue effect (all eight
 plant effects of the rig plus the per-channel sensor effects, two magnitudes each), a
 negative control and a periodic pressure disturbance outside the catalogue. The profile
-under test is a snapshot of hil/profiles/wheel_loader.yaml with the session's effect set to
+under test is a snapshot of profiles/wheel_loader.yaml with the session's effect set to
 none (tests/calib_cases.py: profile_without).
 
 The plant effects' second, larger magnitude (``*_hi``) is marked ``by_hand``: the suite runs

@@ -1,6 +1,6 @@
 """The generic channel's forward and inverse paths: round trip, accuracy, quantisation, lag.
 
-Channels are built from the real ``hil/profiles/sensors.yaml`` (the data the rig profiles use),
+Channels are built from the real ``profiles/sensors.yaml`` (the data the rig profiles use),
 with an entry-level override where a test needs a noise-free sensor.
 """
 

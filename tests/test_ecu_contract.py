@@ -1,5 +1,5 @@
 """The ECU team's own contract (hil.contract.external): the forklift behind
-hil/profiles/forklift_ecu.dbc, a DBC written with other names, Motorola signals, other
+profiles/forklift_ecu.dbc, a DBC written with other names, Motorola signals, other
 scalings (rpm, 0.1 bar, mV, kW, 0.1 mm), a float, a choice, a multiplexed status frame,
 10 ms and 100 ms frames and a 29-bit id.
 

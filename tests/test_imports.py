@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("hil", "plant", "drivers")
+PACKAGES = ("hil", "plant", "drivers", "profiles")
 # rooms whose function-local imports must be of a heavy or optional library
 OFFLINE_ROOMS = ("hil.analysis", "hil.io", "hil.commands", "hil.testing")
 OFFLINE_EXEMPT = ("hil.io.mcap_log",)       # the logger, split separately
@@ -101,6 +101,8 @@ def test_no_import_loop_among_module_level_imports():
 FORBIDDEN = [
     ("plant", ("hil",)),
     ("drivers", ("hil",)),
+    # the shipped profiles are data: their package imports nothing of ours
+    ("profiles", ("hil", "plant", "drivers")),
     ("hil.config", ("hil.runtime", "hil.analysis", "hil.commands", "hil.cli")),
     ("hil.contract", ("hil.runtime", "hil.analysis", "hil.commands", "hil.cli")),
     ("hil.io", ("hil.analysis", "hil.commands", "hil.cli")),

@@ -1,7 +1,8 @@
-"""The package as ``pip install .`` builds it: the wheel carries the profiles, the sensor types
-and the DBCs, and a bare profile name resolves inside the installed package, with no checkout
-on the path. Built once per test run (some seconds), from a copy of the source tree without
-the ignored build products (build/, *.egg-info), as a fresh clone would build it."""
+"""The package as ``pip install .`` builds it: the wheel carries the profiles (the data package
+``profiles``, beside ``hil``), the sensor types and the DBCs, and a bare profile name resolves
+inside the installed package, with no checkout on the path. Built once per test run (some
+seconds), from a copy of the source tree without the ignored build products (build/,
+*.egg-info), as a fresh clone would build it."""
 
 from __future__ import annotations
 
@@ -37,10 +38,10 @@ def unpacked_wheel(tmp_path_factory):
 def test_the_wheel_ships_the_profiles_and_no_checkout_folders(unpacked_wheel):
     _site, names = unpacked_wheel
     for f in SHIPPED:
-        assert f"hil/profiles/{f}" in names
+        assert f"profiles/{f}" in names
     tops = {n.split("/")[0] for n in names}
-    assert {"hil", "plant", "drivers"} <= tops
-    assert not tops & {"tests", "bench", "profiles", "docs"}     # the checkout's own folders
+    assert {"hil", "plant", "drivers", "profiles"} <= tops
+    assert not tops & {"tests", "bench", "docs", "examples"}     # the checkout's own folders
 
 
 def test_installed_package_finds_its_profiles_from_any_directory(unpacked_wheel, tmp_path):
@@ -55,6 +56,9 @@ def test_installed_package_finds_its_profiles_from_any_directory(unpacked_wheel,
         "from hil.config.channels import build_channels\n"
         "from hil.contract.dbc import contract_for\n"
         "assert PROFILE_DIR.is_relative_to(sys.argv[1]), PROFILE_DIR\n"
+        "assert PROFILE_DIR == Path(sys.argv[1]) / 'profiles', PROFILE_DIR\n"
+        "from hil.profiles import shipped_profiles\n"
+        "assert {'forklift', 'wheel_loader', 'forklift_ecu'} <= set(shipped_profiles())\n"
         "for name in ('forklift', 'wheel_loader'):\n"
         "    prof = load_profile(name)\n"
         "    assert Path(prof.path).is_relative_to(sys.argv[1]), prof.path\n"

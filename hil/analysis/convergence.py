@@ -3,7 +3,7 @@
 For the forklift, "results" are (1) the Table I quantities of a full lift (height, potential,
 hydraulic, shaft and electric energy) and (2) every measured channel over the lift, as the
 largest deviation anywhere in the trace relative to the trace's peak magnitude. The step
-passes when all of them are within ``tol`` (0.1 %). ``solver.dt`` in hil/profiles/forklift.yaml
+passes when all of them are within ``tol`` (0.1 %). ``solver.dt`` in profiles/forklift.yaml
 is the largest step of the form T_mod/n (the modulation period must be a multiple of the
 step) that passes: see bench/convergence_forklift.py for the table that chose it.
 """

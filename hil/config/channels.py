@@ -1,9 +1,9 @@
-"""The profile's transducer channels: ``hil/profiles/sensors.yaml`` + the profile's ``channels:``.
+"""The profile's transducer channels: ``profiles/sensors.yaml`` + the profile's ``channels:``.
 
 :func:`build_channels` (from a loaded :class:`~hil.config.profile.Profile`) and
 :func:`build_channels_from_raw` (from the raw YAML dict, usable before the plant parameters
 of a profile are complete) return ``{channel_name: drivers.AnalogChannel}`` in the profile's
-order. Sensor and ADC types come from ``hil/profiles/sensors.yaml``; a profile's own ``sensors:``
+order. Sensor and ADC types come from ``profiles/sensors.yaml``; a profile's own ``sensors:``
 and ``adcs:`` sections add to or replace them. A broken entry is one
 :class:`~hil.config.profile.ProfileError` line ``FILE: KEY: PROBLEM``, FILE being the file the key
 is in.

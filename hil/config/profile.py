@@ -1,4 +1,4 @@
-"""Load a rig profile (``hil/profiles/NAME.yaml``): every parameter once, as value, unit, source.
+"""Load a rig profile (``profiles/NAME.yaml``): every parameter once, as value, unit, source.
 
 Layout of a profile::
 

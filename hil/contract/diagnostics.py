@@ -228,7 +228,7 @@ def load_description(path: str | Path, channels=(), targets=()) -> Description:
 
 def description_of(profile, channels=(), targets=()) -> Description | None:
     """The description a profile's ``diagnostics:`` names (None: it has none), its path
-    relative to the profile's folder, else the name of a shipped one (hil/profiles/)."""
+    relative to the profile's folder, else the name of a shipped one (profiles/)."""
     sec = getattr(profile, "diagnostics", None)
     if sec is None:
         return None

@@ -22,7 +22,7 @@ from pathlib import Path
 from foxglove import layouts as fl
 
 LAYOUT_FILE = Path(__file__).resolve().parent / "foxglove-layout.json"
-CMD = "/can/signals/FL_Cmd"          # the forklift's command frame (hil/profiles/forklift.dbc)
+CMD = "/can/signals/FL_Cmd"          # the forklift's command frame (profiles/forklift.dbc)
 
 
 def _series(path: str, label: str, color: str, right: bool = False, step: bool = False):

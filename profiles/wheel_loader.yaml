@@ -116,7 +116,7 @@ defaults:
   pump_cmd: {value: 0.53125, unit: "-", source: "Rudzki 2025: the Table 4 S4, Table 5 and Table 9 tests ran the pump at 34 L/min = 34/64 of pump.Q_max"}
 
 # --- transducer channels (owner: drivers) ---
-# Sensor and ADC types: hil/profiles/sensors.yaml (drivers/config.py: layout). Values in SI
+# Sensor and ADC types: profiles/sensors.yaml (drivers/config.py: layout). Values in SI
 # (unit); display_unit is for people and bare --fault values. List: docs/drivers.md.
 # p1..p4 and dl as in Rudzki 2025 Table 2 / Figure 2 (sensors on one of the two parallel lift
 # cylinders); p_acc (accumulator) is ours, on the same transmitter type. The paper does not
@@ -180,10 +180,10 @@ bridge:
   counter_max_delta: 1         # alive counter must advance by exactly 1 (mod 16)
   bitrate: 1000000             # bit/s of the CAN bus the frame set is checked against
   receive_buffer: 4194304      # bytes; SO_RCVBUFFORCE on the bus socket, see forklift.yaml
-  # host-only UDP multicast (IPv6 group, hop limit 0), see hil/profiles/forklift.yaml
+  # host-only UDP multicast (IPv6 group, hop limit 0), see profiles/forklift.yaml
   bus: {interface: udp_multicast, channel: "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173", port: 43114, hop_limit: 0}
   lockstep_timeout: {value: 0.2, unit: s, source: "chosen: --fast waits this long for the ECU per cycle"}
-  spin: {value: 500, unit: us, source: "measured: as hil/profiles/forklift.yaml"}
+  spin: {value: 500, unit: us, source: "measured: as profiles/forklift.yaml"}
   bus_io: thread
   # plant parameters a running bench may change (hil ctl set, hil.runtime.control): the
   # load, the accumulator pre-charge (set before the first cycle it sets the initial gas

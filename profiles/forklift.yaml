@@ -103,7 +103,7 @@ effects:
   viscosity_drift: none     # oil warming: the laminar leakages (pump volumetric loss, leakage effects) grow as nu0/nu(t) (plant/rigs/forklift.py)
 
 # --- transducer channels (owner: drivers) ---
-# Sensor and ADC types: hil/profiles/sensors.yaml (drivers/config.py: layout). Values in SI
+# Sensor and ADC types: profiles/sensors.yaml (drivers/config.py: layout). Values in SI
 # (unit); display_unit is for people and bare --fault values. List: docs/drivers.md.
 # The forklift paper names no transducers: pressures use the Kobold SEN-8600 and the fork
 # position the Kuebler D8 of Rudzki 2025 Table 2, digitised by the rig's dSPACE DS1103.
