@@ -230,6 +230,8 @@ BAD = [
      "bridge.frames.FL_Sensors.signals.tick.length: missing (bits)"),
     ("forklift", _set(["bridge", "frames", "FL_Sensors", "signals", "tick", "channel"], "p_cyl"),
      "bridge.frames.FL_Sensors.signals.tick: give exactly one of input, output, channel, role"),
+    ("forklift", _set(["bridge", "frames", "FL_Sensors", "signals", "tick", "role"], "tik"),
+     "bridge.frames.FL_Sensors.signals.tick.role: 'tik' must be 'tick' or 'state'"),
     # a quantity's keys, a channel's calibration
     ("forklift", _set(["params", "pmsm", "Rs", "sourse"], "t"),
      "params.pmsm.Rs.sourse: unknown key (a quantity is {value, unit, source, tunable, bounds})"),
