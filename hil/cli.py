@@ -348,6 +348,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", required=True)
     p.set_defaults(target="hil.contract.dbc:cmd_contract_check")
 
+    p = sub.add_parser("fmu", help="FMI plants: an FMU's variables, the forklift as an FMU")
+    fsub = p.add_subparsers(dest="fmu_cmd", required=True, parser_class=HilArgumentParser)
+    p = fsub.add_parser("info", help="an FMU's variables, units and ranges (and its problems)")
+    p.add_argument("file", metavar="FILE.fmu")
+    p.add_argument("--profile", default=None,
+                   help="also the profile's mapping onto it (checked as the profile loads)")
+    p.set_defaults(target="hil.commands.fmu:cmd_info")
+
     p = sub.add_parser("tables", help="the papers' tables, measured beside ours")
     _output(p, "--out", kind="dir", default="out/tables", metavar="DIR")
     p.add_argument("--only", default=None, help="comma list of tables (table_I, forklift_fig_8_9, table_4, table_5)")

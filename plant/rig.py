@@ -215,6 +215,15 @@ class Plant:
         self.y[:] = 0.0
         self.t = 0.0
 
+    def warm_up(self, u) -> None:
+        """One step with inputs ``u``, then back to the state before it: every compiled path
+        dispatched once before a paced loop starts."""
+        x0 = self.x.copy()
+        t0 = self.t
+        self.advance(u, 1)
+        self.x[:] = x0
+        self.t = t0
+
     def advance(self, u, n_sub: int = 1) -> np.ndarray:
         """``n_sub`` steps with inputs ``u``; returns the outputs (a view, copy to keep)."""
         self._U1[0, :] = u

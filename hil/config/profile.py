@@ -45,6 +45,7 @@ from hil.config import schema
 from hil.config.channels import build_channels_from_raw
 from hil.config.schema import ProfileError, flatten, param_leaf, unknown_key
 from hil.config.yamlfile import read_yaml
+from hil.fmu.mapping import build_model as fmu_model, check_tunable as fmu_check_tunable
 from hil.profiles import PROFILE_DIR  # noqa: F401  (the shipped profiles; imported from here by users)
 from plant import sensor_effects as se
 from plant.effects import CATALOGUE
@@ -53,9 +54,13 @@ from plant.rigs import get_rig
 
 
 # the sections a profile may have (channels, sensors, adcs: hil.config.channels)
-TOP_LEVEL = ("name", "rig", "description", "citations", "params", "variants", "solver",
+TOP_LEVEL = ("name", "rig", "plant", "description", "citations", "params", "variants", "solver",
              "effects", "sensor_effects", "defaults", "channels", "sensors", "adcs", "bridge",
              "logging", "contract", "diagnostics", "base")
+
+
+# a rig's own sections, which a profile with an FMU plant does not take from its base
+RIG_SECTIONS = ("rig", "params", "solver", "effects", "variants", "sensor_effects")
 
 
 def _accuracy_only(entries) -> bool:
@@ -167,6 +172,9 @@ class Profile:
 
     def make_plant(self, overrides: dict[str, float] | None = None,
                    dt: float | None = None) -> Plant:
+        make = getattr(self.model, "make_plant", None)      # an FMU plant (hil.fmu)
+        if make is not None:
+            return make(self.param_vector(overrides), dt or self.dt)
         return Plant(self.model, self.param_vector(overrides), dt or self.dt)
 
     def with_conditions(self, conditions: dict, source: str = "conditions") -> "Profile":
@@ -222,6 +230,9 @@ def _with_base(raw: dict, path: Path) -> dict:
         raise ProfileError(f"{spath}: base: {name}: it has a base itself (one level only)")
     out = dict(braw)
     out.pop("name", None)
+    if "plant" in raw:              # an FMU plant on a rig's bench: not the rig's model
+        for k in RIG_SECTIONS:
+            out.pop(k, None)
     out.update({k: v for k, v in raw.items() if k != "base"})
     return out
 
@@ -236,6 +247,17 @@ def load_profile(name_or_path: str | Path) -> Profile:
     for key in raw:
         if key not in TOP_LEVEL:
             raise unknown_key(spath, "", key, TOP_LEVEL)
+    if "plant" in raw:
+        # an FMU as the plant (hil.fmu.mapping): its mapping checked against the FMU
+        if "rig" in raw:
+            raise ProfileError(f"{spath}: plant: a profile names a rig or an FMU plant, not both "
+                               f"(rig: {raw['rig']})")
+        frames = schema.check_sections(raw, spath).bridge.frames
+        model, values, sources, tunables = fmu_model(raw, spath, path.parent, frames)
+        prof = Profile(path=path, raw=raw, model=model, values=values, sources=sources,
+                       tunables=tunables)
+        fmu_check_tunable(model, prof.bridge.tunable, spath)
+        return prof
     if "rig" not in raw:
         raise ProfileError(f"{spath}: rig: missing (which plant model, e.g. forklift)")
     try:

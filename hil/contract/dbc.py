@@ -46,6 +46,7 @@ from hil.contract.busload import check_bus_load
 from hil.contract.external import describe as external_describe, external_contract
 from hil.contract.model import Contract, FrameDef, SignalDef, set_fail
 from hil.errors import HilError
+from hil.fmu.mapping import mapping_lines as fmu_mapping_lines
 
 NODE_ECU = "ECU"
 NODE_BENCH = "BENCH"
@@ -286,6 +287,8 @@ def cmd_contract_check(args) -> int:
         c = None
     src = prof.contract.file if prof.contract is not None else f"{prof.path} (bridge.frames)"
     print(f"contract of {prof.name}: {src}")
+    for line in fmu_mapping_lines(prof.model):     # an FMU plant: how its variables are bound
+        print(line)
     if c is not None:
         for line in external_describe(c):
             print(line)

@@ -812,10 +812,7 @@ class Bridge:
                               for k in ("sched_fifo", "affinity", "mlockall")}
             self.interruptions = {"why": why}
         # warm up every path once outside the loop (numba dispatch), then start clean
-        x0 = self.plant.x.copy()
-        self.plant.advance(self.safe_u, 1)
-        self.plant.x[:] = x0
-        self.plant.t = 0.0
+        self.plant.warm_up(self.safe_u)
         fast = self.mode == "fast"
         pacer = self.pacer
         self._loop_thread = threading.get_ident()
@@ -1010,6 +1007,9 @@ class Bridge:
             "watchdog_s": {n: round(v, 9) for n, v in self.watchdog_s.items()},
             "final": {n: float(y[i]) for i, n in enumerate(self.model.outputs)},
         }
+        timing = getattr(self.plant, "timing", None)   # an FMU plant: its cycles' cost (hil.fmu)
+        if timing is not None:
+            out["plant"] = {"fmu": str(self.model.fmu.path), **timing(self.period_s)}
         if self.trace_every:
             out["trace"] = {"columns": self.trace_cols, "rows": self.trace}
         return out

@@ -68,6 +68,11 @@ def print_summary(s: dict, file=sys.stderr) -> None:
         print(f"  lateness p50/p99/p99.9/max {t['lateness_p50_us']}/{t['lateness_p99_us']}/"
               f"{t['lateness_p999_us']}/{t['lateness_max_us']} us; TET p99 {t['tet_p99_us']} us "
               f"({100 * t['tet_p99_frac']:.1f} % of the period)", file=file)
+    pl = s.get("plant")
+    if pl and pl.get("cycles"):         # an FMU plant (hil.fmu.plant): its calls per cycle
+        print(f"  FMU {pl['fmu']}: doStep per cycle p50/p99/max {pl['p50_us']}/{pl['p99_us']}/"
+              f"{pl['max_us']} us, real-time factor {pl['real_time_factor']}, "
+              f"{pl.get('over_period', 0)} cycles over the period", file=file)
     print(f"  {io_line(s)}", file=file)
     print(f"  frames in {fr['in']} (commands {fr['commands_in']}, valid {fr['commands_valid']}), "
           f"out {fr['out']}; rejected {fr['rejected']}; clamped {fr['clamped']}; "

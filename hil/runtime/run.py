@@ -39,6 +39,7 @@ from hil.config.channels import apply_faults
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.errors import HilError
+from hil.fmu.plant import preflight_line
 from hil.io.mcap_log import McapLogger
 from hil.live.feed import LiveFeed, Tee, parse_live
 from hil.live.guard import TOKEN_ENV, check_origin_text
@@ -133,6 +134,9 @@ def cmd_run(args) -> int:
     fault_events = apply_faults(channels or {}, args.fault)
     plant = prof.make_plant()
     mode, scale = mode_of(args)
+    slow = preflight_line(plant, cfg.period_ns * 1e-9, mode, scale)   # an FMU too slow for it
+    if slow:
+        print(f"hil run: {slow}", file=sys.stderr, flush=True)
     control_path = getattr(args, "control", None)
     hold = bool(getattr(args, "hold", False))
     if hold and not control_path:
