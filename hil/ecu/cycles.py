@@ -357,7 +357,9 @@ def make_cycle(profile, name=None, target=None, hold=None, period=1e-3):
     rig = profile.model.name
     inputs = profile.model.inputs
     src = str(profile.path)
-    if rig == "forklift":
+    # a plant that is not one of the rigs (an FMU, hil.fmu) on a rig's contract: the cycle
+    # its profile names
+    if rig == "forklift" or (rig != "wheel_loader" and name == "lift_hold_lower"):
         if name not in (None, "lift_hold_lower"):
             raise HilError(f"--cycle: {name}: the forklift has the cycle lift_hold_lower")
         return ForkliftCycle(c, src, target=target, hold=hold, period=period)

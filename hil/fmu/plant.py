@@ -78,7 +78,10 @@ class FmuPlant:
         else:
             self._call("setupExperiment", s.setupExperiment, None, 0.0)
             self._call("enterInitializationMode", s.enterInitializationMode)
-        given = [(i, b) for i, b in self._pidx if b.name in self.model.given]
+        # the parameters the profile gives, and any other a request changed from its start
+        table = self.model.params
+        given = [(i, b) for i, b in self._pidx if b.name in self.model.given
+                 or float(self.p[i]) != table.get(b.name).default]
         if given:
             self._set_real("set parameters", [b.vr for _, b in given],
                            [b.a * float(self.p[i]) + b.b for i, b in given])
