@@ -62,6 +62,7 @@ UNITS: dict[str, tuple[str, float, float]] = {
     "rpm": ("rad/s", 2.0 * math.pi / 60.0, 0.0),
     "rad": ("rad", 1.0, 0.0),
     "deg": ("rad", math.pi / 180.0, 0.0),
+    "deg/s": ("rad/s", math.pi / 180.0, 0.0),
     "m^3/s": ("m^3/s", 1.0, 0.0),
     "L/min": ("m^3/s", 1e-3 / 60.0, 0.0),
     "m^3/(s*Pa)": ("m^3/(s*Pa)", 1.0, 0.0),

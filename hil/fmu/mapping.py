@@ -148,14 +148,18 @@ def _entry(entry, spath: str, place: str) -> tuple[str, str | None]:
 
 
 def _fmu_unit(v, given: str | None, spath: str, place: str, fname: str) -> Unit:
-    """The unit of an FMU variable's numbers: its declared one, or (where it declares none
-    or a dimensionless one) the mapping's ``unit:``."""
+    """The unit of an FMU variable's numbers: its declared one, or the mapping's ``unit:``
+    where it declares none (or a dimensionless one), or where its numbers are not in the
+    unit it declares (crane-fmu: radian declared, degrees computed); of the declared
+    unit's dimension then."""
     if given is None:
         return v.unit
-    if v.unit.declared:
-        raise _err(spath, f"{place}.unit", f"{v.name} has the unit '{v.unit.name}' in "
-                   f"{fname}: unit: is only for a variable without one")
-    return bench_unit(given)
+    u = bench_unit(given)
+    if v.unit.declared and u.exps != v.unit.exps:
+        raise _err(spath, f"{place}.unit", f"'{given}' ({u.dimension()}) is not of the "
+                   f"dimension of {v.name}'s unit '{v.unit.name}' in {fname} "
+                   f"({v.unit.dimension()})")
+    return u
 
 
 def _conv(fu: Unit, bench_dim: str, spath: str, place: str, var: str, fname: str):
