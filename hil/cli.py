@@ -355,6 +355,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default=None,
                    help="also the profile's mapping onto it (checked as the profile loads)")
     p.set_defaults(target="hil.commands.fmu:cmd_info")
+    p = fsub.add_parser("export", help="a rig as an FMI 2.0 co-simulation FMU (pythonfmu, offline)")
+    p.add_argument("--profile", required=True)
+    _output(p, "-o", "--output", required=True, metavar="F.fmu")
+    p.set_defaults(target="hil.commands.fmu:cmd_export")
 
     p = sub.add_parser("tables", help="the papers' tables, measured beside ours")
     _output(p, "--out", kind="dir", default="out/tables", metavar="DIR")

@@ -1,4 +1,4 @@
-"""``hil fmu info FILE`` (docs/fmu.md).
+"""``hil fmu info FILE`` and ``hil fmu export --profile P -o F.fmu`` (docs/fmu.md).
 
 ``info`` prints an FMU's variables (causality, variability, type, unit and its SI
 dimension, start, min, max); with ``--profile`` also how that profile binds them. A broken
@@ -13,6 +13,7 @@ from pathlib import Path
 from hil.config.profile import load_profile
 from hil.errors import HilError
 from hil.fmu.description import info_lines, read
+from hil.fmu.export import export_rig
 from hil.fmu.mapping import mapping_lines
 
 
@@ -31,4 +32,11 @@ def cmd_info(args) -> int:
                            f"{prof.model.fmu.path}, not {args.file}")
         for line in lines:
             print(line)
+    return 0
+
+
+def cmd_export(args) -> int:
+    """The profile's rig as an FMI 2.0 co-simulation FMU (hil.fmu.export)."""
+    out = export_rig(args.profile, args.output)
+    print(f"hil fmu export: {out}")
     return 0

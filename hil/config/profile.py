@@ -155,7 +155,8 @@ class Profile:
 
     @property
     def dt(self) -> float:
-        return self.values["solver.dt"]
+        step = getattr(self.model, "fmu_step", None)    # an FMU plant: one doStep (hil.fmu)
+        return self.values["solver.dt"] if step is None else step
 
     def section(self, name: str, default=None):
         """The raw YAML of a section no schema covers (``citations``, ``channels``)."""

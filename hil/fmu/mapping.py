@@ -44,7 +44,7 @@ from plant.params import Param, ParamTable
 from plant.rig import RigModel, RigSpec
 
 PLANT_KEYS = ("fmu", "step", "inputs", "outputs", "safe")
-STEP_PARAM = "solver.dt"        # the communication step, as a rig's fixed step
+STEP_PARAM = "plant.step"       # the communication step (Profile.dt), beside the FMU's own
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,11 @@ class FmuModel(RigModel):
         self.param_bind = params
         self.given = given          # the parameters the profile sets (the rest keep start)
         self._unzipped = None
+
+    @property
+    def fmu_step(self) -> float:
+        """The communication step of one doStep (``plant.step``): the profile's ``dt``."""
+        return self.params.get(STEP_PARAM).default
 
     def make_plant(self, p: np.ndarray, dt: float) -> FmuPlant:
         return FmuPlant(self, p, dt)
@@ -253,6 +258,9 @@ def build_model(raw: dict, spath: str, base_dir: Path, frames: dict | None) -> t
     for v in d.variables.values():
         if v.causality != "parameter" or v.type not in REAL_TYPES or v.variability == "constant":
             continue
+        if v.name == STEP_PARAM:
+            raise _err(spath, "plant.fmu", f"{fname} has a parameter named {STEP_PARAM}, "
+                       f"the bench's name of the communication step")
         fu = v.unit
         dims = bench_dims_for(fu) if fu.declared else []
         dim = dims[0] if dims else "SI"

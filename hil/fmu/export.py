@@ -1,0 +1,188 @@
+"""``hil fmu export --profile forklift -o forklift.fmu``: a rig as an FMI 2.0 co-simulation
+FMU, built offline by pythonfmu (its prebuilt export library and the script below).
+
+The FMU's Python class steps the rig's own compiled step (``plant.rig.Plant`` with the
+rig of the profile): there is no second model. Its variables:
+
+- inputs: the rig's inputs (``speed_ref`` [rad/s], ``valve_open`` [-]), SI;
+- outputs: every output of the rig (channels, internal signals, the energy ledger E_*), SI;
+- parameters: every parameter of the rig at the profile's value (SI) as its start; those
+  the profile marks tunable or lists in ``bridge.tunable`` are ``tunable``, the rest
+  ``fixed``; the fixed step ``solver.dt`` among them;
+- one doStep of h takes ``h / solver.dt`` steps (h must be a multiple of it: FMI's
+  discard otherwise).
+
+pythonfmu writes no units: the export adds the modelDescription's ``UnitDefinitions`` (each
+SI unit with its base-unit exponents, hil.fmu.description) and each variable's ``unit``,
+so a tool that reads units, and the bench's own mapping, converts them.
+
+The FMU runs in the Python that loads it (pythonfmu's library embeds no interpreter of its
+own): that Python needs numpy, numba and this package's ``plant`` (``pip install
+hil-bench-bridge``).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+from hil.config.profile import load_profile
+from hil.config.units import UNITS
+from hil.errors import HilError
+from hil.fmu.description import BASE, si_dim_unit
+
+try:
+    from pythonfmu.builder import FmuBuilder
+except ImportError:                 # the extra `fmu`
+    FmuBuilder = None
+
+SCRIPT = '''"""{rig} rig of hil-bench-bridge as an FMI 2.0 co-simulation FMU (hil fmu export,
+from {profile}); steps plant.rigs.{rig} (hil.fmu.export)."""
+import json
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+from plant.rig import Plant
+from plant.rigs import get_rig
+
+SPEC = json.loads(r"""{spec}""")
+
+
+class {cls}(Fmi2Slave):
+    author = "hil-bench-bridge (hil fmu export)"
+    description = SPEC["description"]
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.model = get_rig(SPEC["rig"])
+        self.p = np.array(SPEC["p"], dtype=np.float64)
+        self.u = np.array(SPEC["safe"], dtype=np.float64)
+        self.y = np.array(SPEC["y0"], dtype=np.float64)
+        self.dt = float(SPEC["dt"])
+        self.plant = None
+        tun = set(SPEC["tunable"])
+        for i, n in enumerate(self.model.params.names):
+            self.register_variable(Real(
+                n, causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.tunable if n in tun else Fmi2Variability.fixed,
+                getter=lambda i=i: float(self.p[i]), setter=lambda v, i=i: self._set_p(i, v)),
+                nested=False)
+        for j, n in enumerate(self.model.inputs):
+            self.register_variable(Real(
+                n, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                getter=lambda j=j: float(self.u[j]), setter=lambda v, j=j: self._set_u(j, v)),
+                nested=False)
+        for k, n in enumerate(self.model.outputs):
+            self.register_variable(Real(
+                n, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                getter=lambda k=k: float(self.y[k])), nested=False)
+
+    def _set_p(self, i, v):
+        self.p[i] = v           # the plant shares the vector: a tunable acts at the next step
+
+    def _set_u(self, j, v):
+        self.u[j] = v
+
+    def exit_initialization_mode(self):
+        self.plant = Plant(self.model, self.p, self.dt)
+        self.plant.validate()
+        self.y[:] = self.model.initial_outputs(self.p, self.u)
+
+    def do_step(self, current_time, step_size):
+        n = int(round(step_size / self.dt))
+        if n < 1 or abs(n * self.dt - step_size) > 1e-9 * step_size:
+            return False        # not a whole number of the rig's steps
+        self.y[:] = self.plant.advance(self.u, n)
+        return True
+'''
+
+
+def _spec(prof) -> dict:
+    m = prof.model
+    p = prof.param_vector()
+    tunable = sorted(set(prof.tunables) | set(prof.bridge.tunable))
+    safe = [float(v) for v in m.safe_inputs]
+    y0 = [float(v) for v in m.initial_outputs(p, safe)]
+    units = {q.name: q.unit for q in m.params}
+    iu = getattr(m, "input_units", None) or {}
+    from_frames = {}
+    for fr in (prof.bridge.frames or {}).values():
+        for sg in (fr.signals or {}).values():
+            if sg.input is not None:
+                from_frames.setdefault(sg.input, str(sg.unit))
+    ch_units = dict(getattr(m, "channel_units", None) or {})
+    return {"rig": m.name, "description": prof.raw.get("description", m.name),
+            "p": [float(v) for v in p], "safe": safe, "y0": y0, "dt": float(prof.dt),
+            "tunable": tunable, "units": units, "inputs": list(m.inputs),
+            "input_units": {n: iu.get(n) or _si(from_frames.get(n)) for n in m.inputs},
+            "outputs": list(m.outputs),
+            "output_units": {n: ch_units.get(n) or ("J" if n.startswith("E_") else None)
+                             for n in m.outputs}}
+
+
+def _si(unit: str | None) -> str | None:
+    return UNITS[unit][0] if unit in UNITS else None
+
+
+def _add_units(fmu: Path, spec: dict) -> None:
+    """Write UnitDefinitions and each variable's unit into the built FMU's modelDescription
+    (pythonfmu writes none)."""
+    with zipfile.ZipFile(fmu) as zf:
+        items = {n: zf.read(n) for n in zf.namelist()}
+    root = ET.fromstring(items["modelDescription.xml"])
+    unit_of = {**spec["units"], **{k: v for k, v in spec["input_units"].items() if v},
+               **{k: v for k, v in spec["output_units"].items() if v}}
+    used = sorted({u for u in unit_of.values() if u and u != "SI"})
+    defs = ET.Element("UnitDefinitions")
+    for u in used:
+        su = si_dim_unit(u)
+        el = ET.SubElement(defs, "Unit", name=u)
+        attrs = {b: str(e) for b, e in zip(BASE, su.exps) if e}
+        if su.factor != 1.0:
+            attrs["factor"] = repr(su.factor)
+        ET.SubElement(el, "BaseUnit", attrs)
+    pos = [i for i, ch in enumerate(root) if ch.tag in ("ModelExchange", "CoSimulation")]
+    root.insert(pos[-1] + 1 if pos else 0, defs)
+    for sv in root.iter("ScalarVariable"):
+        u = unit_of.get(sv.get("name"))
+        real = sv.find("Real")
+        if u and u != "SI" and real is not None:
+            real.set("unit", u)
+    items["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    tmp = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for n, data in items.items():
+            zf.writestr(n, data)
+    tmp.replace(fmu)
+
+
+def export_rig(profile: str, out: str | Path) -> Path:
+    """Build the FMU of ``profile``'s rig at ``out``; its path."""
+    if FmuBuilder is None:
+        raise HilError("hil fmu export: pythonfmu is not installed (the extra 'fmu': pip "
+                       "install 'hil-bench-bridge[fmu]')")
+    prof = load_profile(profile)
+    if getattr(prof.model, "fmu", None) is not None:
+        raise HilError(f"{prof.path}: plant: the profile's plant is an FMU already "
+                       f"({prof.model.fmu.path})")
+    spec = _spec(prof)
+    cls = "".join(c if c.isalnum() else "_" for c in prof.model.name)
+    out = Path(out)
+    with tempfile.TemporaryDirectory(prefix="hil_fmu_") as td:
+        script = Path(td) / f"{cls}.py"
+        script.write_text(SCRIPT.format(rig=prof.model.name, profile=prof.path, cls=cls,
+                                        spec=json.dumps(spec)))
+        try:
+            built = FmuBuilder.build_FMU(script, dest=Path(td) / "out")
+        except Exception as e:
+            raise HilError(f"hil fmu export: pythonfmu could not build the FMU of "
+                           f"{prof.path}: {' '.join(str(e).split())}") from None
+        _add_units(Path(built), spec)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(built), out)
+    return out

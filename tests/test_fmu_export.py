@@ -1,0 +1,80 @@
+"""``hil fmu export --profile forklift``: the forklift rig as an FMI 2.0 co-simulation FMU
+(pythonfmu, offline), run back through the bench as a profile's FMU plant.
+
+The FMU steps the rig's own compiled step with the profile's parameters, the same number
+of steps per doStep as the bench per cycle, and the bench's mapping converts its SI units
+with factor 1: its lift is the rig's to the last bit (tolerance 0: position, pressures and
+every ledger energy equal; a difference would be a second model, or a unit or parameter
+lost on the way). The build takes a few seconds (pythonfmu copies its files and zips)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hil.cli import main
+from hil.config.profile import load_profile
+from hil.fmu.description import read
+
+PROFILE = """name: forklift_fmu
+base: forklift
+plant:
+  fmu: forklift.fmu
+  step: {value: 1, unit: ms, source: "the bench's cycle"}
+  inputs: {speed_ref: speed_ref, valve_open: valve_open}
+  outputs:
+"""
+LEDGER = ("E_el", "E_shaft", "E_hyd", "E_cu", "E_throttle", "E_relief", "E_pot", "E_kin", "E_comp")
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    d = tmp_path_factory.mktemp("export")
+    assert main(["fmu", "export", "--profile", "forklift", "-o", str(d / "forklift.fmu")]) == 0
+    outs = ["speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el", *LEDGER]
+    (d / "forklift_fmu.yaml").write_text(PROFILE + "".join(f"    {n}: {n}\n" for n in outs))
+    return d
+
+
+def test_exported_fmu_declares_the_rigs_variables_and_units(exported):
+    d = read(exported / "forklift.fmu")
+    rig = load_profile("forklift")
+    v = d.variables
+    assert v["speed_ref"].causality == "input" and v["speed_ref"].unit.name == "rad/s"
+    assert v["p_cyl"].causality == "output" and v["p_cyl"].unit.exps == (1, -1, -2, 0, 0, 0, 0)
+    assert v["pump.Vth"].unit.name == "m^3/rev"
+    assert v["pump.Vth"].unit.factor == pytest.approx(1 / (2 * math.pi))
+    assert v["load.payload"].variability == "tunable" and v["cyl.A"].variability == "fixed"
+    assert v["load.payload"].start == rig.values["load.payload"]
+    assert v["solver.dt"].start == rig.dt
+    assert {n for n, x in v.items() if x.causality == "parameter"} == set(rig.model.params.names)
+
+
+def test_exported_fmu_round_trips_through_the_bench(exported):
+    rig = load_profile("forklift")
+    fp = load_profile(exported / "forklift_fmu.yaml")
+    assert fp.dt == pytest.approx(1e-3)
+    n = 3000
+    t = np.arange(n) * 1e-3
+    U = np.column_stack([100 * math.pi * np.clip(np.minimum(t / 0.5, (2.5 - t) / 0.5), 0, 1),
+                         (t < 2.7).astype(float)])
+    # one 1 ms doStep a cycle: the FMU takes the rig's 32 steps of solver.dt (31.25 us)
+    pl = rig.make_plant()
+    Y = pl.run(U, int(round(1e-3 / rig.dt)))
+    fpl = fp.make_plant()
+    Yf = np.array([fpl.advance(U[k]).copy() for k in range(n)])
+    o, of = rig.model.outputs, fp.model.outputs
+    assert Y[-1, o.index("x_fork")] > 0.4                       # it lifted
+    for name in ("x_fork", "p_cyl", "p_pump", "speed", *LEDGER):
+        assert np.array_equal(Y[:, o.index(name)], Yf[:, of.index(name)]), name
+    fpl.close()
+
+
+def test_exported_fmu_refuses_a_step_that_is_not_a_multiple(exported):
+    fp = load_profile(exported / "forklift_fmu.yaml")
+    fpl = fp.make_plant(dt=1e-4)          # 3.2 rig steps
+    with pytest.raises(Exception, match="doStep: the FMU refused"):
+        fpl.advance(np.zeros(2), 1)
+    fpl.close()
