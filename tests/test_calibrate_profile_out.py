@@ -22,7 +22,8 @@ from hil.config.profile import PROFILE_DIR, load_profile
 from hil.io.session import Session
 from hil.profiles import shipped_profiles
 
-SHIPPED = shipped_profiles()
+# the rig profiles (an FMU plant's profile, crane, has no effects to fit: docs/fmu.md)
+SHIPPED = [n for n in shipped_profiles() if load_profile(n).raw.get("rig")]
 
 
 def _problem(profile):

@@ -31,7 +31,9 @@ import numpy as np
 import pytest
 
 from hil.commands.demo import free_udp_port, hil_command
+from hil.analysis.replay import replay_to_plant
 from hil.config.profile import load_profile
+from hil.io.sessions import load_session
 
 T_END = 5.0
 
@@ -73,9 +75,10 @@ def test_lift_fmu_closed_loop_with_the_reference_controller(lift_fmu, tmp_path):
     prof = str(lift_fmu.parent / "lift.yaml")
     bus = ["--bus", "udp_multicast", "--bus-opt", f"port={free_udp_port()}"]
     summary, ready, rec = tmp_path / "bridge.json", tmp_path / "ready", tmp_path / "c.json"
+    log = tmp_path / "run.mcap"
     bridge = subprocess.Popen(hil_command("run", "--profile", prof, *bus, "--summary", str(summary),
                                           "--trace-every", "10", "--ready-file", str(ready),
-                                          "--watchdog-cycles", "250"),
+                                          "--watchdog-cycles", "250", "--log", str(log)),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ctl = subprocess.Popen(hil_command("controller", "--profile", prof, *bus, "--target", "0.2",
                                        "--hold", "0.3", "--linger", "0.1", "--wait", "60",
@@ -116,3 +119,9 @@ def test_lift_fmu_closed_loop_with_the_reference_controller(lift_fmu, tmp_path):
     xs = [r[cols.index("x_fork")] for r in s["trace"]["rows"]]
     assert max(xs) == pytest.approx(0.2, abs=0.01)
     assert s["plant"]["cycles"] == s["timing"]["cycles"] and s["plant"]["fmu"].endswith("lift.fmu")
+    # the run's log replays to the FMU plant (hil replay --to-plant): the same plant, the
+    # same commands at every 1 ms cycle, so the channels fit to the transducers' noise
+    profile = load_profile(prof)
+    res = replay_to_plant(load_session(log, profile), profile, plots=False)
+    assert set(res.metrics) == {"speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el"}
+    assert all(m["fit_pct"] > 99.9 for m in res.metrics.values()), res.metrics

@@ -201,3 +201,11 @@ def test_a_variable_without_a_unit_takes_the_mappings(lift_fmu, tmp_path):
     m = load_profile(prof).model
     assert {b.name: b.a for b in m.out_bind}["p_cyl"] == pytest.approx(1e5)
     assert bad.exists()
+
+
+def test_calibrate_refuses_an_fmu_plant_in_one_line(lift_fmu, tmp_path, capsys):
+    rc, _, err = _hil(capsys, "calibrate", "nosuch.csv", "--profile", str(lift_fmu.parent / "lift.yaml"),
+                      "--out", str(tmp_path / "out"))
+    assert rc == 2
+    assert _one_line(err).startswith(f"hil: {lift_fmu.parent / 'lift.yaml'}: plant: hil calibrate fits "
+                                     f"the rigs' effects"), err

@@ -12,9 +12,16 @@ from pathlib import Path
 
 from hil.analysis.calibrate import calibrate, fmt_num
 from hil.analysis.fleet import calibrate_many
+from hil.config.profile import load_profile
+from hil.errors import HilError
 
 
 def cmd_calibrate(args) -> int:
+    prof = load_profile(args.profile)
+    if getattr(prof.model, "fmu", None) is not None:
+        raise HilError(f"{prof.path}: plant: hil calibrate fits the rigs' effects "
+                       f"(plant.effects); an FMU plant ({prof.model.fmu.path.name}) has none "
+                       f"(docs/fmu.md)")
     sessions = list(args.session) if isinstance(args.session, (list, tuple)) else [args.session]
     if len(sessions) > 1 or Path(sessions[0]).is_dir():
         rows = calibrate_many(sessions, args.profile, args.out, scheduler=args.scheduler,

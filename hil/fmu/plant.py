@@ -1,7 +1,7 @@
 """A running FMU plant: the interface the bridge steps a plant through (as
 :class:`plant.rig.Plant`): ``advance(u, n_sub)`` -> outputs ``y`` (SI, the model's output
 order), ``p`` (the parameter vector, which the control path changes), ``t``, ``dt``,
-``model``, ``validate``, ``reset``, ``warm_up``.
+``model``, ``validate``, ``reset``, ``warm_up``; ``run(U)`` for replay.
 
 One cycle: the parameters the control path changed since the last cycle are set on the
 FMU (a cycle boundary: FMI allows a tunable parameter to change between doSteps), the
@@ -161,6 +161,15 @@ class FmuPlant:
         self.cycles += 1
         self.cost_ns += c
         return self.y
+
+    def run(self, U: np.ndarray, n_sub: int = 1) -> np.ndarray:
+        """A whole input table, one row a cycle (replay): Y (rows x outputs), as
+        :meth:`plant.rig.Plant.run`."""
+        U = np.asarray(U, dtype=np.float64)
+        Y = np.zeros((U.shape[0], len(self.model.outputs)))
+        for k in range(U.shape[0]):
+            Y[k] = self.advance(U[k], n_sub)
+        return Y
 
     # ---- the cost ------------------------------------------------------------------------
     def timing(self, period_s: float | None = None) -> dict:
