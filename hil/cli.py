@@ -358,6 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = fsub.add_parser("export", help="a rig as an FMI 2.0 co-simulation FMU (pythonfmu, offline)")
     p.add_argument("--profile", required=True)
     _output(p, "-o", "--output", required=True, metavar="F.fmu")
+    p.add_argument("--fmi", choices=["2", "3"], default="2",
+                   help="FMI version: 2 (pythonfmu, default) or 3 (pythonfmu3)")
     p.set_defaults(target="hil.commands.fmu:cmd_export")
 
     p = sub.add_parser("tables", help="the papers' tables, measured beside ours")

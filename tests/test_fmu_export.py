@@ -1,5 +1,6 @@
-"""``hil fmu export --profile forklift``: the forklift rig as an FMI 2.0 co-simulation FMU
-(pythonfmu, offline), run back through the bench as a profile's FMU plant.
+"""``hil fmu export --profile forklift [--fmi 3]``: the forklift rig as an FMI 2.0 (pythonfmu)
+or FMI 3.0 (pythonfmu3) co-simulation FMU, built offline, run back through the bench as a
+profile's FMU plant.
 
 The FMU steps the rig's own compiled step with the profile's parameters, the same number
 of steps per doStep as the bench per cycle, and the bench's mapping converts its SI units
@@ -29,10 +30,13 @@ plant:
 LEDGER = ("E_el", "E_shaft", "E_hyd", "E_cu", "E_throttle", "E_relief", "E_pot", "E_kin", "E_comp")
 
 
-@pytest.fixture(scope="module")
-def exported(tmp_path_factory):
-    d = tmp_path_factory.mktemp("export")
-    assert main(["fmu", "export", "--profile", "forklift", "-o", str(d / "forklift.fmu")]) == 0
+@pytest.fixture(scope="module", params=["2", "3"], ids=["fmi2", "fmi3"])
+def exported(tmp_path_factory, request):
+    """The forklift exported as FMI 2.0 (pythonfmu) and as FMI 3.0 (pythonfmu3): the bench
+    steps the one through FMPy's FMU2Slave, the other through FMU3Slave."""
+    d = tmp_path_factory.mktemp(f"export{request.param}")
+    assert main(["fmu", "export", "--profile", "forklift", "-o", str(d / "forklift.fmu"),
+                 "--fmi", request.param]) == 0
     outs = ["speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el", *LEDGER]
     (d / "forklift_fmu.yaml").write_text(PROFILE + "".join(f"    {n}: {n}\n" for n in outs))
     return d
@@ -40,6 +44,7 @@ def exported(tmp_path_factory):
 
 def test_exported_fmu_declares_the_rigs_variables_and_units(exported):
     d = read(exported / "forklift.fmu")
+    assert d.fmi_version == ("3.0" if exported.name.startswith("export3") else "2.0")
     rig = load_profile("forklift")
     v = d.variables
     assert v["speed_ref"].causality == "input" and v["speed_ref"].unit.name == "rad/s"
@@ -50,6 +55,7 @@ def test_exported_fmu_declares_the_rigs_variables_and_units(exported):
     assert v["load.payload"].start == rig.values["load.payload"]
     assert v["solver.dt"].start == rig.dt
     assert {n for n, x in v.items() if x.causality == "parameter"} == set(rig.model.params.names)
+    assert v["x_fork"].type in ("Real", "Float64")
 
 
 def test_exported_fmu_round_trips_through_the_bench(exported):

@@ -37,6 +37,6 @@ def cmd_info(args) -> int:
 
 def cmd_export(args) -> int:
     """The profile's rig as an FMI 2.0 co-simulation FMU (hil.fmu.export)."""
-    out = export_rig(args.profile, args.output)
+    out = export_rig(args.profile, args.output, fmi=getattr(args, "fmi", "2"))
     print(f"hil fmu export: {out}")
     return 0
