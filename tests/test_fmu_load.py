@@ -209,3 +209,22 @@ def test_calibrate_refuses_an_fmu_plant_in_one_line(lift_fmu, tmp_path, capsys):
     assert rc == 2
     assert _one_line(err).startswith(f"hil: {lift_fmu.parent / 'lift.yaml'}: plant: hil calibrate fits "
                                      f"the rigs' effects"), err
+
+
+@pytest.mark.parametrize("old,new,expect", [
+    # an Integer input where the contract sets a number
+    ('variability="continuous" description="pump speed command"><Real unit="rpm" start="0" min="-4500" max="4500"/>',
+     'variability="discrete" description="pump speed command"><Integer start="0" min="-4500" max="4500"/>',
+     "plant.inputs.speed_ref: pump.n_ref: type Integer in lift.fmu: the bench binds Real (Float64) variables only"),
+    # a constant the profile sets (FMI: a constant is local or an output, never a parameter)
+    ('name="cyl.b" valueReference="47" causality="parameter" variability="fixed" initial="exact"',
+     'name="cyl.b" valueReference="47" causality="local" variability="constant"',
+     "params.cyl.b: cyl.b: causality local in lift.fmu: not a parameter the bench can set"),
+])
+def test_model_description_that_does_not_fit_the_mapping(lift_fmu, tmp_path, capsys, old, new, expect):
+    variant(lift_fmu, tmp_path, old, new)
+    prof = tmp_path / "lift.yaml"
+    rc, _, err = _hil(capsys, "contract", "check", "--profile", str(prof))
+    assert rc == 2
+    line = _one_line(err)
+    assert line.startswith(f"hil: {prof}: {expect}"), line
