@@ -96,7 +96,8 @@ def test_crane_boom_follows_the_commands_onto_can_and_into_the_log(tmp_path):
 
 def test_hil_run_profile_crane_runs_paced(tmp_path):
     """``hil run --profile crane`` scaled to a twentieth of real time (the FMU's doStep
-    costs about a millisecond here, the line before the run says which --scale fits)."""
+    costs about a millisecond here, the line before the run says which --scale fits). Some
+    20 s: the crane's Python model is instantiated twice (the timing probe, the bench)."""
     summary, log = tmp_path / "s.json", tmp_path / "run.mcap"
     p = subprocess.run(hil_command("run", "--profile", "crane", "--scale", "0.05", "--duration",
                                    "0.1", "--no-rt", "--bus", "virtual", "--channel", "crane",

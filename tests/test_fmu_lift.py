@@ -70,8 +70,9 @@ def test_lift_fmu_agrees_with_the_forklift_rig(lift_fmu):
 
 
 def test_lift_fmu_closed_loop_with_the_reference_controller(lift_fmu, tmp_path):
-    """``hil run`` on the FMU and ``hil controller`` over udp_multicast, real time (the
-    test's only wall time: ~4 s of lift, hold and lower at 0.2 m)."""
+    """``hil run`` on the FMU and ``hil controller`` over udp_multicast, real time: ~4 s of
+    lift, hold and lower at 0.2 m, and two processes' start (numba's cached steps, the
+    contract): some 30 s on the shared 2-core machine, the price of a real closed loop."""
     prof = str(lift_fmu.parent / "lift.yaml")
     bus = ["--bus", "udp_multicast", "--bus-opt", f"port={free_udp_port()}"]
     summary, ready, rec = tmp_path / "bridge.json", tmp_path / "ready", tmp_path / "c.json"
