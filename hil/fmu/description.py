@@ -15,8 +15,10 @@ with pint writes ``rad/s`` as ``s-1``).
 
 from __future__ import annotations
 
+import atexit
 import math
 import re
+import shutil
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -252,12 +254,15 @@ def read(path: str | Path) -> Description:
 
 
 def extract(path: Path) -> str:
-    """The FMU unzipped into a temporary folder (FMPy's extract); its folder."""
+    """The FMU unzipped into a temporary folder (FMPy's extract), removed when the process
+    ends; its folder."""
     need_fmpy(str(path))
     try:
-        return fmpy.extract(str(path))
+        d = fmpy.extract(str(path))
     except Exception as e:
         raise FmuError(f"{path}: -: cannot extract ({e})") from None
+    atexit.register(shutil.rmtree, d, True)
+    return d
 
 
 def _fmt(x) -> str:
