@@ -260,7 +260,7 @@ def test_bad_spec_one_line_errors():
         build_contract("t", b, inputs=bridge_tiny.MODEL.inputs, outputs=bridge_tiny.MODEL.outputs, channels=None)
 
 
-@pytest.mark.parametrize("name", ["forklift", "wheel_loader"])
+@pytest.mark.parametrize("name", ["forklift", "wheel_loader", "crane"])
 def test_shipped_dbc_matches_the_profile(name):
     """hil/profiles/NAME.dbc (for the ECU team) is what the bridge builds from the profile;
     after a change to the frames or the channels' encoding: hil dbc --profile NAME -o it."""
