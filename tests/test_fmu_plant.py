@@ -12,6 +12,7 @@ import uuid
 import numpy as np
 import pytest
 
+from fmu_helpers import variant
 from hil.commands.demo import hil_command
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
@@ -108,3 +109,13 @@ def test_plant_interface_matches_the_rigs(bench):
     assert pl.y.shape == (len(br.model.outputs),) and pl.dt == pytest.approx(1e-3)
     pl.warm_up(np.zeros(2))                      # takes no step
     assert pl.t == 0.0 and pl.timing() == {"cycles": 0}
+
+
+def test_an_fmu_instantiated_once_per_process_is_not_probed(lift_fmu, tmp_path):
+    variant(lift_fmu, tmp_path, 'canNotUseMemoryManagementFunctions="true"',
+            'canNotUseMemoryManagementFunctions="true" canBeInstantiatedOnlyOncePerProcess="true"')
+    plant = load_profile(tmp_path / "lift.yaml").make_plant()
+    line = preflight_line(plant, 1e-3, "realtime", 1.0)
+    assert line == ("lift.fmu: not timed before the run (it can be instantiated only once per "
+                    "process): its doStep cost is in the summary")
+    plant.close()

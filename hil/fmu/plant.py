@@ -208,6 +208,10 @@ def preflight_line(plant, period_s: float, mode: str, scale: float) -> str | Non
     cycles' p99 over the wall period), or None. The FMU is timed on a second instance."""
     if mode == "fast" or not hasattr(plant, "timing"):
         return None
+    cs = plant.model.fmu.md.coSimulation
+    if getattr(cs, "canBeInstantiatedOnlyOncePerProcess", False):
+        return (f"{plant.model.fmu.path.name}: not timed before the run (it can be "
+                f"instantiated only once per process): its doStep cost is in the summary")
     n_sub = max(1, int(round(period_s / plant.dt)))
     t = probe(plant.model, plant.p, plant.dt, n_sub)
     wall = period_s / (scale if mode == "scaled" else 1.0)
