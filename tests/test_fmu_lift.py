@@ -26,6 +26,7 @@ import json
 import math
 import signal
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -126,3 +127,23 @@ def test_lift_fmu_closed_loop_with_the_reference_controller(lift_fmu, tmp_path):
     res = replay_to_plant(load_session(log, profile), profile, plots=False)
     assert set(res.metrics) == {"speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el"}
     assert all(m["fit_pct"] > 99.9 for m in res.metrics.values()), res.metrics
+
+
+def test_lift_fmu_under_the_pytest_plugin(lift_fmu, tmp_path):
+    """The pytest plugin's bench (``hil_bench``) on the FMU's profile in lockstep, the
+    reference controller as the ECU: it connects and every sensor reads a finite value. A
+    bench start (two processes, the FMU and numba's cached steps loaded in each): some 20 s
+    on the shared 2-core machine. YAML scenarios (``hil test``) run on the same bench."""
+    (tmp_path / "test_rig.py").write_text(
+        "import math\nimport pytest\n\n\n@pytest.mark.hil(ecu_expected=True)\n"
+        "def test_the_rig_runs(hil_bench):\n    hil_bench.run_for(0.3)\n"
+        "    vals = hil_bench.read()\n    sensors = [n for n in vals if n.startswith('sensor.')]\n"
+        "    assert len(sensors) == 12 and all(math.isfinite(vals[n]) for n in sensors), vals\n"
+        "    cmds = hil_bench.commands()\n"
+        "    assert cmds and all(c['first_valid_k'] is not None for c in cmds), cmds\n")
+    p = subprocess.run([sys.executable, "-m", "pytest", "test_rig.py",
+                        f"--hil-profile={lift_fmu.parent / 'lift.yaml'}", "--hil-mode=fast",
+                        "-p", "no:cacheprovider", "-q"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "1 passed" in p.stdout, p.stdout
