@@ -7,6 +7,7 @@ from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, contract_warnings, ecu_frames_lines, profile_channels
 from hil.contract.external import describe as external_describe
 from hil.errors import HilError
+from hil.fmu.mapping import mapping_lines as fmu_mapping_lines
 
 
 def cmd_contract_check(args) -> int:
@@ -22,6 +23,8 @@ def cmd_contract_check(args) -> int:
         c = None
     src = prof.contract.file if prof.contract is not None else f"{prof.path} (bridge.frames)"
     print(f"contract of {prof.name}: {src}")
+    for line in fmu_mapping_lines(prof.model):     # an FMU plant: how its variables are bound
+        print(line)
     if c is not None:
         for line in external_describe(c):
             print(line)
