@@ -27,8 +27,11 @@ from hil.config.yamlfile import read_yaml
 from hil.errors import HilError
 from hil.profiles import PROFILE_DIR
 
-# the fault classes a transducer channel's DTC watches (hil.ecu.dtc_memory)
-FAULT_CLASSES = ("open_wire", "short", "out_of_range", "stale")
+# the fault classes a transducer channel's DTC watches (hil.ecu.dtc_memory); signal_error:
+# a channel the contract carries as a value, at the value the contract gives a failed channel
+FAULT_CLASSES = ("open_wire", "short", "out_of_range", "stale", "signal_error")
+# a DTC's lamp in J1939's DM1 (hil.contract.dm.LAMPS)
+DM_LAMPS = ("amber", "red", "protect", "mil")
 SESSIONS = {"default": 0x01, "extended": 0x03}
 TYPES = {"float32": ">f", "uint8": ">B", "uint16": ">H"}
 SOURCES = ("software_version", "session", "state", "fault")
@@ -76,6 +79,9 @@ class Dtc:
     number: int                 # 3 bytes: ISO 15031-6 code (2 bytes) and failure type byte
     channel: str
     fault: str                  # one of FAULT_CLASSES
+    spn: int | None = None      # J1939-73: its SPN and FMI in DM1/DM2 (None: not on J1939)
+    fmi: int | None = None
+    lamp: str = "amber"         # the DM1 lamp it lights while active (DM_LAMPS)
 
 
 @dataclass(frozen=True)
@@ -194,10 +200,11 @@ def load_description(path: str | Path, channels=(), targets=()) -> Description:
 
     dtcs: dict[str, Dtc] = {}
     by_number: dict[int, Dtc] = {}
+    by_spn_fmi: dict[tuple[int, int], str] = {}
     for name, spec in _map(raw.get("dtcs") or {}, file, "dtcs").items():
         place = f"dtcs.{name}"
         spec = _map(spec, file, place)
-        _keys(spec, file, place, ("number", "channel", "fault"))
+        _keys(spec, file, place, ("number", "channel", "fault", "spn", "fmi", "lamp"))
         num = _int(spec.get("number"), file, f"{place}.number", 1, 0xFFFFFE)
         if num in by_number:
             raise DescriptionError(f"{file}: {place}.number: 0x{num:06X} is also DTC "
@@ -210,7 +217,19 @@ def load_description(path: str | Path, channels=(), targets=()) -> Description:
         if fault not in FAULT_CLASSES:
             raise DescriptionError(f"{file}: {place}.fault: {fault!r} must be one of "
                                    f"{', '.join(FAULT_CLASSES)}")
-        d = Dtc(str(name), num, ch, fault)
+        spn = fmi = None
+        if "spn" in spec or "fmi" in spec:
+            spn = _int(spec.get("spn"), file, f"{place}.spn", 1, (1 << 19) - 1)
+            fmi = _int(spec.get("fmi"), file, f"{place}.fmi", 0, 31)
+            if (spn, fmi) in by_spn_fmi:
+                raise DescriptionError(f"{file}: {place}.fmi: SPN {spn} FMI {fmi} is also DTC "
+                                       f"{by_spn_fmi[(spn, fmi)]}")
+            by_spn_fmi[(spn, fmi)] = str(name)
+        lamp = spec.get("lamp", "amber")
+        if lamp not in DM_LAMPS:
+            raise DescriptionError(f"{file}: {place}.lamp: {lamp!r} must be one of "
+                                   f"{', '.join(DM_LAMPS)}")
+        d = Dtc(str(name), num, ch, fault, spn, fmi, lamp)
         dtcs[d.name] = by_number[num] = d
 
     return Description(

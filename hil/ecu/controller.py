@@ -65,6 +65,7 @@ from hil.contract.diagnostics import description_of
 from hil.contract.endpoint import Endpoint
 from hil.ecu.cycles import (_SCHEMA, ForkliftCycle, PlaybackCycle, WheelLoaderCycle,  # noqa: F401
                             _si, check_target, cycle_targets, make_cycle)
+from hil.ecu.dm_server import DmServer
 from hil.ecu.dtc_memory import DtcMemory, channel_results
 try:        # the diag extra (udsoncan, can-isotp); without it the stand-in serves no UDS
     from hil.ecu.uds_server import UdsServer
@@ -159,6 +160,10 @@ class Controller:
         self._volts: dict[str, float] = {}
         self._seen_k: dict[int, int] = {}
         self._diag_frames: list[tuple[int, tuple[str, ...], int]] = []
+        # on a J1939 contract: its DM1/DM2/DM3/DM11 (hil.ecu.dm_server), and per channel the
+        # contract carries as a value, the value it gives a failed channel (signal_error)
+        self.dm: DmServer | None = None
+        self._value_fail: dict[str, tuple[float, float]] = {}
         self._dec = {}
         for f in contract.sensors:
             conv = []
@@ -188,6 +193,10 @@ class Controller:
             self.raw[ref] = v
             if fn is None:
                 self.meas[ref] = float(v)
+                if self._value_fail:
+                    vf = self._value_fail.get(ref)
+                    if vf is not None:
+                        self._code_now[ref] = "signal_error" if abs(v - vf[0]) <= vf[1] else None
             else:
                 x = float(fn(int(round(v)))) if counts else float(fn(float(v)))
                 self.meas[ref] = x
@@ -231,7 +240,8 @@ class Controller:
             if getattr(section, key) in ours:
                 raise HilError(f"{description.path}: diagnostics.{key}: "
                                f"0x{getattr(section, key):X} is a frame of the contract")
-        self.dtcs = DtcMemory(description, self.period_s)
+        # evaluated once a tick frame: on the J1939 contract every 10 bench periods
+        self.dtcs = DtcMemory(description, self.period_s, every=self._tick_every)
         self.uds = UdsServer(description, section, self.dtcs, self._send_diag, self.diag_value,
                              reset_refused=self._reset_refused)
         watched = set(self.dtcs.channels)
@@ -239,6 +249,19 @@ class Controller:
             chans = tuple(s.ref for s in f.signals if s.kind == "channel" and s.ref in watched)
             if chans:
                 self._diag_frames.append((f.frame_id, chans, every))
+            for s in f.signals:
+                if s.kind == "channel" and s.ref in watched and s.channel_form == "value":
+                    fail = s.maximum if s.fail_value is None else s.fail_value
+                    self._value_fail[s.ref] = (float(fail), 0.5 * abs(s.scale or 1.0))
+        if self.contract.j1939 is not None and any(d.spn is not None
+                                                   for d in description.dtcs.values()):
+            # the ECU's source address: that of its command frames (the contract's)
+            self.dm = DmServer(self.dtcs, self.cmd_frames[0].frame_id & 0xFF, self.period_s,
+                               self._send_j1939)
+
+    def _send_j1939(self, can_id: int, data: bytes) -> None:
+        if not self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=True)):
+            self.send_failed += 1
 
     def _send_diag(self, can_id: int, data: bytes) -> None:
         if not self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False)):
@@ -267,12 +290,12 @@ class Controller:
         moving = [n for n, v in self.last_cmd.items() if abs(v) > 0.0]
         return f"commands {', '.join(moving)} not 0" if moving else None
 
-    def _diagnose(self) -> None:
-        """This tick's test results into the DTC memory."""
+    def _diagnose(self) -> bool:
+        """This tick's test results into the DTC memory; False when it was skipped."""
         k, n = self.k, self.dtcs.description.stale_cycles
         if self.dtcs.settled and not any(self._code_now.values()) and all(
                 k - self._seen_k[fid] <= n * every for fid, _, every in self._diag_frames):
-            return          # every test passes again: this tick changes nothing
+            return False    # every test passes again: this tick changes nothing
         results = {}
         for fid, chans, every in self._diag_frames:
             stale = k - self._seen_k.setdefault(fid, k) > n * every
@@ -281,6 +304,7 @@ class Controller:
                                                      self._code_now.get(ref), stale).items():
                     results[(ref, fault)] = failed
         self.dtcs.evaluate(k, results, self.uds.snapshot)
+        return True
 
     def _status_value(self, kind: str, names: dict, sig) -> float:
         """The value (the DBC's scaling) of one status signal: ``phase`` the cycle's phase,
@@ -420,7 +444,9 @@ class Controller:
                 continue
             f = self.sensors.get(msg.arbitration_id)
             if f is None or msg.is_error_frame:
-                self.other_frames += 1
+                if not (self.dm is not None and msg.is_extended_id and not msg.is_error_frame
+                        and self.dm.on_request(msg.arbitration_id, msg.data)):
+                    self.other_frames += 1
                 continue
             ep = self.rx[f.frame_id]
             why = ep.receive(msg.data, msg.is_extended_id, msg.is_fd)
@@ -461,7 +487,9 @@ class Controller:
                     if link is not None:        # the bench books it (event ecu_fault)
                         link.send({"op": "fault", **self.fault})
             if self.dtcs is not None:
-                self._diagnose()
+                evaluated = self._diagnose()
+                if self.dm is not None:
+                    self.dm.tick(self.k, evaluated)
             if self.fault is not None:
                 # stopped: every command 0 (speed 0, valves closed); the cycle stays stopped
                 cmd = {ref: 0.0 for ref in self._cmd_names()}
@@ -503,6 +531,7 @@ class Controller:
                     "applied": self.link_applied},
                 "fault_detection": self.fault_detection, **self.cycle.report(),
                 "uds": None if self.uds is None else self.uds.report(),
+                "j1939_dm": None if self.dm is None else self.dm.report(),
                 "position_channel": (self.channels[self.cycle.position].describe()
                                      if getattr(self.cycle, "position", None) in self.channels
                                      and hasattr(self.channels[self.cycle.position], "describe")

@@ -47,13 +47,15 @@ class DtcState:
 @dataclass
 class DtcMemory:
     description: Description
-    period_s: float
+    period_s: float                 # a tick k's length
     states: dict[int, DtcState] = field(default_factory=dict)
+    every: int = 1                  # ticks between two evaluations (the tick frame's cycle)
 
     def __post_init__(self):
         d = self.description
-        self.n_fail = max(1, round(d.fail_s / self.period_s))
-        self.n_pass = max(1, round(d.pass_s / self.period_s))
+        # fail and pass count results (one an evaluation), confirm counts ticks
+        self.n_fail = max(1, round(d.fail_s / (self.period_s * self.every)))
+        self.n_pass = max(1, round(d.pass_s / (self.period_s * self.every)))
         self.n_confirm = max(0, round(d.confirm_s / self.period_s))
         self.states = {x.number: DtcState(x) for x in d.dtcs.values()}
         # (channel, fault) -> state, for the controller's results
@@ -139,7 +141,8 @@ def channel_results(ch, volts, code, stale: bool) -> dict:
     if stale:
         return {"stale": True}
     out = {"stale": False}
-    if volts is None:
+    if volts is None:       # carried as a value: the sender's failed-channel value or not
+        out["signal_error"] = code == "signal_error"
         return out
     short = code == "over_range" and volts >= ch.adc_max - 1.5 * ch.volts_per_count
     out["open_wire"] = code == "open_wire"

@@ -39,3 +39,10 @@ contract:
         AccPress: {channel: p_acc, as: value}
         HilState: {role: state}
         HilTick: {role: tick}
+
+# --- diagnostics (owner: hil.ecu's UDS server and DM messages; hil.contract.uds, .dm) ---
+# docs/diagnostics.md. UDS on ISO 15765-4's first ECU ids (11-bit, beside the J1939
+# frames); DM1/DM2 (J1939-73) from the implement controller's address 0x27. The DTCs, their
+# SPNs and FMIs are in the description beside this file.
+diagnostics:
+  description: wheel_loader_j1939_diag.yaml

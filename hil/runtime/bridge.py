@@ -254,6 +254,10 @@ class Bridge:
         self.j1939 = contract.j1939      # the bench's J1939 node, on a J1939 contract
         self.j1939_frames = 0            # requests and address claims answered
         self._asked: set[int] = set()    # own frames requested (J1939): sent next cycle
+        # the diagnostic traffic on the bus, decoded and logged (hil.contract.diag_trace:
+        # UDS, J1939 DM); set by hil run; None reads none of it
+        self.diag = None
+        self.diag_frames = 0
         self._build_tx()
         self.control = control
         self.ecu_link = None        # hil.runtime.ecu_link.BenchLink (hil run --ecu-link)
@@ -428,6 +432,8 @@ class Bridge:
                     if got is not None:
                         self.logger.log("/ecu/" + got[0].name, t_ns, {"t": round(t_ns * 1e-9, 9), **got[1]})
                 return False
+            if self.diag is not None and self._diag(msg, t_ns):
+                return False
             if self.j1939 is not None and msg.is_extended_id and self._j1939(msg):
                 return False
             if fid in self.sensor_ids:
@@ -467,6 +473,33 @@ class Bridge:
                 cmd_u[idx] = vals[name]
             return True
         return False
+
+    def _diag(self, msg, t_ns: int) -> bool:
+        """A diagnostic frame (UDS, J1939 DM, hil.contract.diag_trace): its decoded
+        messages on their MCAP topics; a DM1 that changed and every DM2 an event (``dm1``,
+        ``dm2``: what ``hil_bench.dm1`` and the scenarios' ``dm1`` step read). True when
+        the frame was only that."""
+        got = self.diag.take(msg.arbitration_id, msg.is_extended_id, msg.data, t_ns * 1e-9)
+        if got is None:
+            return False
+        recs, consumed = got
+        lg = self.logger
+        for topic, rec in recs:
+            if lg is not None:
+                lg.log(topic, t_ns, {"t": round(t_ns * 1e-9, 9), **rec})
+            if rec.get("dm") in ("DM1", "DM2") and rec.get("changed"):
+                f = dict(source_address=rec["source_address"], dtcs=rec["dtcs"],
+                         lamps=rec["lamps"], transport=rec["transport"])
+                if rec["dm"] == "DM1":
+                    self.event("dm1", **f)
+                else:
+                    self.event("dm2", **f)
+        if consumed:
+            self.diag_frames += 1
+            if lg is not None:
+                lg.log_frame(t_ns, msg.arbitration_id, msg.is_extended_id, msg.dlc, msg.data,
+                             "rx", fd=msg.is_fd)
+        return consumed
 
     def _j1939(self, msg) -> bool:
         """A J1939 network-management frame for the bench (hil.contract.j1939): answer it.
@@ -981,6 +1014,8 @@ class Bridge:
                        "clamped": dict(self.clamped),
                        "resync": sum(rx.resyncs for rx in self.cmd_rx.values()),
                        "unknown_ids": self.unknown_ids, "error_frames": self.error_frames,
+                       "diagnostic": self.diag_frames,
+                       "diag_trace": None if self.diag is None else self.diag.report(),
                        "echo": self.echo_frames, "foreign": self.foreign_frames,
                        "foreign_by_id": {f"0x{k:X}": v for k, v in sorted(self.foreign_ids.items())},
                        "sensor_clamped": self.sensor_clamped,

@@ -38,6 +38,7 @@ from pathlib import Path
 from hil.config.channels import apply_faults
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
+from hil.contract.diag_trace import diag_trace_for
 from hil.errors import HilError
 from hil.io.mcap_log import McapLogger
 from hil.live.feed import LiveFeed, Tee, parse_live
@@ -162,6 +163,7 @@ def cmd_run(args) -> int:
                     rt=not getattr(args, "no_rt", False), control=control,
                     tunable=bridge_sec.tunable)
         bridge_ref["b"] = br
+        br.diag = diag_trace_for(prof, channels)
         if ecu_link_path:
             # the reference controller's targets and fault reports (hil.runtime.ecu_link)
             link = br.ecu_link = BenchLink(ecu_link_path, on_event=br.event).start()

@@ -40,10 +40,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import can
 import numpy as np
 
 from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
+from hil.contract import dm as j1939_dm
 from hil.contract.diagnostics import description_of
 try:        # the diag extra (udsoncan, can-isotp): hil_bench.uds
     from hil.contract.uds import UdsTester
@@ -208,6 +210,7 @@ class HilBench:
         self._silenced: list[tuple[float, float]] = []  # (from, to): the test silenced the ECU
         self._closed = False
         self._uds: UdsTester | None = None
+        self._j1939_bus = None
         self.bus_args: list[str] = []
 
     # ---- start and stop ---------------------------------------------------------------
@@ -403,6 +406,79 @@ class HilBench:
                 raise
         return self._uds.client
 
+    # ---- J1939 diagnostic messages (hil.contract.dm; the bridge decodes them) -----------
+    def dm_history(self, kind: str = "dm1", source_address: int | None = None) -> list:
+        """Every DM1 that changed (``kind`` dm1) or every DM2 (dm2) the bridge decoded,
+        from any ECU or from ``source_address``: ``[(t, DmMessage)]`` on the plant's clock."""
+        pgn = j1939_dm.PGN_DM1 if kind == "dm1" else j1939_dm.PGN_DM2
+        out = []
+        for ev in self.events(kind):
+            if source_address is not None and ev["source_address"] != source_address:
+                continue
+            out.append((ev["t"], j1939_dm.DmMessage(
+                pgn, ev["source_address"], ev["lamps"],
+                tuple(j1939_dm.J1939Dtc(d["spn"], d["fmi"], d["oc"]) for d in ev["dtcs"]),
+                ev["transport"])))
+        return out
+
+    def dm1(self, source_address: int | None = None):
+        """The last DM1 (active DTCs, lamps) the bench decoded, from any ECU or from
+        ``source_address`` (hil.contract.dm.DmMessage); None before the first."""
+        h = self.dm_history("dm1", source_address)
+        return h[-1][1] if h else None
+
+    def dm2(self, source_address: int | None = None):
+        """The last DM2 (previously active DTCs) the bench decoded; None before one."""
+        h = self.dm_history("dm2", source_address)
+        return h[-1][1] if h else None
+
+    def j1939_request(self, pgn: str | int, destination: int = 0xFF) -> None:
+        """Send a J1939 Request (PGN 59904) for ``pgn`` (DM1, DM2, DM3, DM11 or a number)
+        to ``destination`` (default all), from the bench's J1939 address (0xF9, the
+        off-board diagnostic tool's, on a contract without one), on the bench's bus."""
+        names = {v: k for k, v in j1939_dm.DM_NAMES.items()}
+        if isinstance(pgn, str):
+            if pgn not in names:
+                raise HilError(f"j1939_request: {pgn!r}: not {', '.join(names)} or a PGN")
+            pgn = names[pgn]
+        node = getattr(self.profile.contract, "j1939", None) if self.profile.contract else None
+        sa = node[0] if isinstance(node, (tuple, list)) else 0xF9
+        if self._j1939_bus is None:
+            opts = [self.bus_args[i + 1] for i, a in enumerate(self.bus_args) if a == "--bus-opt"]
+            cfg = bus_config(self.profile.bridge, self.spec.bus, self.spec.channel, opts,
+                             str(self.profile.path))
+            self._j1939_bus, _ = open_bus(cfg)
+        fid, data = j1939_dm.request_frame(pgn, sa, destination)
+        self._j1939_bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=True))
+
+    def assert_dm1(self, spn: int, fmi: int, after: float, within: float,
+                   source_address: int | None = None) -> float:
+        """A DM1 (from any ECU, or ``source_address``) holds SPN/FMI at some time in
+        [after, after + within]: the first time it does."""
+        t1 = after + within
+        h = self.dm_history("dm1", source_address)
+        # the DM1 in force at ``after`` (the last change before it), then each change in
+        hit = None
+        before = [m for t, m in h if t < after - 1e-9]
+        if before and before[-1].has(spn, fmi):
+            hit = after
+        else:
+            hit = next((t for t, m in h if after - 1e-9 <= t <= t1 + 1e-9 and m.has(spn, fmi)),
+                       None)
+        who = "any ECU" if source_address is None else f"0x{source_address:02X}"
+        expected = f"DM1 of {who} with SPN {spn} FMI {fmi} within {within * 1e3:g} ms after t={after:g} s"
+        fig = dict(window=(after, t1), unit="ms", allowed=within * 1e3)
+        if hit is None:
+            seen = [(round(t, 3), [(d.spn, d.fmi) for d in m.dtcs]) for t, m in h]
+            msg = (f"DM1 SPN {spn} FMI {fmi}: not seen from {who} in [{after:g}, {t1:g}] s "
+                   f"(DM1 changes (t, [(SPN, FMI)]): {seen or 'none: no DM1 decoded'})")
+            self.record_check("dm1", False, expected, "not in the window", message=msg, **fig)
+            raise HilAssertion(msg)
+        self.record_check("dm1", True, expected,
+                          f"at t={hit:.3f} s: {(hit - after) * 1e3:.4g} ms against "
+                          f"{within * 1e3:g} ms allowed", at=hit, value=(hit - after) * 1e3, **fig)
+        return hit
+
     def close(self) -> None:
         """Stop the bridge (its log is finished and kept) and the ECU."""
         if self._closed:
@@ -411,6 +487,8 @@ class HilBench:
         if self._uds is not None:
             self._uds.close()
             self._uds.bus.shutdown()
+        if self._j1939_bus is not None:
+            self._j1939_bus.shutdown()
         try:
             if self.client is not None:
                 try:

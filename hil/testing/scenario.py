@@ -40,6 +40,10 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       # polled every 10 ms from ``after`` (default 0) on; a clear (all, or a DTC's name)
       - expect: {dtc: P_CYL_OPEN_WIRE, status: confirmed, after: 3.0, within: 0.5}
       - {at: 5.0, uds: {clear_dtc: all}}
+      # J1939 (docs/diagnostics.md): a DM1 the bench decoded (from any ECU, or from
+      # source_address) holding the DTC SPN/FMI at some time from ``after`` (default 0)
+      # to ``after + within``; a DTC of the profile's description when it gives SPNs
+      - expect: {dm1: {spn: 520192, fmi: 19}, after: 1.0, within: 1.0}
 
 An expectation names exactly one check (reach, band, or one of equals/above/below) and only
 that check's keys; its window lies within the run (``by``, ``to``, ``after + within`` at most
@@ -90,7 +94,7 @@ TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", 
 EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "control",
           "fault", "bus_failed", "bus_reopen_failed", "bus_reopened", "ecu_link", "ecu_param",
           "ecu_refused", "ecu_fault", "live_refused", "j1939_address_defended",
-          "j1939_address_lost", "sensor_failed", "sensor_recovered")
+          "j1939_address_lost", "sensor_failed", "sensor_recovered", "dm1", "dm2")
 # the keys of each kind of expectation (an expectation names exactly one check)
 CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
           "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
@@ -310,6 +314,19 @@ def _expect(e, w: str, duration: float) -> dict:
         _end(after + within, f"{w}.within: after + within", duration)
         return {"kind": "dtc", "dtc": e["dtc"], "status": e["status"], "after": after,
                 "within": within, "where": w, "polls": []}
+    if isinstance(e, dict) and "dm1" in e:
+        e = _map(e, w, ("dm1", "after", "within"), ("dm1", "within"))
+        d = _map(e["dm1"], f"{w}.dm1", ("spn", "fmi", "source_address"), ("spn", "fmi"))
+        for key, hi in (("spn", (1 << 19) - 1), ("fmi", 31), ("source_address", 0xFD)):
+            v = d.get(key, 0)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+                raise ScenarioError(f"{w}.dm1.{key}: {v!r} must be an integer 0..{hi}")
+        after = _num(e.get("after", 0.0), f"{w}.after", 0)
+        within = _num(e["within"], f"{w}.within", 0)
+        _end(after + within, f"{w}.within: after + within", duration)
+        return {"kind": "dm1", "spn": d["spn"], "fmi": d["fmi"],
+                "source_address": d.get("source_address"), "after": after, "within": within,
+                "where": w}
     if isinstance(e, dict) and "event" in e:
         e = _map(e, w, ("event", "after", "within"), ("event", "after", "within"))
         if not isinstance(e["event"], str) or not e["event"]:
@@ -453,6 +470,8 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
             if e["dtc"] not in dtc_names:
                 raise ScenarioError(f"{w}.dtc: {e['dtc']!r}: not a DTC of {pname} "
                                     f"(DTCs: {', '.join(dtc_names)})")
+        elif e["kind"] == "dm1":
+            _check_dm1(prof, e, w, pname)
         elif e["kind"] == "event":
             if e["event"] not in EVENTS:
                 raise ScenarioError(f"{w}.event: {e['event']!r}: not an event of the bench "
@@ -460,6 +479,20 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
         elif e["signal"] not in nm.signals:
             raise ScenarioError(f"{w}.signal: {e['signal']!r}: not a signal of {pname} "
                                 f"(signals: {', '.join(nm.signals)})")
+
+
+def _check_dm1(prof, e: dict, w: str, pname: str) -> None:
+    """A DM1 expectation's SPN/FMI: a DTC of the profile's description when the description
+    gives SPNs (an ECU of its own, undescribed, may send any)."""
+    try:
+        desc = description_of(prof)
+    except HilError as err:
+        raise ScenarioError(str(err)) from None
+    pairs = {(d.spn, d.fmi): n for n, d in (desc.dtcs.items() if desc else ()) if d.spn is not None}
+    if pairs and (e["spn"], e["fmi"]) not in pairs:
+        have = ", ".join(f"{s}/{f} ({n})" for (s, f), n in sorted(pairs.items()))
+        raise ScenarioError(f"{w}.dm1: SPN {e['spn']} FMI {e['fmi']}: not a DTC of {pname} "
+                            f"(SPN/FMI: {have})")
 
 
 def _dtc_names(prof, w: str) -> tuple[str, ...]:
@@ -590,6 +623,9 @@ def check(bench: HilBench, e: dict) -> None:
                 f"DTC {e['dtc']}: not {e['status']} within {e['within'] * 1e3:g} ms after "
                 f"t={e['after']:g} s ({len(e['polls'])} polls; last status "
                 + (f"0x{last[1]:02X} at t={last[0]:.3f} s)" if last else "none)"))
+        return
+    if k == "dm1":
+        bench.assert_dm1(e["spn"], e["fmi"], e["after"], e["within"], e["source_address"])
         return
     if k == "reach":
         bench.assert_reaches(e["signal"], e["target"], e["tol"], e["by"], e["hold_until"])
