@@ -43,6 +43,10 @@ SECTIONS: list[tuple[str, str, list[tuple[str, str, tuple[str, float] | None]]]]
         ("wheel_loader_dt_conv_rel", "largest relative difference of the convergence metrics, dt against dt/10", ("<=", 0.001)),
         ("sweep_wall_s", "`hil sweep accumulator`: 25 cases, 2 processes, whole command [s]", ("<=", 30)),
     ]),
+    ("Reference controller (its task in-process, the bus taken out)", "controller", [
+        ("controller_forklift_cpu_us_per_tick", "forklift: CPU per 1 ms tick, UDS server and DTC memory on, nothing asked [us]", None),
+        ("controller_wheel_loader_j1939_cpu_us_per_tick", "wheel loader on J1939: CPU per 10 ms tick, UDS, DTC memory and DM1 on, nothing asked [us]", None),
+    ]),
     ("Bridge loop (60 s at 1 kHz against an ECU process)", "loop", [
         ("loop_lateness_p50_us", "lateness of the cycle start, median [us]", None),
         ("loop_lateness_p99_us", "lateness p99 [us]", ("<=", 20)),

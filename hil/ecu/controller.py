@@ -164,6 +164,7 @@ class Controller:
         # contract carries as a value, the value it gives a failed channel (signal_error)
         self.dm: DmServer | None = None
         self._value_fail: dict[str, tuple[float, float]] = {}
+        self._fresh_ticks = 1 << 62
         self._dec = {}
         for f in contract.sensors:
             conv = []
@@ -193,10 +194,9 @@ class Controller:
             self.raw[ref] = v
             if fn is None:
                 self.meas[ref] = float(v)
-                if self._value_fail:
-                    vf = self._value_fail.get(ref)
-                    if vf is not None:
-                        self._code_now[ref] = "signal_error" if abs(v - vf[0]) <= vf[1] else None
+                if counts:          # (fail value, tolerance): a value DTCs watch (signal_error)
+                    self._code_now[ref] = ("signal_error" if abs(v - counts[0]) <= counts[1]
+                                           else None)
             else:
                 x = float(fn(int(round(v)))) if counts else float(fn(float(v)))
                 self.meas[ref] = x
@@ -249,10 +249,17 @@ class Controller:
             chans = tuple(s.ref for s in f.signals if s.kind == "channel" and s.ref in watched)
             if chans:
                 self._diag_frames.append((f.frame_id, chans, every))
+                # every sensor frame came within this many ticks: none is stale (the quick
+                # test of _diagnose, before the one per frame)
+                self._fresh_ticks = min(self._fresh_ticks, description.stale_cycles * every)
             for s in f.signals:
                 if s.kind == "channel" and s.ref in watched and s.channel_form == "value":
                     fail = s.maximum if s.fail_value is None else s.fail_value
                     self._value_fail[s.ref] = (float(fail), 0.5 * abs(s.scale or 1.0))
+            # in the frame's decoding plan, a value channel's 4th field is its fail value
+            self._dec[f.frame_id] = [(n, ref, fn, self._value_fail[ref] if fn is None and ref in
+                                      self._value_fail else counts)
+                                     for n, ref, fn, counts in self._dec[f.frame_id]]
         if self.contract.j1939 is not None and any(d.spn is not None
                                                    for d in description.dtcs.values()):
             # the ECU's source address: that of its command frames (the contract's)
@@ -293,8 +300,9 @@ class Controller:
     def _diagnose(self) -> bool:
         """This tick's test results into the DTC memory; False when it was skipped."""
         k, n = self.k, self.dtcs.description.stale_cycles
-        if self.dtcs.settled and not any(self._code_now.values()) and all(
-                k - self._seen_k[fid] <= n * every for fid, _, every in self._diag_frames):
+        if self.dtcs.settled and not any(self._code_now.values()) and (
+                k - min(self._seen_k.values()) <= self._fresh_ticks or all(
+                k - self._seen_k[fid] <= n * every for fid, _, every in self._diag_frames)):
             return False    # every test passes again: this tick changes nothing
         results = {}
         for fid, chans, every in self._diag_frames:
@@ -421,19 +429,25 @@ class Controller:
         cpu0 = time.process_time()
         link = self.link
         uds = self.uds
+        uds_active = False
         while not self.stop_requested:
             if link is not None and not link.connected:
                 self._link_hello()          # until the bench's socket is there
             self.bus.poll()
-            busy = uds is not None and uds.busy
+            # the server is asked whether it is busy only after a frame of its own, until
+            # it is not (its ISO-TP state is a few calls: not paid every frame)
+            busy = uds_active and uds.busy
             if busy:
                 uds.service()               # consecutive frames, STmin, a pending answer
+            else:
+                uds_active = False
             msg = self.bus.recv(0.0005 if busy else 0.2)
             now = time.monotonic()
             if uds is not None and msg is not None and not msg.is_extended_id \
                     and msg.arbitration_id in uds.ids:
                 uds.on_frame(msg.arbitration_id, msg.data)
                 uds.service()
+                uds_active = True
                 continue
             if msg is None:
                 if self.k is None and now - wall0 > wait_first_s:
@@ -488,7 +502,7 @@ class Controller:
                         link.send({"op": "fault", **self.fault})
             if self.dtcs is not None:
                 evaluated = self._diagnose()
-                if self.dm is not None:
+                if self.dm is not None and (evaluated or self.k >= self.dm.due_k):
                     self.dm.tick(self.k, evaluated)
             if self.fault is not None:
                 # stopped: every command 0 (speed 0, valves closed); the cycle stays stopped

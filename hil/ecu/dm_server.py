@@ -55,6 +55,10 @@ class DmServer:
         self.requests = {dm.PGN_DM1: 0, dm.PGN_DM2: 0, dm.PGN_DM3: 0, dm.PGN_DM11: 0}
         self.nacks = 0
         self._asked: list[tuple[int, int]] = []    # (PGN, requester) to answer at the next tick
+        # the first tick at which something is due without a change in the DTC memory (the
+        # next DM1 of the second, a BAM's next packet, a request): the controller calls
+        # tick() at it or when its DTC memory ran, not every tick
+        self.due_k = 0
 
     # ---- content ------------------------------------------------------------------------
     def active(self) -> tuple:
@@ -87,6 +91,7 @@ class DmServer:
             return da == self.sa
         self.requests[asked] += 1
         self._asked.append((asked, arbitration_id & 0xFF if da == self.sa else None))
+        self.due_k = 0
         return True
 
     def _ack(self, control: int, pgn: int, requester: int) -> None:
@@ -146,6 +151,9 @@ class DmServer:
             self.next_k = k + (self.bam_every if self.queue else 0)
             if not self.queue:
                 self.next_k = None
+        self.due_k = (k if self.last_active is None else
+                      self.next_k if self.next_k is not None else
+                      self.last_dm1_k + self.dm1_every)
 
     def report(self) -> dict:
         return {"source_address": self.sa, "dm1_sent": self.dm1_sent, "dm2_sent": self.dm2_sent,
