@@ -347,3 +347,21 @@ def test_the_bench_logs_uds_and_dm_messages_decoded_on_the_plants_clock(tmp_path
     hit = [(t, r) for t, r in dms if r["dtcs"]]
     assert hit and hit[0][1]["dtcs"] == [{"spn": 520192, "fmi": 19, "oc": 1}]
     assert hit[0][1]["source_address"] == 0x27 and 0.6 < hit[0][0] < 0.65
+
+
+def test_the_debounce_counts_results_of_a_10_ms_tick_frame_and_confirms_in_time():
+    """On the J1939 contract the tick frame comes every 10 ms: the 20 ms fail debounce is two
+    results, the 100 ms confirmation 100 ms of bench time (not 20 or 100 results)."""
+    mem = DtcMemory(DESC, 1e-3, every=10)
+    name = "P1_SIGNAL_ERROR"
+    for i, k in enumerate(range(1000, 1200, 10)):
+        mem.evaluate(k, {("p1", "signal_error"): True}, lambda ch: [])
+        st = mem.status_of(name)
+        if k == 1000:
+            assert not st & 1                        # one bad result: not yet failed
+        if k == 1010:
+            assert st & 1 and not st & 8             # the second: failed, not confirmed
+        if k == 1100:
+            assert not st & 8                        # 90 ms after it failed
+        if k == 1110:
+            assert st & 8                            # 100 ms: confirmed

@@ -2,8 +2,8 @@
 
 Data, a YAML beside the profile (``diagnostics.description``): the data identifiers (DIDs:
 id, what they carry, their encoding and unit, the session they need), the DTCs (3-byte
-number, name, the transducer channel and fault class they watch), the debounce and the
-server's timing. The ECU stand-in (hil.ecu) serves it, the bench's client (hil.contract.uds)
+number, name, the transducer channel and fault class they watch; on J1939 their SPN, FMI
+and DM1 lamp), the debounce and the server's timing. The ECU stand-in (hil.ecu) serves it, the bench's client (hil.contract.uds)
 decodes by it; both read the same file, so the two cannot disagree.
 
 A DID's ``source``: ``software_version``, ``session`` (the active session, 0x01 / 0x03),

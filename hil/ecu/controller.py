@@ -37,7 +37,11 @@ Diagnostics. With a ``diagnostics:`` section in the profile the controller is a 
 (hil.ecu.uds_server) on the same bus, its DTC memory (hil.ecu.dtc_memory) fed every tick
 with each watched channel's test results (open wire, short, out of range from the channel's
 own detection, stale when the channel's frame misses ``stale_cycles`` of its cycles);
-docs/diagnostics.md. The DTCs do not stop the machine: the stop above does, and latches.
+docs/diagnostics.md. On a J1939 contract whose description gives SPNs it also speaks
+J1939-73's DM1/DM2/DM3/DM11 from its command frames' source address (hil.ecu.dm_server),
+out of the same DTC memory; a channel the contract carries as a value is tested for the
+value the contract gives a failed channel (signal_error). The DTCs do not stop the machine:
+the stop above does, and latches.
 
 With ``--ecu-link PATH`` (hil.runtime.ecu_link; the bench's ``hil run --ecu-link PATH``) the
 controller offers its cycle's targets (``TARGETS`` of each cycle: the ``bridge.controller:``

@@ -135,6 +135,8 @@ def channel_results(ch, volts, code, stale: bool) -> dict:
     channel (drivers.channel), ``volts`` what its input read (None: the contract carries
     the value in SI, the channel's detection is not applied), ``code`` its detection's code (None: good),
     ``stale`` its frame missing. A stale channel's wire tests are not run (no new reading).
+    A channel carried as a value (``volts`` None) has ``signal_error`` instead: ``code``
+    ``"signal_error"`` when it holds the contract's failed-channel value.
     ``short``: the reading at the input's top rail (one ADC count below the top or above: the
     input is driven to the supply); ``out_of_range``: over or under the sensor's span
     otherwise."""
