@@ -15,12 +15,11 @@ from udsoncan.exceptions import NegativeResponseException
 
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.contract import dm
-from hil.contract.diag_trace import TOPIC_DM, TOPIC_UDS, DiagTrace, IsoTpReader, decode_uds
+from hil.contract.diag_trace import TOPIC_DM, TOPIC_UDS, DiagTrace, decode_uds
 from hil.contract.diagnostics import DescriptionError, load_description
 from hil.ecu.dm_server import DmServer
 from hil.ecu.dtc_memory import DtcMemory
 
-WL = load_profile("wheel_loader_j1939")
 DESC = load_description(PROFILE_DIR / "wheel_loader_j1939_diag.yaml")
 ECU = 0x27
 
