@@ -37,7 +37,11 @@ Diagnostics. With a ``diagnostics:`` section in the profile the controller is a 
 (hil.ecu.uds_server) on the same bus, its DTC memory (hil.ecu.dtc_memory) fed every tick
 with each watched channel's test results (open wire, short, out of range from the channel's
 own detection, stale when the channel's frame misses ``stale_cycles`` of its cycles);
-docs/diagnostics.md. The DTCs do not stop the machine: the stop above does, and latches.
+docs/diagnostics.md. On a J1939 contract whose description gives SPNs it also speaks
+J1939-73's DM1/DM2/DM3/DM11 from its command frames' source address (hil.ecu.dm_server),
+out of the same DTC memory; a channel the contract carries as a value is tested for the
+value the contract gives a failed channel (signal_error). The DTCs do not stop the machine:
+the stop above does, and latches.
 
 With ``--ecu-link PATH`` (hil.runtime.ecu_link; the bench's ``hil run --ecu-link PATH``) the
 controller offers its cycle's targets (``TARGETS`` of each cycle: the ``bridge.controller:``
@@ -61,6 +65,7 @@ from hil.contract.endpoint import Endpoint
 from hil.contract.model import SignalKind
 from hil.ecu.cycles import (_SCHEMA, ForkliftCycle, PlaybackCycle, WheelLoaderCycle,  # noqa: F401
                             _si, check_target, cycle_targets, make_cycle)
+from hil.ecu.dm_server import DmServer
 from hil.ecu.dtc_memory import DtcMemory, channel_results
 try:        # the diag extra (udsoncan, can-isotp); without it the stand-in serves no UDS
     from hil.ecu.uds_server import UdsServer
@@ -163,6 +168,11 @@ class Controller:
         self._volts: dict[str, float] = {}
         self._seen_k: dict[int, int] = {}
         self._diag_frames: list[tuple[int, tuple[str, ...], int]] = []
+        # on a J1939 contract: its DM1/DM2/DM3/DM11 (hil.ecu.dm_server), and per channel the
+        # contract carries as a value, the value it gives a failed channel (signal_error)
+        self.dm: DmServer | None = None
+        self._value_fail: dict[str, tuple[float, float]] = {}
+        self._fresh_ticks = 1 << 62
         self._dec = {}
         for f in contract.sensors:
             conv = []
@@ -192,6 +202,9 @@ class Controller:
             self.raw[ref] = v
             if fn is None:
                 self.meas[ref] = float(v)
+                if counts:          # (fail value, tolerance): a value DTCs watch (signal_error)
+                    self._code_now[ref] = ("signal_error" if abs(v - counts[0]) <= counts[1]
+                                           else None)
             else:
                 x = float(fn(int(round(v)))) if counts else float(fn(float(v)))
                 self.meas[ref] = x
@@ -235,7 +248,8 @@ class Controller:
             if getattr(section, key) in ours:
                 raise HilError(f"{description.path}: diagnostics.{key}: "
                                f"0x{getattr(section, key):X} is a frame of the contract")
-        self.dtcs = DtcMemory(description, self.period_s)
+        # evaluated once a tick frame: on the J1939 contract every 10 bench periods
+        self.dtcs = DtcMemory(description, self.period_s, every=self._tick_every)
         self.uds = UdsServer(description, section, self.dtcs, self._send_diag, self.diag_value,
                              reset_refused=self._reset_refused)
         watched = set(self.dtcs.channels)
@@ -243,6 +257,26 @@ class Controller:
             chans = tuple(s.ref for s in f.signals if s.kind == SignalKind.CHANNEL and s.ref in watched)
             if chans:
                 self._diag_frames.append((f.frame_id, chans, every))
+                # every sensor frame came within this many ticks: none is stale (the quick
+                # test of _diagnose, before the one per frame)
+                self._fresh_ticks = min(self._fresh_ticks, description.stale_cycles * every)
+            for s in f.signals:
+                if s.kind == "channel" and s.ref in watched and s.channel_form == "value":
+                    fail = s.maximum if s.fail_value is None else s.fail_value
+                    self._value_fail[s.ref] = (float(fail), 0.5 * abs(s.scale or 1.0))
+            # in the frame's decoding plan, a value channel's 4th field is its fail value
+            self._dec[f.frame_id] = [(n, ref, fn, self._value_fail[ref] if fn is None and ref in
+                                      self._value_fail else counts)
+                                     for n, ref, fn, counts in self._dec[f.frame_id]]
+        if self.contract.j1939 is not None and any(d.spn is not None
+                                                   for d in description.dtcs.values()):
+            # the ECU's source address: that of its command frames (the contract's)
+            self.dm = DmServer(self.dtcs, self.cmd_frames[0].frame_id & 0xFF, self.period_s,
+                               self._send_j1939)
+
+    def _send_j1939(self, can_id: int, data: bytes) -> None:
+        if not self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=True)):
+            self.send_failed += 1
 
     def _send_diag(self, can_id: int, data: bytes) -> None:
         if not self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False)):
@@ -271,12 +305,13 @@ class Controller:
         moving = [n for n, v in self.last_cmd.items() if abs(v) > 0.0]
         return f"commands {', '.join(moving)} not 0" if moving else None
 
-    def _diagnose(self) -> None:
-        """This tick's test results into the DTC memory."""
+    def _diagnose(self) -> bool:
+        """This tick's test results into the DTC memory; False when it was skipped."""
         k, n = self.k, self.dtcs.description.stale_cycles
-        if self.dtcs.settled and not any(self._code_now.values()) and all(
-                k - self._seen_k[fid] <= n * every for fid, _, every in self._diag_frames):
-            return          # every test passes again: this tick changes nothing
+        if self.dtcs.settled and not any(self._code_now.values()) and (
+                k - min(self._seen_k.values()) <= self._fresh_ticks or all(
+                k - self._seen_k[fid] <= n * every for fid, _, every in self._diag_frames)):
+            return False    # every test passes again: this tick changes nothing
         results = {}
         for fid, chans, every in self._diag_frames:
             stale = k - self._seen_k.setdefault(fid, k) > n * every
@@ -285,6 +320,7 @@ class Controller:
                                                      self._code_now.get(ref), stale).items():
                     results[(ref, fault)] = failed
         self.dtcs.evaluate(k, results, self.uds.snapshot)
+        return True
 
     def _status_value(self, kind: str, names: dict, sig) -> float:
         """The value (the DBC's scaling) of one status signal: ``phase`` the cycle's phase,
@@ -407,19 +443,25 @@ class Controller:
         cpu0 = time.process_time()
         link = self.link
         uds = self.uds
+        uds_active = False
         while not self.stop_requested:
             if link is not None and not link.connected:
                 self._link_hello()          # until the bench's socket is there
             self.bus.poll()
-            busy = uds is not None and uds.busy
+            # the server is asked whether it is busy only after a frame of its own, until
+            # it is not (its ISO-TP state is a few calls: not paid every frame)
+            busy = uds_active and uds.busy
             if busy:
                 uds.service()               # consecutive frames, STmin, a pending answer
+            else:
+                uds_active = False
             msg = self.bus.recv(0.0005 if busy else 0.2)
             now = time.monotonic()
             if uds is not None and msg is not None and not msg.is_extended_id \
                     and msg.arbitration_id in uds.ids:
                 uds.on_frame(msg.arbitration_id, msg.data)
                 uds.service()
+                uds_active = True
                 continue
             if msg is None:
                 if self.k is None and now - wall0 > wait_first_s:
@@ -430,7 +472,9 @@ class Controller:
                 continue
             f = self.sensors.get(msg.arbitration_id)
             if f is None or msg.is_error_frame:
-                self.other_frames += 1
+                if not (self.dm is not None and msg.is_extended_id and not msg.is_error_frame
+                        and self.dm.on_request(msg.arbitration_id, msg.data)):
+                    self.other_frames += 1
                 continue
             ep = self.rx[f.frame_id]
             why = ep.receive(msg.data, msg.is_extended_id, msg.is_fd)
@@ -471,7 +515,9 @@ class Controller:
                     if link is not None:        # the bench books it (event ecu_fault)
                         link.send({"op": "fault", **self.fault})
             if self.dtcs is not None:
-                self._diagnose()
+                evaluated = self._diagnose()
+                if self.dm is not None and (evaluated or self.k >= self.dm.due_k):
+                    self.dm.tick(self.k, evaluated)
             if self.fault is not None:
                 # stopped: every command 0 (speed 0, valves closed); the cycle stays stopped
                 cmd = {ref: 0.0 for ref in self._cmd_names()}
@@ -513,6 +559,7 @@ class Controller:
                     "applied": self.link_applied},
                 "fault_detection": self.fault_detection, **self.cycle.report(),
                 "uds": None if self.uds is None else self.uds.report(),
+                "j1939_dm": None if self.dm is None else self.dm.report(),
                 "position_channel": (self.channels[self.cycle.position].describe()
                                      if getattr(self.cycle, "position", None) in self.channels
                                      and hasattr(self.channels[self.cycle.position], "describe")
