@@ -78,6 +78,10 @@ class RigSpec:
     module: str | None = None       # the compiled module, e.g. "plant.rigs.forklift"
     # rig-specific checks of validate: f(spec, p, dt) -> problem or None (plain Python)
     checks: tuple[Callable, ...] = field(default_factory=tuple)
+    # learned terms (plant.learned_spec): the sites where the step adds them, the signals
+    # they may be written in; () for a rig without slots
+    learned_sites: tuple[str, ...] = ()
+    learned_signals: tuple[str, ...] = ()
 
     def index(self, name: str) -> int:
         """Position of parameter ``name`` in the parameter vector."""

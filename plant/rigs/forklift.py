@@ -55,13 +55,15 @@ import numpy as np
 from numba import njit
 
 from plant.electric import converter, pmsm
+from plant import learned
 from plant.hydraulics import chamber, cylinder_single, fluid, poppet, pump, relief
 from plant.jit import key_cache_on_layout
 from plant.rig import indices
 from plant.rigs import get_rig
 # the spec's names, re-exported for the callers (F.OUTPUTS, F.LEDGER, ...)
 from plant.rigs.forklift_spec import (CHANNEL_UNITS, CHANNELS, EFFECTS, INPUTS, INTERNAL,
-                                      LEDGER, OUTPUTS, PARAMS, SPEC, STATES)
+                                      LEARNED_SITES, LEARNED_SIGNALS, LEDGER, OUTPUTS, PARAMS,
+                                      SPEC, STATES)
 
 key_cache_on_layout(__name__, SPEC.layout_key())
 
@@ -90,6 +92,11 @@ P_NL_ON, P_NL_P, P_NL_N, P_NL_W = (
 P_VS_ON, P_VS_R, P_VS_TAU = (_I(f"effects.viscosity_drift.{k}") for k in ("on", "r", "tau"))
 
 U_WREF, U_VALVE = indices(INPUTS, "speed_ref", "valve_open")
+P_LRN = _I("learned.0.on")
+L_PEL, L_TQ, L_QLINE, L_QCYL, L_F = indices(LEARNED_SITES, "p_el", "torque", "flow_line",
+                                            "flow_cyl", "force")
+L_SENSOR = indices(LEARNED_SITES, *(f"sensor.{c}" for c in CHANNELS))
+N_SIG = len(LEARNED_SIGNALS)
 
 N_STATES = len(STATES)
 (S_ID, S_IQ, S_OM, S_PP, S_PC, S_X, S_V, S_VS, S_PSD, S_PSQ, S_UD, S_UQ, S_TREF, S_INT,
@@ -140,6 +147,14 @@ def _bulk(p):
 
 
 @njit(cache=True)
+def _signals(x, sig):
+    """The learned terms' signals (LEARNED_SIGNALS order) from the state."""
+    sig[0] = x[S_OM]; sig[1] = x[S_ATQ]; sig[2] = x[S_PP]; sig[3] = x[S_PC]
+    sig[4] = x[S_X]; sig[5] = x[S_V]; sig[6] = x[S_ID] * x[S_ID] + x[S_IQ] * x[S_IQ]
+    sig[7] = 1.0
+
+
+@njit(cache=True)
 def _advance(x, u, p, dt):
     """One plant step (see the module docstring)."""
     npp = p[P_NP]; Rs = p[P_RS]; Lsd = p[P_LD]; Lsq = p[P_LQ]
@@ -147,6 +162,11 @@ def _advance(x, u, p, dt):
     Tmod = p[P_TMOD]
     om0 = x[S_OM]
     wm = npp * om0
+    lrn = learned.any_on(p, P_LRN)
+    sig = np.empty(N_SIG)
+    if lrn:
+        _signals(x, sig)
+    tl = x[S_T]
 
     # 1. converter: modulation instant
     if x[S_TMOD] >= Tmod - 0.5 * dt:
@@ -179,6 +199,8 @@ def _advance(x, u, p, dt):
     if p[P_NL_ON] > 0.5:
         P_nl = converter.no_load_loss(om0, p[P_NL_P], p[P_NL_W], p[P_NL_N])
         P_el += P_nl
+    if lrn:
+        P_el += learned.at_site(p, P_LRN, L_PEL, sig, tl)
     psd, psq = converter.flux_estimator_step(x[S_PSD], x[S_PSQ], ud, uq, idm, iqm, wm, Rs,
                                              Lsd, Lsq, psi, p[P_TOBS], dt)
     x[S_ID] = id1; x[S_IQ] = iq1; x[S_PSD] = psd; x[S_PSQ] = psq
@@ -189,11 +211,12 @@ def _advance(x, u, p, dt):
     Vth = p[P_VTH]
     Tpth = pump.theoretical_torque(P0, Vth)
     Tfp = pump.friction_torque(om0, p[P_TV], p[P_TCO], p[P_TSO], p[P_PCS], p[P_WEPS])
+    Tl = learned.at_site(p, P_LRN, L_TQ, sig, tl) if lrn else 0.0
     Jeq = p[P_JM] + p[P_JP]
-    om1 = om0 + dt * (Te - Tpth - Tfp) / Jeq
+    om1 = om0 + dt * (Te - Tpth - Tfp - Tl) / Jeq
     omb = 0.5 * (om0 + om1)
     x[S_OM] = om1
-    x[S_ATQ] = Tpth + Tfp + p[P_JP] * (om1 - om0) / dt
+    x[S_ATQ] = Tpth + Tfp + Tl + p[P_JP] * (om1 - om0) / dt
 
     # 4. pump flows; with viscosity_drift every laminar leakage (the pump's volumetric loss
     # and the leakage effects) scales as nu0/nu(t) (gap flow, Hagen-Poiseuille)
@@ -215,6 +238,8 @@ def _advance(x, u, p, dt):
             p[P_CF_FC] + p[P_CF_FS] * math.exp(-(v0 / vs) * (v0 / vs)))
     W = m * p[P_G]
     Fnet = C0 * A - Ff - W
+    if lrn:
+        Fnet += learned.at_site(p, P_LRN, L_F, sig, tl)
     v1 = v0 + dt * Fnet / m
     xp1, v1, hit = cylinder_single.end_stops(xp0 + v1 * dt, v1, p[P_L])
     dx = xp1 - xp0
@@ -242,6 +267,9 @@ def _advance(x, u, p, dt):
     a21 = -kC * gv
     a22 = 1.0 + kC * (gv + Klc)
     b2 = C0 + kC * (qv0 - gv * dp0 - A * dx / dt)
+    if lrn:
+        b1 += kP * learned.at_site(p, P_LRN, L_QLINE, sig, tl)
+        b2 += kC * learned.at_site(p, P_LRN, L_QCYL, sig, tl)
     det = a11 * a22 - a12 * a21
     P1 = (b1 * a22 - a12 * b2) / det
     C1 = (a11 * b2 - a21 * b1) / det
@@ -279,6 +307,11 @@ def write_outputs(x, p, y):
     y[O_V] = x[S_V]; y[O_TE] = x[S_ATE]; y[O_TREF] = x[S_TREF]; y[O_TEST] = x[S_ATEST]
     y[O_ID] = x[S_ID]; y[O_IQ] = x[S_IQ]; y[O_UD] = x[S_UD]; y[O_UQ] = x[S_UQ]
     y[O_QP] = x[S_AQP]; y[O_QV] = x[S_AQV]; y[O_QR] = x[S_AQR]; y[O_VS] = x[S_VS]; y[O_T] = x[S_T]
+    if learned.any_on(p, P_LRN):      # a sensor's learned reading law, on the true values
+        sig = np.zeros(N_SIG)
+        _signals(x, sig)
+        for j in range(len(L_SENSOR)):
+            y[j] += learned.at_site(p, P_LRN, L_SENSOR[j], sig, x[S_T])
     # ledger: E_el, E_shaft, E_hyd, losses ..., stored
     y[O_E_EL] = x[S_EEL]; y[O_E_SH] = x[S_ESH]; y[O_E_HY] = x[S_EHY]
     y[O_E_CU] = x[S_ECU]; y[O_E_CV] = x[S_ECV]; y[O_E_PF] = x[S_EPF]; y[O_E_PV] = x[S_EPV]

@@ -11,12 +11,24 @@ from __future__ import annotations
 
 from plant import components as C
 from plant.effects import effect_params
+from plant.learned_spec import declare as learned_params
 from plant.ledger import LedgerLayout
 from plant.params import Param, ParamTable
 from plant.rig import RigModel, RigSpec
 
 EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compliance",
            "no_load_loss", "viscosity_drift")
+CHANNELS = ("speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el")
+
+# learned terms (plant.learned_spec): where a law found by calibration acts, and the
+# variables it may be written in. p_el: W drawn at the DC link; torque: N*m of load on the
+# shaft at the coupling; flow_line / flow_cyl: m^3/s into the pump line / the cylinder
+# chamber; force: N on the piston along its travel (up); sensor.C: added to channel C's
+# reading (its SI unit). Signals: speed [rad/s], torque at the coupling [N*m], the two
+# pressures [Pa], piston position [m] and velocity [m/s], i2 = isd^2 + isq^2 [A^2], one.
+LEARNED_SITES = ("p_el", "torque", "flow_line", "flow_cyl", "force") + tuple(
+    f"sensor.{c}" for c in CHANNELS)
+LEARNED_SIGNALS = ("speed", "torque", "p_pump", "p_cyl", "x", "v", "i2", "one")
 
 PARAMS = ParamTable(
     C.environment()
@@ -38,7 +50,8 @@ PARAMS = ParamTable(
        Param("init.x0", "m", "initial piston position (at rest; pressure in equilibrium if > 0)",
              min=0.0, default=0.0)]
     + C.solver()
-    + effect_params(EFFECTS))
+    + effect_params(EFFECTS)
+    + learned_params(LEARNED_SITES, LEARNED_SIGNALS))
 
 INPUTS = ("speed_ref", "valve_open")
 STATES = (
@@ -50,7 +63,6 @@ STATES = (
     # signals of the last step, kept for the outputs
     "a_Te", "a_torque", "a_p_el", "a_Q_pump", "a_Q_valve", "a_Q_relief", "a_T_est",
 )
-CHANNELS = ("speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el")
 CHANNEL_UNITS = {"speed": "rad/s", "torque": "N*m", "p_pump": "Pa", "p_cyl": "Pa",
                  "x_fork": "m", "p_el": "W"}
 INTERNAL = ("v_fork", "Te", "T_ref", "T_est", "isd", "isq", "usd", "usq", "Q_pump", "Q_valve",
@@ -87,6 +99,8 @@ SPEC = RigSpec(
     safe_inputs=(0.0, 0.0),
     module="plant.rigs.forklift",
     checks=(_step_divides_modulation,),
+    learned_sites=LEARNED_SITES,
+    learned_signals=LEARNED_SIGNALS,
 )
 
 # the model: this spec, the compiled step (plant.rigs.forklift) imported on first use

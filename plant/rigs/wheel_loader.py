@@ -58,7 +58,7 @@ import math
 import numpy as np
 from numba import njit
 
-from plant import boom
+from plant import boom, learned
 from plant.hydraulics import accumulator, cylinder_double, fluid, line, orifice, relief, valve
 from plant.jit import key_cache_on_layout
 from plant.rig import indices
@@ -118,6 +118,7 @@ N_STATE = len(STATES)
 
 N_OUT = len(OUTPUTS)
 O_P1, O_P2, O_P3, O_P4, O_DL, O_PACC = indices(OUTPUTS, *CHANNELS)
+P_LRN = _I("learned.0.on")
 O_V, O_TH, O_Y, O_PV, O_QP, O_QCAP, O_QREL, O_QERS, O_VACC, O_TG, O_FL, O_HL = indices(OUTPUTS, *INTERNAL)
 (O_EPUMP, O_ELINE, O_EORI, O_EREL, O_ELEAK, O_EFRIC, O_EDAMP, O_ESTOP, O_EHEAT, O_EPOT, O_EKIN,
  O_EACC, O_EFLUID) = indices(OUTPUTS, "E_pump", "E_line", "E_orifice", "E_relief", "E_leak",
@@ -610,6 +611,13 @@ def write_outputs(x, u, p, y):
     E_f += 0.5 * (I2 * x[S_QPA] ** 2 + (I2 + I4) * x[S_QAT] ** 2 + I3 * x[S_QPB] ** 2
                   + (I3 + I4) * x[S_QBT] ** 2)
     y[O_EFLUID] = E_f
+    if learned.any_on(p, P_LRN):      # a sensor's learned reading law, on the true values
+        sig = np.empty(7)
+        for j in range(6):
+            sig[j] = y[j]
+        sig[6] = 1.0
+        for j in range(6):
+            y[j] += learned.at_site(p, P_LRN, j, sig, x[S_T])
 
 
 @njit(cache=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from plant import components as C
 from plant.effects import effect_params
+from plant.learned_spec import declare as learned_params
 from plant.ledger import LedgerLayout
 from plant.params import Param, ParamTable
 from plant.rig import RigModel, RigSpec
@@ -20,6 +21,13 @@ EFFECTS = ("cylinder_friction", "pump_leakage", "cylinder_leakage", "fluid_compl
            "pressure_friction")
 
 _POS = dict(positive=True)
+
+# learned terms (plant.learned_spec): on this rig a sensor's reading law only (sensor.C:
+# added to channel C's reading, its SI unit), written in the channels' true values and
+# the time; the flow and force balances have no slots here (hil.analysis.laws proposes
+# such a law and reports it, it cannot be adopted on this rig)
+LEARNED_SITES = tuple(f"sensor.{c}" for c in ("p1", "p2", "p3", "p4", "dl", "p_acc"))
+LEARNED_SIGNALS = ("p1", "p2", "p3", "p4", "dl", "p_acc", "one")
 
 PARAMS = ParamTable(
     C.environment()
@@ -41,7 +49,8 @@ PARAMS = ParamTable(
              "(base_compliance)", **_POS),
        Param("init.x0", "m", "initial cylinder extension", min=0.0)]
     + C.solver()
-    + effect_params(EFFECTS))
+    + effect_params(EFFECTS)
+    + learned_params(LEARNED_SITES, LEARNED_SIGNALS))
 
 STATES = ("theta", "omega", "y_base", "v_base", "p_v", "p3", "p4", "V_acc", "T_gas",
           "Q_PA", "Q_AT", "Q_PB", "Q_BT", "t",
@@ -71,6 +80,8 @@ SPEC = RigSpec(
     effects=EFFECTS,
     safe_inputs=(0.0, 0.0, 0.0),
     module="plant.rigs.wheel_loader",
+    learned_sites=LEARNED_SITES,
+    learned_signals=LEARNED_SIGNALS,
 )
 
 # the model: this spec, the compiled step (plant.rigs.wheel_loader) imported on first use
