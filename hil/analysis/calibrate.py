@@ -62,6 +62,7 @@ import yaml
 from hil.analysis import diagnose as dg
 from hil.analysis import drift as dr
 from hil.analysis import known as kn
+from hil.analysis import laws
 from hil.analysis import start as sa
 from hil.analysis import fit as ft
 from hil.analysis.metrics import indices
@@ -933,6 +934,9 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         verdict = "effect_found"
     else:
         verdict = "no_missing_effect"
+    # beyond the catalogue: the law the unexplained channels follow (hil.analysis.laws)
+    proposed = (laws.propose(prob, current, Ycur, list(unexplained), cur_val, progress)
+                if unexplained else None)
     for c, d in channels.items():
         progress(f"  {c}: {d['verdict']}" + (f" ({', '.join(d['effects'])})" if d["effects"] else "")
                  + f", held-out systematic residual {d['residual_rms']:.3g} {d['unit']} rms")
@@ -987,6 +991,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
         "before": before, "after": after,
         "channels": channels,
         "unexplained": unexplained,
+        "proposed": ({k: v for k, v in proposed.items() if not k.startswith("_")}
+                     if proposed else None),
         "drift": drift_report,
         "imperfections": {c: {"residual_rms": d["residual_rms"], "unit": d["unit"],
                               "signature": d["signature"]}
@@ -1018,7 +1024,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
             "wall_s": time.perf_counter() - t_start,
         },
     }
-    report["_internal"] = {"prob": prob, "Y0": Y0, "Y1": Ycur, "selected": selected}
+    report["_internal"] = {"prob": prob, "Y0": Y0, "Y1": Ycur, "selected": selected,
+                           "proposed": proposed}
     return report
 
 
@@ -1096,7 +1103,8 @@ def complete_raw(profile_path: Path) -> dict:
     return raw
 
 
-def write_profile(profile_path: Path, report: dict, session_name: str, out: Path) -> Path:
+def write_profile(profile_path: Path, report: dict, session_name: str, out: Path,
+                  adopt: bool = False) -> Path:
     """The input profile (complete: :func:`complete_raw`) with the selected effects written
     under ``effects:`` (or, for sensor effects of a rig that does not declare them, under
     ``sensor_effects:``)."""
@@ -1164,6 +1172,8 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
             sec[other] = oe
         for fp in tunables_in(r, prob):
             _set_leaf(raw, fp.name, float(r.values[fp.name]), src, fp.unit)
+    if adopt and internal.get("proposed"):      # --adopt: the proposed laws as learned terms
+        laws.adopt_into(raw, internal["proposed"], model, session_name)
     path = out / "profile.yaml"
     head = (f"# {raw.get('name', '')}: calibrated by hil calibrate on {session_name} "
             f"(verdict {report['verdict']}); see report.md\n")
@@ -1289,6 +1299,7 @@ def write_markdown(report: dict, out: Path) -> Path:
             lines.append(f"- {d['signature']}")
     if report["warnings"]:
         lines += ["", "## Warnings", ""] + [f"- {w}" for w in report["warnings"]]
+    lines += laws.markdown(report.get("proposed"))
     lines += ["", "## Tolerances", "", "| channel | accuracy | from | noise sigma | tolerance | set by |",
               "|---|---|---|---|---|---|"]
     for c, t in report["method"]["tolerance"].items():
@@ -1397,18 +1408,20 @@ def write_plots(report: dict, out: Path) -> list[Path]:
     return paths
 
 
-def write_outputs(report: dict, profile_path: Path, out: Path, plots: bool = True) -> dict:
+def write_outputs(report: dict, profile_path: Path, out: Path, plots: bool = True,
+                  adopt: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     public = {k: v for k, v in report.items() if k != "_internal"}
     (out / "report.json").write_text(json.dumps(_clean(public), indent=2))
     write_markdown(public, out)
     if plots:
         write_plots(report, out)
-    write_profile(profile_path, report, report["session"], out)
+    write_profile(profile_path, report, report["session"], out, adopt=adopt)
     return public
 
 
-def calibrate(session_path, profile_name, out_dir, progress=_progress, plots: bool = True) -> dict:
+def calibrate(session_path, profile_name, out_dir, progress=_progress, plots: bool = True,
+              adopt: bool = False) -> dict:
     """Load the profile and the session, run the calibration, write DIR's files; returns
     the public report (report.json's content). ``plots`` False (``--no-plots``): no fit.png
     and residual.png, the rest the same (matplotlib's two figures cost a few CPU seconds a
@@ -1419,7 +1432,9 @@ def calibrate(session_path, profile_name, out_dir, progress=_progress, plots: bo
     check_session(session, profile)
     report = run_calibration(session, profile, progress)
     out = Path(out_dir)
-    public = write_outputs(report, profile.path, out, plots=plots)
+    if adopt and report.get("proposed"):
+        report["proposed"]["adopted"] = sorted((report["_internal"]["proposed"] or {}).get("_adopt", {}))
+    public = write_outputs(report, profile.path, out, plots=plots, adopt=adopt)
     progress(f"wrote {out / 'report.json'}, report.md, "
              + ("fit.png, residual.png, " if plots else "") + "profile.yaml")
     return public
