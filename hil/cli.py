@@ -387,6 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="workers of the local cluster (default: cores)")
     p.add_argument("--no-plots", action="store_true",
                    help="no fit.png and residual.png (a few CPU seconds a session)")
+    p.add_argument("--adopt", action="store_true",
+                   help="write the proposed laws (beyond the catalogue) into profile.yaml as learned terms")
     p.set_defaults(target="hil.commands.calibrate:cmd_calibrate")
 
     p = sub.add_parser("bench", help="benchmarks: print figures and write one flat JSON")

@@ -137,3 +137,29 @@ def test_learned_slots_act_where_they_say():
     Y2 = run(ov)
     assert np.allclose(Y2[:, jx], Y0[:, jx] + 0.01 * Y0[:, jx] ** 2, rtol=0, atol=1e-12)
     assert np.array_equal(Y2[:, m.outputs.index("p_cyl")], Y0[:, m.outputs.index("p_cyl")])
+
+
+def test_adopted_law_makes_the_replay_agree(tmp_path):
+    """--adopt: the proposed law written into the profile (params: learned.J.*), loaded back
+    and replayed: the channel that was beyond tolerance on the held-out third is within it."""
+    outside = dict(lc.FORKLIFT_OUTSIDE)["nonlin"]
+    prop, prob, beyond = lc.propose_on("forklift", tmp_path, "adopt", outside)
+    from hil.analysis.calibrate import complete_raw
+    pp = tmp_path / "forklift_without_nothing.yaml"
+    raw = complete_raw(pp)
+    names = laws.adopt_into(raw, prop, prob.model, "adopt")
+    assert "learned.0.c" in names
+    leaf = raw["params"]["learned.0.c"]
+    assert "SI: m/m^2" in leaf["source"] and "sensor.x_fork" in leaf["source"]
+    out = tmp_path / "adopted.yaml"
+    out.write_text(yaml.safe_dump(raw, sort_keys=False))
+    prof2 = load_profile(out)
+    sess = load_session(tmp_path / "adopt.csv", prof2)
+    prob2 = ft.Problem(prof2, sess)
+    H = np.arange(int(2 * prob2.n / 3), prob2.n)
+    for Y, pr in ((prob.simulate({}), prob), (prob2.simulate({}), prob2)):
+        R = pr.raw_residual(Y, H)
+        j = pr.channels.index("x_fork")
+        pr._sys_x = ft.sys_rms(R[:, j], pr.specs[j].noise)
+    assert prob._sys_x > prob.tol[prob.channels.index("x_fork")]
+    assert prob2._sys_x <= prob2.tol[prob2.channels.index("x_fork")]

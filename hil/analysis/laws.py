@@ -594,10 +594,15 @@ def adopt_into(raw: dict, proposed: dict, model, session_name: str) -> list[str]
                f" ({law['status']})" if law else "learned: hil calibrate --adopt")
         if name.endswith(".c") and t is not None:
             src += f", ci95 [{t['ci95'][0]:.4g}, {t['ci95'][1]:.4g}] {t['unit']}"
-        unit = decl.unit if decl.unit != "SI" else (t["unit"] if name.endswith(".c") and t else "SI")
-        params[name] = {"value": float(v), "unit": "-" if unit in ("SI",) else unit, "source": src}
         if decl.unit == "SI":
-            params[name]["unit"] = _si_unit_for(name, t, law)
+            # the slot's coefficient is declared 'SI' (its unit is the law's); the profile's
+            # unit reader knows the plant's dimensions, not a law's quotient: the value is
+            # written in SI and its unit said in the source
+            unit = "-"
+            src += f" (SI: {_si_unit_for(name, t, law)})"
+        else:
+            unit = decl.unit
+        params[name] = {"value": float(v), "unit": unit, "source": src}
     return sorted(slots)
 
 

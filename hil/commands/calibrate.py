@@ -23,7 +23,8 @@ def cmd_calibrate(args) -> int:
         for r in rows:
             print(f"{r['session']}: {r['verdict']}" + (f": {', '.join(r['effects'])}" if r["effects"] else ""))
         return 0
-    rep = calibrate(sessions[0], args.profile, args.out, plots=not args.no_plots)
+    rep = calibrate(sessions[0], args.profile, args.out, plots=not args.no_plots,
+                    adopt=getattr(args, "adopt", False))
     print(f"{rep['verdict']}" + (f": {', '.join(rep['selected'])}" if rep["selected"] else ""))
     for k, v in rep["params"].items():
         ci = v["ci95"]
@@ -39,4 +40,10 @@ def cmd_calibrate(args) -> int:
         print(f"  unexplained: {d['signature']}")
     for c, d in rep["imperfections"].items():
         print(f"  plain imperfection: {d['signature']}")
+    for law in (rep.get("proposed") or {}).get("laws", []):
+        print(f"  proposed ({law['status']}): {law['formula']}")
+        for c, d in law["held_out_systematic_rms"].items():
+            if d["before"] > d["tolerance"]:
+                print(f"    {c}: held-out {d['before']:.4g} -> {d['after']:.4g} {d['unit']} rms "
+                      f"(tolerance {d['tolerance']:.4g})")
     return 0
