@@ -67,16 +67,18 @@ def test_outside_effect_law_found(tmp_path, cid, outside):
 
 
 def test_wheel_loader_sensor_law_found(tmp_path):
-    """A wheel loader session: the cap pressure's transducer reads p3 + a p3^2."""
-    outside = sy.TransducerNonlinearity("p3", a=3e-9)
+    """A wheel loader session: the cylinder stroke's draw-wire sensor reads dl + a dl^2."""
+    outside = sy.TransducerNonlinearity("dl", a=0.05)
     prop, prob, beyond = lc.propose_on("wheel_loader", tmp_path, "wl_nonlin", outside)
-    assert beyond == ["p3"], beyond
+    assert beyond == ["dl"], beyond
     law = prop["laws"][0]
-    assert law["site"] == "sensor.p3", law["formula"]
+    assert law["site"] == "sensor.dl", law["formula"]
     terms = {t["term"]: t["coefficient"] for t in law["terms"]}
-    assert set(terms) == {"p3^2"}, law["formula"]
-    assert abs(terms["p3^2"] / 3e-9 - 1.0) <= 0.15, terms
+    assert set(terms) == {"dl^2"}, law["formula"]
+    assert abs(terms["dl^2"] / 0.05 - 1.0) <= 0.15, terms
     assert law["generalises"]
+    d = law["held_out_systematic_rms"]["dl"]
+    assert d["after"] <= d["tolerance"] < d["before"]
 
 
 def test_control_gets_no_proposal(tmp_path):

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import combinations
 from pathlib import Path
 
 import numpy as np
@@ -207,7 +208,31 @@ def cv_stlsq(Theta, y, n_law, blocks, floor: float = 0.0):
     margin = max(se[best], 0.1 * max(mean[best] - floor, 0.0))
     li = int(np.flatnonzero(mean <= mean[best] + margin).max())
     xi = stlsq(G, g, LAMBDAS[li], n_law)
-    return xi, float(LAMBDAS[li]), float(mean[li]), float(np.mean(e0))
+    cv = float(mean[li])
+    # STLSQ drops the smallest coefficients first, which among nearly collinear columns
+    # (a transducer's s, s^2, s^3 over a narrow range) need not leave the true one: a law
+    # of one or two terms whose cross-validated error is as good (within the same margin)
+    # is the sparser answer and is preferred
+    k = int(np.count_nonzero(xi[:n_law]))
+    if k > 1:
+        for size in range(1, min(k, 3)):
+            scored = []
+            for sub in combinations(range(n_law), size):
+                cols_ = np.concatenate([np.array(sub, int), free])
+                e = []
+                for bi, rows in enumerate(blocks):
+                    Gt, gt = G - Gb[bi], g - gb[bi]
+                    x = np.linalg.lstsq(Gt[np.ix_(cols_, cols_)], gt[cols_], rcond=None)[0]
+                    r = y[rows] - Theta[rows][:, cols_] @ x
+                    e.append(float(np.mean(r * r)))
+                scored.append((float(np.mean(e)), cols_))
+            e_best, cols_ = min(scored, key=lambda t: t[0])
+            if e_best <= mean[best] + margin:
+                xi = np.zeros(g.size)
+                xi[cols_] = np.linalg.lstsq(G[np.ix_(cols_, cols_)], g[cols_], rcond=None)[0]
+                cv = e_best
+                break
+    return xi, float(LAMBDAS[li]), cv, float(np.mean(e0))
 
 
 # --------------------------------------------------------------------------------------------
@@ -299,10 +324,11 @@ def _term_series(prob, term: Term, Y) -> np.ndarray | None:
 
 
 def _free_slot(model, current) -> int:
+    """The first slot the laws so far leave free (N_SLOTS: none)."""
     for j in range(N_SLOTS):
         if current.get(f"learned.{j}.on", 0.0) < 0.5:
             return j
-    raise ValueError("no free learned-term slot")
+    return N_SLOTS
 
 
 def _design(cols: _Columns, terms: list[Term]):
@@ -504,6 +530,11 @@ def propose(prob, current: dict, Ycur: np.ndarray, channels: list[str], cur_val:
         if best is None or best["cv_gain"] < MIN_GAIN:
             progress("  laws: no candidate law cuts the cross-validated error by "
                      f"{MIN_GAIN:.0%}")
+            break
+        j_free = _free_slot(model, cur)
+        if j_free + len(best["terms"]) > N_SLOTS:
+            progress(f"  laws: {best['site']}: a law of {len(best['terms'])} terms, "
+                     f"{N_SLOTS - j_free} learned-term slots left: not proposed")
             break
         res, j0 = fit_law(prob, cur, val, best["terms"])
         law = [(_fitted_term(t, res.values, j0 + k), float(res.values[f"learned.{j0 + k}.c"]))

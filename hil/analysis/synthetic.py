@@ -28,6 +28,7 @@ from hil.errors import HilError
 from hil.io.session import Session
 from hil.io.session_csv import write_csv
 from plant import sensor_effects as se
+from plant.learned_spec import DRIFTS, FORMS
 from plant import sensor_kernels as sk
 
 INPUT_UNITS = {"speed_ref": "rad/s", "valve_open": "-", "valve_cmd": "-", "ers_cmd": "-",
@@ -161,7 +162,6 @@ class Outside:
 
 
 def _slot(model, j, site, s, form="s", c=0.0, n=1.0, b=None, drift="none", tau=1.0, eps=1e-3):
-    from plant.learned_spec import DRIFTS, FORMS
     sig = model.learned_signals
     return {f"learned.{j}.on": 1.0, f"learned.{j}.site": float(model.learned_sites.index(site)),
             f"learned.{j}.a": float(sig.index(s)), f"learned.{j}.form": float(FORMS.index(form)),
