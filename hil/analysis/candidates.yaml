@@ -60,8 +60,8 @@ rigs:
   forklift:
     # the kinds a residual on a channel of this unit is traced to, and each kind's sites
     by_unit:
-      W: [electric_power, sensor]
-      N*m: [torque, sensor]
+      W: [electric_power]          # the converter's own figures: a law on them acts at its site
+      N*m: [torque]
       rad/s: [torque, sensor]
       Pa: [flow, force, sensor]
       m: [flow, force, sensor]
