@@ -8,8 +8,9 @@ slots of the plant (plant.learned) act where they say.
 The effect cases call hil.analysis.laws.propose on what the calibration hands it (the
 nominal replay and the channels beyond tolerance): the catalogue's own search is tested
 elsewhere, and one case here (test_calibrate_proposes_and_adopts) runs it end to end. Each
-case costs 20-60 plant runs of a 14 s session (5-30 s on a loaded machine): a law's
-regression needs the plant's response to each candidate term, and the fit re-runs it."""
+case costs 30-80 plant runs of a 14 s session, so tens of seconds rather than a few: a
+law's regression needs the plant's response to each candidate term (one run each), and the
+fit through the plant re-runs it for each coefficient's derivative."""
 
 from __future__ import annotations
 
