@@ -14,9 +14,9 @@ channels, is regressed on those columns by sequentially thresholded least square
 training part; each channel's gain and offset within the regression are free columns (the
 sensors' own error, which the calibration's nuisance holds within accuracy). The drifts (each
 kept term times t and times 1 - exp(-t/tau)) are tried on the terms the static regression
-keeps. The site whose law cross-validates best is fitted once more through the plant (the
-coefficients, bounded soft-L1 least squares: hil.analysis.fit.fit_candidate, with its 95 %
-intervals), and the whole session is replayed with it: before and after on the last third,
+keeps. The site whose law cross-validates best is fitted once more through the plant (its
+coefficients, bounded soft-L1 least squares with the calibration's nuisance and its 95 %
+intervals, :func:`fit_law`), and the whole session is replayed with it: before and after on the last third,
 which neither the regression nor the fit saw. A law that leaves a channel beyond its
 tolerance there is the best candidate, marked as not generalising.
 """
@@ -286,12 +286,13 @@ class _Columns:
 
 def _term_series(prob, term: Term, Y) -> np.ndarray | None:
     """The term's value on the replay's channels (for its scale only; the plant evaluates
-    it on its own states)."""
-    m = prob.model
+    it on its own states; None for a signal the channels do not carry, i2: its probe is then
+    the site's scale per unit)."""
     sig = {}
     for c in prob.channels:
         sig[c] = Y[:, prob.channels.index(c)]
     alias = {"x": "x_fork"}
+
     def get(name):
         if name == "one":
             return np.ones(Y.shape[0])
@@ -301,8 +302,6 @@ def _term_series(prob, term: Term, Y) -> np.ndarray | None:
             return sig[alias[name]]
         if name == "v" and "x_fork" in sig:
             return np.gradient(sig["x_fork"], prob.dt_s)
-        if name == "i2":
-            return None
         return None
     s = get(term.s)
     if s is None:
@@ -319,7 +318,6 @@ def _term_series(prob, term: Term, Y) -> np.ndarray | None:
         f = f * t
     elif term.drift == "1-exp(-t/tau)":
         f = f * (1 - np.exp(-t / term.tau))
-    del m
     return f
 
 
