@@ -242,6 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --control: wait before cycle 0 for an advance request; with --fast run only as far as advance requests say")
     _output(p, "--ecu-link", default=None, metavar="PATH",
             help="the reference controller's side channel (hil controller --ecu-link PATH): its targets as parameters (set ecu.NAME), its fault reports as events")
+    p.add_argument("--no-restbus", action="store_true",
+                   help="do not send the frames of the contract's other nodes (the real nodes are on the bus)")
     _add_live(p)
     p.set_defaults(target="hil.runtime.run:cmd_run")
 
@@ -267,6 +269,20 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("input", nargs="?", default=None)
     c = csub.add_parser("pause-link", help="send no sensor frames for S simulated seconds")
     c.add_argument("seconds", type=finite_nonneg)
+    c = csub.add_parser("net-fault", help="a network fault on one of the bench's frames: FRAME KIND "
+                        "[VALUE] [--count N | --seconds S] (FRAME '-' for bus_off; hil.runtime.netfaults)")
+    c.add_argument("frame")
+    c.add_argument("kind")
+    c.add_argument("value", nargs="?", default=None)
+    c.add_argument("--count", type=positive_int, default=None, help="for this many of the frame's frames")
+    c.add_argument("--seconds", type=positive_float, default=None, help="for this many simulated seconds")
+    c.add_argument("--seed", type=nonneg_int, default=None, help="jitter: the draw's seed (default 0)")
+    c = csub.add_parser("net-clear", help="end the network faults of FRAME (of KIND), or every one")
+    c.add_argument("frame", nargs="?", default=None)
+    c.add_argument("kind", nargs="?", default=None)
+    c = csub.add_parser("restbus", help="switch a restbus node off or on: NODE on|off")
+    c.add_argument("node")
+    c.add_argument("state", choices=("on", "off"))
     c = csub.add_parser("read", help="print the current values (all, or the NAMEs given)")
     c.add_argument("names", nargs="*")
     c = csub.add_parser("advance", help="wait until the bridge has run S more simulated seconds (with --hold: run them)")
@@ -307,6 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stay silent until the bench falls from running into its safe state (another ECU stopped), then take over")
     p.add_argument("--no-fault-detection", action="store_true",
                    help="do not stop on a faulted input (open wire, short): a deliberately broken ECU for tests")
+    p.add_argument("--no-frame-timeout", action="store_true",
+                   help="do not stop when a sensor frame stays away or is rejected (E2E) beyond its timeout: a deliberately broken ECU for tests")
     p.add_argument("--ecu-link", default=None, metavar="PATH",
                    help="the bench's side channel (hil run --ecu-link PATH): targets settable while running, fault reports")
     p.add_argument("--play", default=None, metavar="SESSION",

@@ -509,9 +509,10 @@ def contract_section(raw: Any, file: str, base_dir) -> ContractSection | None:
             if k not in fkeys:
                 raise unknown_key(file, place, k, fkeys)
         direction = spec.get("direction")
-        if direction not in ("command", "sensor"):
-            raise ProfileError(f"{file}: {place}.direction: {direction!r} must be 'command' "
-                               f"or 'sensor'")
+        if direction not in ("command", "sensor", "restbus"):
+            raise ProfileError(f"{file}: {place}.direction: {direction!r} must be 'command', "
+                               f"'sensor' or 'restbus' (another node's frame the bench sends "
+                               f"for it: hil.runtime.restbus)")
         scheme = spec.get("e2e", "none")
         if scheme not in E2E_SCHEMES:
             raise ProfileError(f"{file}: {place}.e2e: {scheme!r} must be "

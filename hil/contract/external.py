@@ -33,7 +33,7 @@ from cantools.database.conversion import BaseConversion
 from hil.config.schema import ContractSection
 from hil.config.units import UNITS
 from hil.contract import e2e, j1939
-from hil.contract.model import Contract, EcuFrame, FrameDef, SignalDef, set_fail
+from hil.contract.model import Contract, EcuFrame, FrameDef, RestbusFrame, SignalDef, set_fail
 from hil.errors import HilError
 
 CYCLE_MIN_MS, CYCLE_MAX_MS = 1, 1000
@@ -111,6 +111,8 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
     frames: list[FrameDef] = []
     seen: dict[tuple, str] = {}
     for fname, fmap in section.frames.items():
+        if fmap.direction == "restbus":
+            continue                    # another node's frame: restbus_frames below
         where = f"{source}: contract.frames.{fname}"
         msg = by_name.get(fname)
         if msg is None:
@@ -327,15 +329,17 @@ def external_contract(name: str, section: ContractSection, *, inputs, outputs, c
                 if da not in (sa, j1939.GLOBAL):
                     bad(f"{where}: a command frame to address 0x{da:02X}, not to the bench "
                         f"(0x{sa:02X}) or global")
+    rest = restbus_frames(db, section, frames, source, bad)
     view_db = Database(messages=[f.message for f in frames], nodes=list(db.nodes))
     view_db.refresh()
     return Contract(name=name, frames=frames, bitrate=int(bitrate), db=view_db,
                     source=str(section.file), data_bitrate=section.data_bitrate, j1939=node,
-                    ecu_frames=ecu_frames(db, section, frames, source, bad))
+                    ecu_frames=ecu_frames(db, section, frames, source, bad, skip=rest),
+                    restbus=rest)
 
 
 def ecu_frames(db: Database, section: ContractSection, frames: list, source: str,
-               bad=None) -> list:
+               bad=None, skip=()) -> list:
     """Every frame of the DBC the ECU sends: the mapped command frames, and each message
     the mapping does not bind whose sender is not the bench (``bench_node``; without it,
     every message the mapping does not bind), each decoded in the DBC's units by the bridge
@@ -343,8 +347,11 @@ def ecu_frames(db: Database, section: ContractSection, frames: list, source: str
     one (the bench keys its frames by the id)."""
     mapped = {f.name: f for f in frames}
     ids = {f.frame_id: f.name for f in frames}
+    others = {r.name for r in skip}     # the other nodes' frames: the restbus sends them
     out = []
     for msg in db.messages:
+        if msg.name in others:
+            continue
         f = mapped.get(msg.name)
         if f is not None:
             if f.direction == "command":
@@ -364,6 +371,84 @@ def ecu_frames(db: Database, section: ContractSection, frames: list, source: str
         out.append(EcuFrame(msg.name, msg.frame_id, bool(msg.is_extended_frame),
                             bool(msg.is_fd), msg.length,
                             float(msg.cycle_time) if msg.cycle_time else None, msg, None))
+    return out
+
+
+def restbus_frames(db: Database, section: ContractSection, frames: list, source: str,
+                   bad) -> list[RestbusFrame]:
+    """The frames of the DBC's other nodes: sent by a node that is neither the bench
+    (``bench_node``) nor the ECU (a sender of a mapped command frame), with a cycle time;
+    a ``direction: restbus`` entry of the mapping gives one its E2E (``e2e``, ``data_id``,
+    its ``{role: crc}`` and ``{role: counter}`` signals, checked as a command frame's).
+    Without ``bench_node`` the DBC does not say whose a frame is: no restbus."""
+    by_name = {m.name: m for m in db.messages}
+    for fname, fmap in section.frames.items():
+        if fmap.direction == "restbus" and fname not in by_name:
+            bad(f"{source}: contract.frames.{fname}: no such frame in {section.file.name}")
+    if not section.bench_node:
+        for fname, fmap in section.frames.items():
+            if fmap.direction == "restbus":
+                bad(f"{source}: contract.frames.{fname}.direction: restbus needs "
+                    f"contract.bench_node (whose frames are whose)")
+        return []
+    ecu_nodes = set()
+    for f in frames:
+        if f.direction == "command":
+            ecu_nodes.update((f.source_message or f.message).senders or ())
+    mapped = {f.name for f in frames}
+    out = []
+    for msg in db.messages:
+        fmap = section.frames.get(msg.name)
+        where = f"{source}: contract.frames.{msg.name}"
+        senders = set(msg.senders or ())
+        other = (msg.name not in mapped and senders and section.bench_node not in senders
+                 and not senders & ecu_nodes)
+        if fmap is not None and fmap.direction == "restbus" and not other:
+            bad(f"{where}.direction: restbus, but {section.file.name} has "
+                f"{', '.join(sorted(senders)) or 'no node'} sending it (the ECU's, the "
+                f"bench's or no one's)")
+            continue
+        if not other or msg.is_container:
+            continue
+        if not msg.cycle_time:
+            if fmap is not None:
+                bad(f"{where}: {section.file.name} gives it no cycle time (GenMsgCycleTime)")
+            continue                    # an event frame of another node: not sent
+        if msg.is_multiplexed():
+            if fmap is not None:
+                bad(f"{where}: a multiplexed frame is not sent by the restbus")
+            continue
+        scheme, names = e2e.Scheme(), ()
+        if fmap is not None and fmap.e2e != "none":
+            scheme = e2e.scheme(fmap.e2e, msg.frame_id, fmap.data_ids)
+            sigs = {s.name: s for s in msg.signals}
+            roles = {sm.kind: sigs.get(n) for n, sm in fmap.signals.items()}
+            got = []
+            for role, (start, length) in zip(("crc", "counter"), scheme.signals):
+                sig = roles.get(role)
+                if sig is None:
+                    bad(f"{where}.signals: e2e {fmap.e2e} needs the {role} signal mapped "
+                        f"({{role: {role}}})")
+                    continue
+                if signal_bits(sig) != set(range(start, start + length)):
+                    bad(f"{where}.signals.{sig.name}: the {fmap.e2e} {role} is bits "
+                        f"{start}..{start + length - 1}; {section.file.name} puts it elsewhere")
+                    continue
+                got.append(sig.name)
+            names = tuple(got)
+        elif fmap is not None:
+            for n, sm in fmap.signals.items():
+                bad(f"{where}.signals.{n}: a restbus frame maps only its E2E signals "
+                    f"(role crc, counter) and only with an e2e scheme")
+        values = {}
+        for sig in msg.signals:
+            raw = sig.raw_initial if sig.raw_initial is not None else 0
+            lo = sig.minimum if sig.minimum is not None else -float("inf")
+            hi = sig.maximum if sig.maximum is not None else float("inf")
+            values[sig.name] = min(max(raw * sig.scale + sig.offset, lo), hi)
+        out.append(RestbusFrame(msg.name, sorted(senders)[0], msg.frame_id,
+                                bool(msg.is_extended_frame), bool(msg.is_fd), msg.length,
+                                float(msg.cycle_time), msg, scheme, names, values))
     return out
 
 

@@ -155,6 +155,25 @@ class EcuFrame:
         return [s.name for s in self.message.signals]
 
 
+@dataclass
+class RestbusFrame:
+    """A frame of another node of the DBC (neither the ECU under test nor the bench),
+    sent by the bench's restbus at its cycle time with its own E2E (``scheme``, from the
+    mapping's ``direction: restbus`` entry; none without one) and its signals' initial
+    values (``values``, the DBC's GenSigStartValue, else 0 within its range)."""
+    name: str
+    node: str
+    frame_id: int
+    extended: bool
+    is_fd: bool
+    dlc: int
+    cycle_ms: float
+    message: Message
+    scheme: object
+    e2e_names: tuple = ()          # the CRC and counter signals (sent as the scheme writes them)
+    values: dict = field(default_factory=dict)
+
+
 def _kind(f: FrameDef) -> str:
     return ("29-bit" if f.extended else "11-bit") + (" FD" if f.is_fd else "")
 
@@ -172,6 +191,9 @@ class Contract:
     # every frame the ECU sends that the DBC describes: the command frames and the ECU's
     # own frames the mapping does not bind (None: the command frames, from __post_init__)
     ecu_frames: list | None = None
+    # the frames of the DBC's other nodes (neither the ECU nor the bench), which the
+    # bench's restbus sends for them (hil.runtime.restbus); an external contract's only
+    restbus: list = field(default_factory=list)
 
     def __post_init__(self):
         # A frame's identity on the bus is its id, id type and FD-ness; the bench keys its

@@ -23,6 +23,15 @@ the fault code and the time on stderr and in its summary (``fault``). The stop l
 ECU's would until a service reset. ``--no-fault-detection`` turns this off: a deliberately
 broken ECU for the bench's own tests (it must fail the open-wire test).
 
+Sensor-frame timeout (both rigs): a sensor frame that is not accepted (missing, or refused
+by its endpoint: another id type, FD-ness or DLC, a bad CRC, a stale or jumping alive
+counter on an E2E frame) for ``watchdog_cycles`` (bridge.watchdog_cycles, 50) of its own
+cycles, counted in bench ticks, stops the machine in the same way and latches the fault
+``{channel: FRAME, code: timeout}``. A tick frame that stays away is seen when ticks come
+again (the task runs on them): the gap. Stale values under a running counter and a good CRC
+pass every check: the stand-in does not catch them (docs/network.md names the miss).
+``--no-frame-timeout`` turns the timeout off (a broken ECU for tests).
+
 The ECU's own frames. A frame of the contract's DBC that the ECU sends and the mapping does
 not bind (a status or diagnostic frame: ``Contract.ecu_own``) that the profile's
 ``contract.controller:`` names (``FRAME.SIGNAL: phase | dtc | mode``; unmapped signals of a
@@ -142,6 +151,11 @@ class Controller:
         # in a row stops the machine (all commands 0) and latches
         self.fault_detection = True
         self.fault_debounce_cycles = 5
+        # sensor-frame timeout: each frame not accepted for this many of its own cycles
+        # (in bench ticks) stops the machine and latches; the tick of its last good frame
+        self.frame_timeout = True
+        self.timeout_cycles = {f.frame_id: 50 * e for f, e in zip(contract.sensors, self._every)}
+        self._good_k: dict[int, int] = {}
         self.fault = None
         # the bench's side channel (hil.runtime.ecu_link), with --ecu-link
         self.link: EcuEnd | None = None
@@ -204,6 +218,8 @@ class Controller:
         if self.dtcs is not None and self.k is not None:
             self._seen_k[f.frame_id] = self.k
         if f is not self.trigger:
+            if self.k is not None:
+                self._good_k[f.frame_id] = self.k
             return False
         tick = int(dec[self._tick_name])
         if self.tick_last is None:
@@ -450,6 +466,8 @@ class Controller:
                 self._link_service()
             if self.bench_state == 1:
                 self.safe_cycles += 1
+            if self.fault is None and self.frame_timeout:
+                self._frame_timeouts(t, link)
             if self.fault is None and self.fault_detection and self._bad:
                 ch, n = max(self._bad.items(), key=lambda kv: kv[1])
                 if n >= self.fault_debounce_cycles:
@@ -484,6 +502,28 @@ class Controller:
         self.cpu_s = time.process_time() - cpu0
         return self.summary()
 
+    def _frame_timeouts(self, t: float, link) -> None:
+        """At a new tick: the first sensor frame not accepted for its timeout latches the
+        fault ``timeout`` (the machine stops); the tick frame's own gap included."""
+        k = self.k
+        good = self._good_k
+        trig = self.trigger.frame_id
+        prev = good.get(trig, self.k0)
+        good[trig] = k
+        for f in self.contract.sensors:
+            fid = f.frame_id
+            last = prev if fid == trig else good.setdefault(fid, self.k0)
+            if k - last > self.timeout_cycles[fid]:
+                self.fault = {"channel": f.name, "code": "timeout", "t": round(t, 6), "k": k,
+                              "phase": getattr(self.cycle, "phase", None), "frame": f.name,
+                              "cycles": k - last}
+                print(f"controller: sensor frame {f.name} not received for {k - last} ticks "
+                      f"(timeout {self.timeout_cycles[fid]}) at t={t:.3f} s in phase "
+                      f"{self.fault['phase']}: machine stopped", file=sys.stderr, flush=True)
+                if link is not None:
+                    link.send({"op": "fault", **self.fault})
+                return
+
     def summary(self) -> dict:
         return {"profile": self.contract.name, "sensor_frames": self.sensor_frames,
                 "sensor_frames_counted": self.counted, "sensor_frames_expected": self.expected,
@@ -501,7 +541,8 @@ class Controller:
                 "link": None if self.link is None else {
                     "path": self.link.path, "connected": self.link.connected,
                     "applied": self.link_applied},
-                "fault_detection": self.fault_detection, **self.cycle.report(),
+                "fault_detection": self.fault_detection, "frame_timeout": self.frame_timeout,
+                **self.cycle.report(),
                 "uds": None if self.uds is None else self.uds.report(),
                 "position_channel": (self.channels[self.cycle.position].describe()
                                      if getattr(self.cycle, "position", None) in self.channels
@@ -617,6 +658,9 @@ def cmd_controller(args) -> int:
         elif desc is not None:
             ctl.enable_diagnostics(desc, prof.diagnostics)
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
+        ctl.frame_timeout = not getattr(args, "no_frame_timeout", False)
+        ctl.timeout_cycles = {f.frame_id: cfg.watchdog_cycles * e
+                              for f, e in zip(contract.sensors, ctl._every)}
         if getattr(args, "ecu_link", None):
             ctl.link = EcuEnd(args.ecu_link)
             ctl._link_hello()

@@ -57,6 +57,7 @@ from hil.errors import HilError
 from hil.runtime.bus import ManagedBus
 from hil.runtime.busio import BusIO, OwnFrames
 from hil.runtime.ecu_frames import EcuFrames, ecu_frame_schema
+from hil.runtime.netfaults import NetFaults
 from hil.runtime.report import print_summary
 from hil.runtime.loop import (GcGuard, LoopStats, Pacer, SpinBudget, find_interruptions,
                               realtime_setup, realtime_undo, rt_share_limit)
@@ -255,6 +256,8 @@ class Bridge:
         self.j1939_frames = 0            # requests and address claims answered
         self._asked: set[int] = set()    # own frames requested (J1939): sent next cycle
         self._build_tx()
+        self.netfaults = NetFaults(self)    # per-frame network faults (hil.runtime.netfaults)
+        self.restbus = None                 # the other nodes' frames (hil.runtime.restbus)
         self.control = control
         self.ecu_link = None        # hil.runtime.ecu_link.BenchLink (hil run --ecu-link)
         if control is not None:
@@ -291,6 +294,7 @@ class Bridge:
         outs = self.model.outputs
         period_ms = self.period_s * 1e3
         self.tx = []
+        self.tx_ep = {}                 # frame id -> its sending Endpoint (its E2E counter)
         chan_used = {}
         # the frame with the tick goes last: it ends the cycle for the ECU, whose task then
         # has every value of the cycle (the others keep the contract's order)
@@ -342,6 +346,7 @@ class Bridge:
             # the sending end of the frame (hil.contract.endpoint): its precompiled encoder;
             # the values are put in range above, each clamp counted (sensor_clamped)
             ep = Endpoint(f)
+            self.tx_ep[f.frame_id] = ep
             self.tx.append((f, n_every, tuple(sigs), {}, msg,
                             ep.encode_protected if f.e2e else ep.encode))
         # the channels the frames carry, by name: (channel, output index, first slot)
@@ -429,6 +434,9 @@ class Bridge:
                         self.logger.log("/ecu/" + got[0].name, t_ns, {"t": round(t_ns * 1e-9, 9), **got[1]})
                 return False
             if self.j1939 is not None and msg.is_extended_id and self._j1939(msg):
+                return False
+            if self.restbus is not None and fid in self.restbus.ids:
+                self.echo_frames += 1          # the restbus's own frame, looped back
                 return False
             if fid in self.sensor_ids:
                 if self.own.is_own(fid, msg.data):
@@ -604,8 +612,15 @@ class Bridge:
         book = self.own.book
         asked = self._asked
         failing = self.sensor_failing
+        nf = self.netfaults if self.netfaults.active else None
+        if nf is not None:              # frames a network fault held back, due now
+            for f, ext, fd, wire, signals in nf.release(k):
+                self._send_faulted(f, ext, fd, wire, signals, t_ns, batch)
         for f, n_every, sigs, data, msg, encode in self.tx:
-            if k % n_every and not (asked and f.frame_id in asked):
+            if nf is None:
+                if k % n_every and not (asked and f.frame_id in asked):
+                    continue
+            elif not nf.due(f, k, not k % n_every or bool(asked and f.frame_id in asked)):
                 continue
             for sname, kind, ref, lo, hi, fail in sigs:
                 if kind == "channel":
@@ -631,6 +646,9 @@ class Bridge:
                 elif failing and sname in failing:
                     self._recovered(sname, fail)
                 data[sname] = v
+            if nf is not None:          # a network fault on this frame (hil.runtime.netfaults)
+                self._send_net_fault(nf, f, k, data, encode, t_ns, batch)
+                continue
             payload = encode(data)      # hil.contract.codec.FrameCodec: cantools' encoding, precompiled
             signals = dict(data) if lg is not None else None
             if batch is not None:       # the transmit thread sends it (hil.runtime.busio)
@@ -649,6 +667,32 @@ class Bridge:
             io.submit(k, self._t_start, batch)
         elif batch is None:
             self.stats.record_out(time.monotonic_ns() - self._t_start)
+
+    def _send_net_fault(self, nf, f, k: int, data: dict, encode, t_ns: int, batch) -> None:
+        """Frame f of cycle k through its network faults (hil.runtime.netfaults): its
+        values, its alive counter, then what goes on the wire, now or held back."""
+        vals = nf.values(f, k, data)
+        nf.counter(f, k)
+        payload = encode(vals)
+        signals = dict(vals) if self.logger is not None else None
+        for release, ext, fd, wire in nf.wire(f, k, payload):
+            if release > k:
+                nf.hold(release, f, ext, fd, wire, signals)
+            else:
+                self._send_faulted(f, ext, fd, wire, signals, t_ns, batch)
+
+    def _send_faulted(self, f, ext: bool, fd: bool, wire: bytes, signals, t_ns: int,
+                      batch) -> None:
+        """Send one frame as a network fault made it (id type, FD-ness, length)."""
+        if batch is not None:
+            batch.append((f.frame_id, (ext, True) if fd else ext, wire, (f, signals, t_ns)))
+            return
+        self.own.book((f.frame_id, wire))
+        if self.bus.send(can.Message(arbitration_id=f.frame_id, data=wire, is_extended_id=ext,
+                                     is_fd=fd, bitrate_switch=fd)):
+            self._book_tx(f, wire, signals, t_ns)
+        else:
+            self.tx_failed += 1
 
     def _failed(self, sname: str, fail, hi: float) -> float:
         """The value a failed channel's signal sends (NaN in: an open wire, a short) as
@@ -733,10 +777,16 @@ class Bridge:
                          {n: float(y0[i]) for n, i in self._log_ch},
                          energy={n: float(y0[i]) for n, i in self._log_e})
         y = self.plant.advance(self.u, self.n_sub)
-        # pause_link: no sensor frames (and in lockstep no wait for an answer next cycle)
-        self._tx_last = k >= self.tx_paused_until
+        # pause_link: no sensor frames (and in lockstep no wait for an answer next cycle);
+        # a network fault's bus-off likewise (hil.runtime.netfaults)
+        nf = self.netfaults
+        if nf.active:
+            nf.begin(k)
+        self._tx_last = k >= self.tx_paused_until and not (nf.active and nf.silent(k))
         if self._tx_last:
             self._send_sensors(k, y, t_ns + period_ns, self.period_s)
+            if self.restbus is not None:    # the other nodes' frames (hil.runtime.restbus)
+                self.restbus.send(k)
         if ctl is not None:
             ctl.record(k, y, self.u, self.cmd_u, self._chan_vals, self.state)
         if self.trace_every and k % self.trace_every == 0:
@@ -1007,6 +1057,9 @@ class Bridge:
             "events": self.events,
             # every ECU frame: its arrivals against its cycle time (hil.runtime.ecu_frames)
             "ecu_frames": self.ecu.timing(),
+            # the network faults still active, the restbus (hil.runtime.netfaults, .restbus)
+            "net_faults": self.netfaults.report(),
+            "restbus": self.restbus.report() if self.restbus is not None else None,
             "watchdog_s": {n: round(v, 9) for n, v in self.watchdog_s.items()},
             "final": {n: float(y[i]) for i, n in enumerate(self.model.outputs)},
         }

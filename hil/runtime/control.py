@@ -35,6 +35,13 @@ force       input, value                 hold a plant input at value (SI), over 
 release     [input]                      end that force (no input: every force)
 pause_link  seconds                      send no sensor frames for that many simulated
                                          seconds (the ECU's own timeout); 0 ends a pause
+net_fault   frame, kind, [value],        a network fault on one of the bench's frames
+            [count | seconds], [seed]    (hil.runtime.netfaults: drop, delay, jitter, cycle,
+                                         crc, counter_freeze, counter_jump, stale, dlc,
+                                         id_type, fd, burst; bus_off without a frame)
+net_clear   [frame], [kind]              end those network faults (none given: every one)
+restbus     node, on                     switch one of the other nodes of the restbus
+                                         (hil.runtime.restbus) off (false) or on (true)
 read        [names]                      the current values (see below)
 history     [names], [since]             every cycle's values from cycle ``since`` on, as
                                          lists (``--control-history`` seconds are kept)
@@ -94,8 +101,8 @@ from hil.config.channels import parse_fault
 from hil.errors import HilError
 
 MAX_PER_CYCLE = 16          # requests applied per cycle at most; the rest wait a cycle
-OPS = ("fault", "clear", "set", "force", "release", "pause_link", "read", "history",
-       "advance", "stop")
+OPS = ("fault", "clear", "set", "force", "release", "pause_link", "net_fault", "net_clear",
+       "restbus", "read", "history", "advance", "stop")
 DEFAULT_HISTORY_S = 120.0   # simulated seconds of per-cycle values kept for ``history``
 ECU_PREFIX = "ecu."         # ``set ecu.NAME``: a target of the reference controller
 # the longest pause_link of a run without a duration (with one: the run's duration)
@@ -388,6 +395,26 @@ class Control:
         self._event("pause_link", k, seconds=s, until_k=k + n)
         return {"seconds": s, "until_k": k + n}
 
+    def _op_net_fault(self, msg, k):
+        ev = self.bridge.netfaults.start(
+            k, str(self._arg(msg, "kind")), msg.get("frame"), value=msg.get("value"),
+            count=msg.get("count"), seconds=msg.get("seconds"), seed=int(msg.get("seed") or 0),
+            run_s=self.run_s)
+        return {"fault": ev}
+
+    def _op_net_clear(self, msg, k):
+        return {"ended": self.bridge.netfaults.clear(k, msg.get("frame"), msg.get("kind"))}
+
+    def _op_restbus(self, msg, k):
+        rb = self.bridge.restbus
+        if rb is None:
+            raise HilError("restbus: this run has no restbus (no other node's frames in its "
+                           "contract, or hil run without --restbus)")
+        on = msg.get("on")
+        if not isinstance(on, bool):
+            raise HilError(f"restbus: on: {on!r} must be true or false")
+        return rb.switch(k, str(self._arg(msg, "node")), on)
+
     def _op_read(self, msg, k):
         br = self.bridge
         names = msg.get("names")
@@ -411,6 +438,7 @@ class Control:
                 "commands": br.commands_report(),
                 "period_s": br.period_s, "held": self.hold_k is not None and k >= self.hold_k,
                 "link_paused": br.tx_paused_until > k,
+                "net_faults": br.netfaults.report(),
                 "tunable": {n: float(br.plant.p[br.model.params.index(n)]) for n in br.tunable}}
 
     def _current(self) -> dict:
@@ -730,6 +758,15 @@ def cmd_ctl(args) -> int:
         msg["input"] = args.input
     elif op == "pause_link":
         msg["seconds"] = args.seconds
+    elif op == "net_fault":
+        msg.update(frame=None if args.frame in (None, "-", "*") else args.frame, kind=args.kind)
+        for key in ("value", "count", "seconds", "seed"):
+            if getattr(args, key, None) is not None:
+                msg[key] = getattr(args, key)
+    elif op == "net_clear":
+        msg.update(frame=args.frame, kind=args.kind)
+    elif op == "restbus":
+        msg.update(node=args.node, on=args.state == "on")
     elif op == "read":
         msg["names"] = args.names or None
     elif op == "advance":

@@ -48,6 +48,7 @@ from hil.runtime.bus import ManagedBus, bus_config, with_fd
 from hil.runtime.control import DEFAULT_HISTORY_S, Control, ControlServer
 from hil.runtime.ecu_link import BenchLink
 from hil.runtime.report import SIMULATED_TIME_NOTE, print_summary
+from hil.runtime.restbus import Restbus
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 EXIT_ALL_REJECTED = 3       # the ECU sent a command frame of which the bridge accepted none
@@ -162,6 +163,8 @@ def cmd_run(args) -> int:
                     rt=not getattr(args, "no_rt", False), control=control,
                     tunable=bridge_sec.tunable)
         bridge_ref["b"] = br
+        if contract.restbus and not getattr(args, "no_restbus", False):
+            br.restbus = Restbus(br, contract.restbus)     # the other nodes' frames
         if ecu_link_path:
             # the reference controller's targets and fault reports (hil.runtime.ecu_link)
             link = br.ecu_link = BenchLink(ecu_link_path, on_event=br.event).start()
