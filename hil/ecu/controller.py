@@ -71,7 +71,7 @@ import can
 from hil.config.profile import load_profile
 from hil.contract.dbc import Contract, contract_for, profile_channels
 from hil.contract.diagnostics import description_of
-from hil.contract.endpoint import Endpoint
+from hil.contract.endpoint import RESYNC, Endpoint
 from hil.ecu.cycles import (_SCHEMA, ForkliftCycle, PlaybackCycle, WheelLoaderCycle,  # noqa: F401
                             _si, check_target, cycle_targets, make_cycle)
 from hil.ecu.dtc_memory import DtcMemory, channel_results
@@ -440,8 +440,9 @@ class Controller:
                 continue
             ep = self.rx[f.frame_id]
             why = ep.receive(msg.data, msg.is_extended_id, msg.is_fd)
-            if why is not None:          # wrong id type, FD-ness or DLC: counted, not used
-                self.rejected[why] = self.rejected.get(why, 0) + 1
+            if why is not None:          # wrong id type, FD-ness, DLC, E2E: counted, not used
+                if why != RESYNC:           # (the first frame of an E2E sequence only syncs)
+                    self.rejected[why] = self.rejected.get(why, 0) + 1
                 continue
             if self.join_after_watchdog:
                 if self._state_sig is None or msg.arbitration_id != self._state_sig[0]:
