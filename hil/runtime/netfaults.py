@@ -77,6 +77,7 @@ class NetFault:
 
     def describe(self) -> dict:
         return {"frame": None if self.frame is None else self.frame.name, "fault": self.kind,
+                "frame_cycle_ms": None if self.frame is None else self.frame.cycle_ms,
                 "value": self.value, "count": self.count, "until_k": self.until_k,
                 "start_k": self.start_k, "frames_touched": self.touched}
 

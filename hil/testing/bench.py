@@ -566,6 +566,38 @@ class HilBench:
         self._silenced.append((ack["t"], ack["t"] + float(ack["seconds"])))
         return ack
 
+    def net_fault(self, frame: str | None = None, kind: str | None = None, value=None, *,
+                  count: int | None = None, seconds=None, seed: int | None = None) -> dict:
+        """A network fault on one of the bench's frames (hil.runtime.netfaults: drop, delay,
+        jitter, cycle, crc, counter_freeze, counter_jump, stale, dlc, id_type, fd, burst;
+        ``bus_off`` with frame None), for ``count`` frames or ``seconds``, or until
+        :meth:`net_clear`. A fault of the link may stop the ECU's commands (it waits for a
+        tick that does not come): the bench's watchdog while it lasts is the test's doing,
+        as with pause_link."""
+        args = {k: v for k, v in (("frame", frame), ("value", value), ("count", count),
+                                  ("seconds", seconds), ("seed", seed)) if v is not None}
+        ack = self._change("net_fault", f"net fault {frame or 'bus'} {kind}", kind=kind, **args)
+        f = ack["fault"]
+        t0 = ack["t"]
+        if f.get("seconds") is not None:
+            t1 = t0 + float(f["seconds"])
+        elif f.get("count") is not None and frame is not None:
+            t1 = t0 + f["count"] * float(f["frame_cycle_ms"]) * 1e-3
+        else:
+            t1 = float("inf")           # until net_clear
+        self._silenced.append((t0, t1))
+        return ack
+
+    def net_clear(self, frame: str | None = None, kind: str | None = None) -> dict:
+        """End the network faults of ``frame`` (of ``kind``; none given: every one)."""
+        return self._change("net_clear", f"net clear {frame or 'all'}", frame=frame, kind=kind)
+
+    def restbus(self, node: str, on: bool) -> dict:
+        """Switch a restbus node (another node of the DBC the bench sends for,
+        hil.runtime.restbus) off (False) or on (True)."""
+        return self._change("restbus", f"restbus {node} {'on' if on else 'off'}", node=node,
+                            on=bool(on))
+
     def at(self, t: float, action: str | Callable, *args, **kw) -> None:
         """Schedule ``action`` (a bench method name such as ``"fault"``, or a callable) at
         simulated time ``t``; it runs when run_for/run_until pass that time."""

@@ -24,6 +24,12 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       - {at: 2.0, force: {input: speed_ref, value: 0}}
       - {at: 2.5, release: {input: speed_ref}}               # input: optional
       - {at: 1.0, pause_link: 0.2}
+      # a network fault on one of the bench's frames (hil.runtime.netfaults; kinds drop,
+      # delay, jitter, cycle, crc, counter_freeze, counter_jump, stale, dlc, id_type, fd,
+      # burst; bus_off without a frame), for count frames or seconds; its end
+      - {at: 1.0, net_fault: {frame: HIL_LIFT, kind: crc, seconds: 0.6}}
+      - {at: 1.5, net_clear: {frame: HIL_LIFT}}                # frame, kind: optional
+      - {at: 2.0, restbus: {node: DSP, send: false}}           # a restbus node off (true: on)
       - {at: 4.0, stop_ecu: true}                            # the ECU goes silent
       # the ECU's commands from a recording (a session CSV or an MCAP log, relative to this
       # file) instead of its own cycle, from ``at`` on; ``from``/``to`` cut the recording
@@ -77,11 +83,12 @@ from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
 from hil.profiles import shipped_profiles
 from hil.runtime.control import ECU_PREFIX, si_value, sensor_slots
+from hil.runtime.netfaults import KINDS as NET_KINDS, check_request, frame_named
 from hil.testing.bench import ECUS, MODES, PLACEHOLDERS, HilAssertion, HilBench, ecu_command
 from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
 
-ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play",
-           "uds")
+ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "net_fault",
+           "net_clear", "restbus", "stop_ecu", "play", "uds")
 TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", "ecu_ready",
        "duration", "steps", "description")
 # the kinds of event a bench run books (--events-file, the MCAP's /events): what an
@@ -90,7 +97,8 @@ TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", 
 EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "control",
           "fault", "bus_failed", "bus_reopen_failed", "bus_reopened", "ecu_link", "ecu_param",
           "ecu_refused", "ecu_fault", "live_refused", "j1939_address_defended",
-          "j1939_address_lost", "sensor_failed", "sensor_recovered")
+          "j1939_address_lost", "sensor_failed", "sensor_recovered", "net_fault",
+          "net_fault_end", "restbus_node")
 # the keys of each kind of expectation (an expectation names exactly one check)
 CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
           "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
@@ -248,6 +256,17 @@ def _load_form(path: str | Path) -> Scenario:
                                     f"a DTC's name")
         elif act == "pause_link":
             args = {"seconds": _num(arg, aw, 0.0)}
+        elif act == "net_fault":
+            args = dict(_map(arg, aw, ("frame", "kind", "value", "count", "seconds", "seed"),
+                             ("kind",)))
+        elif act == "net_clear":
+            args = dict(_map(arg or {}, aw, ("frame", "kind")))
+        elif act == "restbus":
+            # ``send``, not ``on``: YAML reads a key on as true
+            a = _map(arg, aw, ("node", "send"), ("node", "send"))
+            if not isinstance(a["send"], bool):
+                raise ScenarioError(f"{aw}.send: {a['send']!r} must be true or false")
+            args = {"node": a["node"], "on": a["send"]}
         elif act == "play":
             _play_args(sc, marker, arg, aw, t, f)
             continue
@@ -374,6 +393,7 @@ class Names:
     signals: tuple[str, ...]
     channels: dict                       # name -> a transducer channel of its own (a fault is tried on it)
     targets: dict | None                 # the reference controller's targets; None: no ECU link
+    contract: object = None              # the bench's contract (its frames, its restbus)
 
 
 def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
@@ -405,7 +425,7 @@ def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
                 cycle = a.split("=", 1)[1]
         playing = any(a == "--play" or a.startswith("--play=") for a in args)
         targets = {} if playing else cycle_targets(make_cycle(prof, cycle))
-    return Names(prof, signals, channels, targets)
+    return Names(prof, signals, channels, targets, contract)
 
 
 def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=()) -> None:
@@ -427,6 +447,8 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
                                     f"{', '.join(FAULT_KINDS)})")
         elif act == "set":
             _check_set(nm, a, w, ecu)
+        elif act in ("net_fault", "net_clear", "restbus"):
+            _check_net(nm, act, a, w, sc.duration)
         elif act in ("force", "release"):
             name = a.get("input")
             if name is None and act == "release":
@@ -460,6 +482,29 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
         elif e["signal"] not in nm.signals:
             raise ScenarioError(f"{w}.signal: {e['signal']!r}: not a signal of {pname} "
                                 f"(signals: {', '.join(nm.signals)})")
+
+
+def _check_net(nm: Names, act: str, a: dict, w: str, duration: float) -> None:
+    """A net_fault step as the control path checks it (hil.runtime.netfaults.check_request:
+    the frame, the kind, its value, count or seconds and their bounds); a net_clear's frame
+    and kind; a restbus step's node."""
+    c = nm.contract
+    try:
+        if act == "net_fault":
+            check_request(c.sensors, nm.profile.bridge.period_s, a.get("kind"), a.get("frame"),
+                          a.get("value"), a.get("count"), a.get("seconds"), run_s=duration)
+        elif act == "net_clear":
+            if a.get("frame") not in (None, "*"):
+                frame_named(c.sensors, a["frame"])
+            if a.get("kind") is not None and a["kind"] not in NET_KINDS:
+                raise HilError(f"kind {a['kind']!r}: unknown (kinds: {', '.join(NET_KINDS)})")
+        else:
+            nodes = sorted({r.node for r in c.restbus})
+            if a["node"] not in nodes:
+                raise HilError(f"node {a['node']!r}: not a restbus node of profile "
+                               f"{nm.profile.name} (nodes: {', '.join(nodes) or 'none'})")
+    except HilError as e:
+        raise ScenarioError(f"{w}: {e}") from None
 
 
 def _dtc_names(prof, w: str) -> tuple[str, ...]:
