@@ -65,13 +65,22 @@ class Restbus:
         self.off: set[str] = set()
         self.ids = {f.rf.frame_id for f in self.frames}
         self.send_failed = 0
+        self._next = 0                  # the first cycle with a frame due
 
     def send(self, k: int) -> None:
         """Cycle k's restbus frames onto the bus (the nodes switched on)."""
+        if k < self._next:              # none due (the next one's cycle: most cycles)
+            return
         bus = self.bridge.bus
         off = self.off
+        nxt = None
         for fr in self.frames:
-            if k % fr.every or (off and fr.node in off):
+            if k % fr.every:
+                due = k + fr.every - k % fr.every
+                nxt = due if nxt is None or due < nxt else nxt
+                continue
+            nxt = k + fr.every if nxt is None or k + fr.every < nxt else nxt
+            if off and fr.node in off:
                 continue
             data = fr.payload
             if fr.sender is not None:
