@@ -242,6 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --control: wait before cycle 0 for an advance request; with --fast run only as far as advance requests say")
     _output(p, "--ecu-link", default=None, metavar="PATH",
             help="the reference controller's side channel (hil controller --ecu-link PATH): its targets as parameters (set ecu.NAME), its fault reports as events")
+    p.add_argument("--play-bus", default=None, metavar="TRACE",
+                   help="play a recorded bus (candump .log, .asc, .blf, .trc, .csv) beside the run as other "
+                        "nodes' traffic, at its own timing; frames of the contract are never taken from it")
+    p.add_argument("--play-bus-at", type=finite_nonneg, default=0.0, metavar="S",
+                   help="simulated time the recorded bus starts playing (default 0)")
     p.add_argument("--no-restbus", action="store_true",
                    help="do not send the frames of the contract's other nodes (the real nodes are on the bus)")
     _add_live(p)

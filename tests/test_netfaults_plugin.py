@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from hil.testing.bench import BenchSpec, HilAssertion, HilBench
+from test_playbus import write_trace
 from hil.testing.scenario import ScenarioError, load_scenario, run_scenario
 
 NET = Path(__file__).resolve().parent / "profiles" / "forklift_net.yaml"
@@ -93,12 +94,18 @@ duration: 2.4
 steps:
   - {{at: 1.0, net_fault: {{frame: HIL_DRIVE, kind: crc, seconds: 1.0}}}}
   - {{at: 1.0, restbus: {{node: DSP, send: false}}}}
+  - {{at: 0.5, play_bus: {{file: other.asc}}}}
+  - expect: {{event: play_bus, after: 0.49, within: 0.02}}
   - expect: {{event: net_fault, after: 0.99, within: 0.02}}
   - expect: {{event: restbus_node, after: 0.99, within: 0.02}}
   - expect: {{signal: cmd.speed_ref, band: [-0.000001, 0.000001], from: 1.6, to: 2.4}}
 """)
+    write_trace(tmp_path / "other.asc", [(0.0, 0x777, [1]), (0.1, 0x0C1, [0] * 8)])
     sc = load_scenario(p)
-    with HilBench(BenchSpec(profile=str(NET)), tmp_path / "run") as b:
+    spec = BenchSpec(profile=str(NET), run_args=sc.marker["run_args"])   # as the plugin's
+    with HilBench(spec, tmp_path / "run") as b:
         run_scenario(sc, b)
-        evs = b.events("net_fault") + b.events("restbus_node")
-    assert [(e["kind"], e["k"]) for e in evs] == [("net_fault", 1000), ("restbus_node", 1000)]
+        evs = b.events("net_fault") + b.events("restbus_node") + b.events("play_bus_end")
+    assert [(e["kind"], e["k"]) for e in evs] == [("net_fault", 1000), ("restbus_node", 1000),
+                                                  ("play_bus_end", 500)]
+    assert evs[2]["sent"] == 1              # the recorded LIFT_CMD is not played

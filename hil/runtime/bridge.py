@@ -258,6 +258,7 @@ class Bridge:
         self._build_tx()
         self.netfaults = NetFaults(self)    # per-frame network faults (hil.runtime.netfaults)
         self.restbus = None                 # the other nodes' frames (hil.runtime.restbus)
+        self.playbus = None                 # a recorded bus played beside (hil.runtime.playbus)
         self.control = control
         self.ecu_link = None        # hil.runtime.ecu_link.BenchLink (hil run --ecu-link)
         if control is not None:
@@ -787,6 +788,8 @@ class Bridge:
             self._send_sensors(k, y, t_ns + period_ns, self.period_s)
             if self.restbus is not None:    # the other nodes' frames (hil.runtime.restbus)
                 self.restbus.send(k)
+            if self.playbus is not None:    # a recorded bus beside (hil.runtime.playbus)
+                self.playbus.send(k)
         if ctl is not None:
             ctl.record(k, y, self.u, self.cmd_u, self._chan_vals, self.state)
         if self.trace_every and k % self.trace_every == 0:
@@ -1060,6 +1063,7 @@ class Bridge:
             # the network faults still active, the restbus (hil.runtime.netfaults, .restbus)
             "net_faults": self.netfaults.report(),
             "restbus": self.restbus.report() if self.restbus is not None else None,
+            "play_bus": self.playbus.report() if self.playbus is not None else None,
             "watchdog_s": {n: round(v, 9) for n, v in self.watchdog_s.items()},
             "final": {n: float(y[i]) for i, n in enumerate(self.model.outputs)},
         }

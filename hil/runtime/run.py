@@ -48,6 +48,7 @@ from hil.runtime.bus import ManagedBus, bus_config, with_fd
 from hil.runtime.control import DEFAULT_HISTORY_S, Control, ControlServer
 from hil.runtime.ecu_link import BenchLink
 from hil.runtime.report import SIMULATED_TIME_NOTE, print_summary
+from hil.runtime.playbus import PlayBus
 from hil.runtime.restbus import Restbus
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
@@ -165,6 +166,10 @@ def cmd_run(args) -> int:
         bridge_ref["b"] = br
         if contract.restbus and not getattr(args, "no_restbus", False):
             br.restbus = Restbus(br, contract.restbus)     # the other nodes' frames
+        if getattr(args, "play_bus", None):
+            # read whole before the loop starts; the contract's own frames left out
+            br.playbus = PlayBus(br, args.play_bus,
+                                 at_k=int(round((args.play_bus_at or 0.0) / br.period_s)))
         if ecu_link_path:
             # the reference controller's targets and fault reports (hil.runtime.ecu_link)
             link = br.ecu_link = BenchLink(ecu_link_path, on_event=br.event).start()

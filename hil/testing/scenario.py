@@ -30,6 +30,10 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       - {at: 1.0, net_fault: {frame: HIL_LIFT, kind: crc, seconds: 0.6}}
       - {at: 1.5, net_clear: {frame: HIL_LIFT}}                # frame, kind: optional
       - {at: 2.0, restbus: {node: DSP, send: false}}           # a restbus node off (true: on)
+      # a recorded bus (candump .log, .asc, .blf, relative to this file) played beside the
+      # run from ``at`` on, as other nodes' traffic (hil.runtime.playbus; the contract's
+      # frames are never taken from it); at most one play_bus step
+      - {at: 0.5, play_bus: {file: other_machine.asc}}
       - {at: 4.0, stop_ecu: true}                            # the ECU goes silent
       # the ECU's commands from a recording (a session CSV or an MCAP log, relative to this
       # file) instead of its own cycle, from ``at`` on; ``from``/``to`` cut the recording
@@ -82,13 +86,14 @@ from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
 from hil.profiles import shipped_profiles
+from hil.io.cantrace import TRACE_SUFFIXES
 from hil.runtime.control import ECU_PREFIX, si_value, sensor_slots
 from hil.runtime.netfaults import KINDS as NET_KINDS, check_request, frame_named
 from hil.testing.bench import ECUS, MODES, PLACEHOLDERS, HilAssertion, HilBench, ecu_command
 from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
 
 ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "net_fault",
-           "net_clear", "restbus", "stop_ecu", "play", "uds")
+           "net_clear", "restbus", "stop_ecu", "play", "play_bus", "uds")
 TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", "ecu_ready",
        "duration", "steps", "description")
 # the kinds of event a bench run books (--events-file, the MCAP's /events): what an
@@ -98,7 +103,7 @@ EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "
           "fault", "bus_failed", "bus_reopen_failed", "bus_reopened", "ecu_link", "ecu_param",
           "ecu_refused", "ecu_fault", "live_refused", "j1939_address_defended",
           "j1939_address_lost", "sensor_failed", "sensor_recovered", "net_fault",
-          "net_fault_end", "restbus_node")
+          "net_fault_end", "restbus_node", "play_bus", "play_bus_end")
 # the keys of each kind of expectation (an expectation names exactly one check)
 CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
           "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
@@ -270,6 +275,9 @@ def _load_form(path: str | Path) -> Scenario:
         elif act == "play":
             _play_args(sc, marker, arg, aw, t, f)
             continue
+        elif act == "play_bus":
+            _play_bus_args(sc, marker, arg, aw, t)
+            continue
         else:
             if arg is not True:
                 raise ScenarioError(f"{aw}: {arg!r} must be true")
@@ -307,6 +315,24 @@ def _play_args(sc: Scenario, marker: dict, arg, aw: str, t: float, f: str) -> No
         args += ["--play-to", repr(hi)]
     sc.play = {"session": str(path), "at": t, "args": args}
     marker["ecu_args"] = list(marker.get("ecu_args", [])) + args
+
+
+def _play_bus_args(sc: Scenario, marker: dict, arg, aw: str, t: float) -> None:
+    """A ``play_bus`` step: ``hil run --play-bus FILE --play-bus-at T`` (the trace is read
+    by the bench before its loop starts; a trace that does not read fails the start with
+    the reader's one line)."""
+    a = _map(arg, aw, ("file",), ("file",))
+    if any(x == "--play-bus" for x in marker.get("run_args", [])):
+        raise ScenarioError(f"{aw}: a scenario has at most one play_bus step")
+    if not isinstance(a["file"], str) or not a["file"]:
+        raise ScenarioError(f"{aw}.file: {a['file']!r} must be a file name")
+    path = (sc.path.parent / a["file"]).resolve()
+    if not path.is_file():
+        raise ScenarioError(f"{aw}.file: {a['file']}: no such file (relative to {sc.path.parent})")
+    if path.suffix.lower() not in TRACE_SUFFIXES:
+        raise ScenarioError(f"{aw}.file: {a['file']}: not a CAN trace ({', '.join(TRACE_SUFFIXES)})")
+    marker["run_args"] = list(marker.get("run_args", [])) + ["--play-bus", str(path),
+                                                             "--play-bus-at", repr(t)]
 
 
 def _end(x: float, where: str, duration: float) -> float:
