@@ -288,6 +288,14 @@ def build_parser() -> argparse.ArgumentParser:
     c = csub.add_parser("restbus", help="switch a restbus node off or on: NODE on|off")
     c.add_argument("node")
     c.add_argument("state", choices=("on", "off"))
+    c = csub.add_parser("stimulus", help="a waveform on u.INPUT, param.NAME or restbus.FRAME.SIGNAL: "
+                        "TARGET ramp|sine|steps|table KEY=VALUE ... (from= to= seconds=; offset= amplitude= "
+                        "period= seconds=; values=a,b,c every=; file=T.csv; hil.runtime.stimuli)")
+    c.add_argument("target")
+    c.add_argument("kind")
+    c.add_argument("args", nargs="*", metavar="KEY=VALUE")
+    c = csub.add_parser("stimulus-stop", help="end the stimulus on TARGET (or every one)")
+    c.add_argument("target", nargs="?", default=None)
     c = csub.add_parser("read", help="print the current values (all, or the NAMEs given)")
     c.add_argument("names", nargs="*")
     c = csub.add_parser("advance", help="wait until the bridge has run S more simulated seconds (with --hold: run them)")

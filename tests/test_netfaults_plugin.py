@@ -84,7 +84,8 @@ def test_good_net_steps_load(tmp_path):
 def test_a_scenario_with_a_net_fault_runs_it_at_its_time(tmp_path):
     """The scenario's steps reach the bench (run_scenario, as ``hil test`` runs it): the
     frame's CRC corrupted for 1 s at t = 1 s, the controller's stop after its timeout
-    expected and met. (The same check against a controller without the timeout is red in
+    expected and met; a restbus node off, a recorded bus, a stimulus on a restbus signal,
+    each at its time. (The same check against a controller without the timeout is red in
     the test above.)"""
     p = tmp_path / "crc.hil.yaml"
     p.write_text(f"""
@@ -95,6 +96,8 @@ steps:
   - {{at: 1.0, net_fault: {{frame: HIL_DRIVE, kind: crc, seconds: 1.0}}}}
   - {{at: 1.0, restbus: {{node: DSP, send: false}}}}
   - {{at: 0.5, play_bus: {{file: other.asc}}}}
+  - {{at: 0.2, stimulus: {{target: restbus.DSP_STATUS.DspBright, kind: ramp, from: 0, to: 100, seconds: 0.5}}}}
+  - expect: {{event: stimulus_end, after: 0.69, within: 0.02}}
   - expect: {{event: play_bus, after: 0.49, within: 0.02}}
   - expect: {{event: net_fault, after: 0.99, within: 0.02}}
   - expect: {{event: restbus_node, after: 0.99, within: 0.02}}

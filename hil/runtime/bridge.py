@@ -58,6 +58,7 @@ from hil.runtime.bus import ManagedBus
 from hil.runtime.busio import BusIO, OwnFrames
 from hil.runtime.ecu_frames import EcuFrames, ecu_frame_schema
 from hil.runtime.netfaults import NetFaults
+from hil.runtime.stimuli import Stimuli
 from hil.runtime.report import print_summary
 from hil.runtime.loop import (GcGuard, LoopStats, Pacer, SpinBudget, find_interruptions,
                               realtime_setup, realtime_undo, rt_share_limit)
@@ -259,6 +260,7 @@ class Bridge:
         self.netfaults = NetFaults(self)    # per-frame network faults (hil.runtime.netfaults)
         self.restbus = None                 # the other nodes' frames (hil.runtime.restbus)
         self.playbus = None                 # a recorded bus played beside (hil.runtime.playbus)
+        self.stimuli = Stimuli(self)        # waveforms on inputs, parameters, restbus signals
         self.control = control
         self.ecu_link = None        # hil.runtime.ecu_link.BenchLink (hil run --ecu-link)
         if control is not None:
@@ -769,6 +771,8 @@ class Bridge:
             self._got_last = valid > 0
         else:
             valid = self._drain(k, t_ns)
+        if self.stimuli.active:         # hil.runtime.stimuli: this cycle's values
+            self.stimuli.apply(k)
         self._watchdog(valid)
         lg = self.logger
         if lg is not None and k > 0 and lg.plant_due(t_ns):

@@ -42,6 +42,10 @@ net_fault   frame, kind, [value],        a network fault on one of the bench's f
 net_clear   [frame], [kind]              end those network faults (none given: every one)
 restbus     node, on                     switch one of the other nodes of the restbus
                                          (hil.runtime.restbus) off (false) or on (true)
+stimulus    target, kind, [arguments]    a waveform (ramp, sine, steps, table) on u.IN,
+                                         param.NAME or restbus.FRAME.SIGNAL
+                                         (hil.runtime.stimuli)
+stimulus_stop [target]                   end it (no target: every stimulus)
 read        [names]                      the current values (see below)
 history     [names], [since]             every cycle's values from cycle ``since`` on, as
                                          lists (``--control-history`` seconds are kept)
@@ -99,10 +103,11 @@ import numpy as np
 from hil.config import units
 from hil.config.channels import parse_fault
 from hil.errors import HilError
+from hil.io.stimulus_table import read_table
 
 MAX_PER_CYCLE = 16          # requests applied per cycle at most; the rest wait a cycle
 OPS = ("fault", "clear", "set", "force", "release", "pause_link", "net_fault", "net_clear",
-       "restbus", "read", "history", "advance", "stop")
+       "restbus", "stimulus", "stimulus_stop", "read", "history", "advance", "stop")
 DEFAULT_HISTORY_S = 120.0   # simulated seconds of per-cycle values kept for ``history``
 ECU_PREFIX = "ecu."         # ``set ecu.NAME``: a target of the reference controller
 # the longest pause_link of a run without a duration (with one: the run's duration)
@@ -414,6 +419,15 @@ class Control:
         if not isinstance(on, bool):
             raise HilError(f"restbus: on: {on!r} must be true or false")
         return rb.switch(k, str(self._arg(msg, "node")), on)
+
+    def _op_stimulus(self, msg, k):
+        args = {a: v for a, v in msg.items() if a not in ("op", "id", "target", "kind", "timeout")}
+        ev = self.bridge.stimuli.start(k, str(self._arg(msg, "target")),
+                                       str(self._arg(msg, "kind")), args)
+        return {"stimulus": ev}
+
+    def _op_stimulus_stop(self, msg, k):
+        return {"ended": self.bridge.stimuli.stop(k, msg.get("target"))}
 
     def _op_read(self, msg, k):
         br = self.bridge
@@ -767,6 +781,17 @@ def cmd_ctl(args) -> int:
         msg.update(frame=args.frame, kind=args.kind)
     elif op == "restbus":
         msg.update(node=args.node, on=args.state == "on")
+    elif op == "stimulus":
+        msg.update(target=args.target, kind=args.kind)
+        for kv in args.args:
+            key, sep, val = kv.partition("=")
+            if not sep:
+                raise HilError(f"ctl stimulus: {kv!r}: give KEY=VALUE (from=0 to=100 seconds=2)")
+            msg[key] = val.split(",") if "," in val else val
+        if "file" in msg:                # a table from a CSV, read here, not in the loop
+            msg["t"], msg["v"] = read_table(msg.pop("file"), "ctl stimulus")
+    elif op == "stimulus_stop":
+        msg["target"] = args.target
     elif op == "read":
         msg["names"] = args.names or None
     elif op == "advance":

@@ -123,6 +123,23 @@ class Restbus:
         raise HilError(f"restbus: frame {frame!r}: not a restbus frame (frames: "
                        f"{', '.join(f.rf.name for f in self.frames)})")
 
+    def _frame(self, frame: str) -> _Frame:
+        for fr in self.frames:
+            if fr.rf.name == frame:
+                return fr
+        raise HilError(f"restbus: frame {frame!r}: not a restbus frame (frames: "
+                       f"{', '.join(f.rf.name for f in self.frames)})")
+
+    def value(self, frame: str, signal: str) -> float:
+        fr = self._frame(frame)
+        if signal not in fr.rf.values:
+            raise HilError(f"restbus: {frame}.{signal}: no such signal")
+        return float(fr.rf.values[signal])
+
+    def signal(self, frame: str, signal: str):
+        """The cantools signal ``signal`` of restbus frame ``frame``."""
+        return next(s for s in self._frame(frame).rf.message.signals if s.name == signal)
+
     def report(self) -> dict:
         return {"nodes": self.nodes, "off": sorted(self.off), "send_failed": self.send_failed,
                 "frames": {f.rf.name: {"node": f.node, "id": f"0x{f.rf.frame_id:X}",

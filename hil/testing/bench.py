@@ -51,6 +51,7 @@ try:        # the diag extra (udsoncan, can-isotp): hil_bench.uds
 except ModuleNotFoundError as e:
     UdsTester, DIAG_MISSING = None, e.name
 from hil.errors import HilError
+from hil.io.stimulus_table import read_table
 from hil.procs import Child, error_tail
 from hil.runtime.bridge import all_rejected_lines
 from hil.runtime.bus import bus_config, open_bus
@@ -597,6 +598,19 @@ class HilBench:
         hil.runtime.restbus) off (False) or on (True)."""
         return self._change("restbus", f"restbus {node} {'on' if on else 'off'}", node=node,
                             on=bool(on))
+
+    def stimulus(self, target: str, kind: str, file: str | None = None, **args) -> dict:
+        """A waveform on ``u.IN``, ``param.NAME`` or ``restbus.FRAME.SIGNAL``
+        (hil.runtime.stimuli: ``ramp`` from, to, seconds; ``sine`` offset, amplitude, period,
+        seconds; ``steps`` values, every, seconds; ``table`` t, v, or ``file``: a CSV read
+        here, before it is sent)."""
+        if file is not None:
+            args["t"], args["v"] = read_table(str(file), "stimulus")
+        return self._change("stimulus", f"stimulus {target} {kind}", target=target, kind=kind,
+                            **args)
+
+    def stimulus_stop(self, target: str | None = None) -> dict:
+        return self._change("stimulus_stop", f"stimulus stop {target or 'all'}", target=target)
 
     def at(self, t: float, action: str | Callable, *args, **kw) -> None:
         """Schedule ``action`` (a bench method name such as ``"fault"``, or a callable) at

@@ -34,6 +34,11 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       # run from ``at`` on, as other nodes' traffic (hil.runtime.playbus; the contract's
       # frames are never taken from it); at most one play_bus step
       - {at: 0.5, play_bus: {file: other_machine.asc}}
+      # a waveform on u.IN, param.NAME or restbus.FRAME.SIGNAL (hil.runtime.stimuli):
+      # ramp (from, to, seconds), sine (offset, amplitude, period, seconds), steps (values,
+      # every, seconds), table (file: a CSV t,value relative to this file; or t and v)
+      - {at: 1.0, stimulus: {target: param.load.payload, kind: ramp, from: 0, to: 500, seconds: 2}}
+      - {at: 3.0, stimulus_stop: {target: param.load.payload}}
       - {at: 4.0, stop_ecu: true}                            # the ECU goes silent
       # the ECU's commands from a recording (a session CSV or an MCAP log, relative to this
       # file) instead of its own cycle, from ``at`` on; ``from``/``to`` cut the recording
@@ -87,13 +92,16 @@ from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
 from hil.profiles import shipped_profiles
 from hil.io.cantrace import TRACE_SUFFIXES
+from hil.io.stimulus_table import read_table
 from hil.runtime.control import ECU_PREFIX, si_value, sensor_slots
 from hil.runtime.netfaults import KINDS as NET_KINDS, check_request, frame_named
+from hil.runtime.stimuli import Waveform
 from hil.testing.bench import ECUS, MODES, PLACEHOLDERS, HilAssertion, HilBench, ecu_command
 from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
 
 ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "net_fault",
-           "net_clear", "restbus", "stop_ecu", "play", "play_bus", "uds")
+           "net_clear", "restbus", "stimulus", "stimulus_stop", "stop_ecu", "play", "play_bus",
+           "uds")
 TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", "ecu_ready",
        "duration", "steps", "description")
 # the kinds of event a bench run books (--events-file, the MCAP's /events): what an
@@ -103,7 +111,8 @@ EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "
           "fault", "bus_failed", "bus_reopen_failed", "bus_reopened", "ecu_link", "ecu_param",
           "ecu_refused", "ecu_fault", "live_refused", "j1939_address_defended",
           "j1939_address_lost", "sensor_failed", "sensor_recovered", "net_fault",
-          "net_fault_end", "restbus_node", "play_bus", "play_bus_end")
+          "net_fault_end", "restbus_node", "play_bus", "play_bus_end", "stimulus",
+          "stimulus_end")
 # the keys of each kind of expectation (an expectation names exactly one check)
 CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
           "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
@@ -278,6 +287,18 @@ def _load_form(path: str | Path) -> Scenario:
         elif act == "play_bus":
             _play_bus_args(sc, marker, arg, aw, t)
             continue
+        elif act == "stimulus":
+            args = dict(_map(arg, aw, ("target", "kind", "from", "to", "seconds", "offset",
+                                       "amplitude", "period", "values", "every", "t", "v", "file"),
+                             ("target", "kind")))
+            if "file" in args:          # the table read now, the run gets its points
+                fp = (sc.path.parent / str(args.pop("file"))).resolve()
+                try:
+                    args["t"], args["v"] = read_table(str(fp), f"{aw}.file")
+                except HilError as e:
+                    raise ScenarioError(f"{aw}.file: {e}") from None
+        elif act == "stimulus_stop":
+            args = dict(_map(arg or {}, aw, ("target",)))
         else:
             if arg is not True:
                 raise ScenarioError(f"{aw}: {arg!r} must be true")
@@ -475,6 +496,8 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
             _check_set(nm, a, w, ecu)
         elif act in ("net_fault", "net_clear", "restbus"):
             _check_net(nm, act, a, w, sc.duration)
+        elif act == "stimulus":
+            _check_stimulus(nm, a, w)
         elif act in ("force", "release"):
             name = a.get("input")
             if name is None and act == "release":
@@ -531,6 +554,47 @@ def _check_net(nm: Names, act: str, a: dict, w: str, duration: float) -> None:
                                f"{nm.profile.name} (nodes: {', '.join(nodes) or 'none'})")
     except HilError as e:
         raise ScenarioError(f"{w}: {e}") from None
+
+
+def _check_stimulus(nm: Names, a: dict, w: str) -> None:
+    """A stimulus step: its waveform (hil.runtime.stimuli.Waveform, the run's own check)
+    and its target's name and bounds against the profile."""
+    args = {k: v for k, v in a.items() if k not in ("target", "kind")}
+    try:
+        wf = Waveform(str(a["kind"]), args, f"stimulus: {a['target']}")
+    except HilError as e:
+        raise ScenarioError(f"{w}: {e}") from None
+    target = str(a["target"])
+    prof = nm.profile
+    if target.startswith("u."):
+        name = target[2:]
+        if name not in prof.model.inputs:
+            raise ScenarioError(f"{w}.target: {target}: not an input of profile {prof.name} "
+                                f"(inputs: {', '.join(prof.model.inputs)})")
+        for f in nm.contract.commands:
+            for s in f.by_kind("input"):
+                if s.ref == name and (wf.lo < s.minimum or wf.hi > s.maximum):
+                    raise ScenarioError(f"{w}: {wf.lo:g}..{wf.hi:g} {s.unit} out of the input's "
+                                        f"bounds ({s.minimum:g}..{s.maximum:g} {s.unit})")
+    elif target.startswith("param."):
+        name = target[6:]
+        if name not in prof.bridge.tunable:
+            raise ScenarioError(f"{w}.target: {name}: not tunable (profile {prof.name}'s "
+                                f"bridge.tunable: {', '.join(prof.bridge.tunable) or 'none'})")
+        decl = prof.model.params.get(name)
+        for v in (wf.lo, wf.hi):
+            problem = decl.check(v)
+            if problem:
+                raise ScenarioError(f"{w}: {problem}")
+    elif target.startswith("restbus."):
+        parts = target.split(".")
+        frames = {r.name: r for r in nm.contract.restbus}
+        if len(parts) != 3 or parts[1] not in frames or parts[2] not in frames[parts[1]].values:
+            have = ", ".join(f"restbus.{r.name}.{s}" for r in nm.contract.restbus
+                             for s in r.values if s not in r.e2e_names) or "none"
+            raise ScenarioError(f"{w}.target: {target}: not a restbus signal (signals: {have})")
+    else:
+        raise ScenarioError(f"{w}.target: {target!r}: u.INPUT, param.NAME or restbus.FRAME.SIGNAL")
 
 
 def _dtc_names(prof, w: str) -> tuple[str, ...]:
