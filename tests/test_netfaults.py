@@ -267,3 +267,52 @@ def test_check_request_is_the_one_check():
         assert f.name == "HIL_LIFT" and value == pytest.approx(0.005) and n == 250
     finally:
         b.close()
+
+
+def test_hil_ctl_net_fault_restbus_and_stimulus_reach_the_bench(tmp_path, capsys):
+    """``hil ctl`` over the control socket (its argument parsing into requests), the bench
+    stepped meanwhile; a refused request is one line, exit 2 (HilError)."""
+    import json
+    import threading
+
+    from hil.cli import build_parser
+    from hil.runtime.control import ControlServer, cmd_ctl
+    from hil.runtime.restbus import Restbus
+    b = Bench(duration_s=10.0)
+    b.br.restbus = Restbus(b.br, b.contract.restbus)
+    b.br.tunable = ("load.payload",)
+    sock = tmp_path / "c.sock"
+    srv = ControlServer(b.ctl, sock).start()
+    try:
+        def ctl(*argv):
+            out = {}
+            args = build_parser().parse_args(["ctl", "--socket", str(sock), *argv])
+            th = threading.Thread(target=lambda: out.update(rc=_call(cmd_ctl, args)))
+            th.start()
+            while th.is_alive():
+                b.step(1)
+                th.join(0.001)
+            return out["rc"]
+        assert ctl("net-fault", "HIL_LIFT", "delay", "5ms", "--seconds", "0.1") == 0
+        ack = json.loads(capsys.readouterr().out)
+        assert ack["fault"]["fault"] == "delay" and ack["fault"]["value"] == pytest.approx(0.005)
+        assert ack["fault"]["seconds"] == pytest.approx(0.1)
+        assert ctl("net-fault", "-", "bus_off", "--seconds", "0.02") == 0
+        assert json.loads(capsys.readouterr().out)["fault"]["fault"] == "bus_off"
+        assert ctl("restbus", "DSP", "off") == 0
+        assert json.loads(capsys.readouterr().out)["on"] is False and b.br.restbus.off == {"DSP"}
+        assert ctl("stimulus", "param.load.payload", "steps", "values=100,200", "every=0.01") == 0
+        assert json.loads(capsys.readouterr().out)["stimulus"]["hi"] == 200.0
+        assert ctl("net-clear") == 0
+        err = ctl("net-fault", "HIL_LIFT", "burst", "1000")
+        assert err == "hil: ctl: net_fault: burst: 1000 copies out of bounds (>= 2, <= 64 copies)"
+    finally:
+        srv.close()
+        b.close()
+
+
+def _call(fn, args):
+    try:
+        return fn(args)
+    except HilError as e:
+        return f"hil: {e}"
