@@ -216,3 +216,15 @@ def test_without_e2e_entries_the_other_nodes_frames_go_unprotected(tmp_path):
         ("DSP_STATUS", "DSP", "none"), ("ENG_DATA", "ENG", "none"), ("ENG_TEMP", "ENG", "none")]
     # and the bench does not take them for the ECU's own frames
     assert [e.name for e in c.ecu_frames] == ["LIFT_CMD"]
+
+
+def test_the_restbus_goes_on_through_a_pause_link_and_stops_in_a_bus_off(bench):
+    br, ctl, rx, chk = bench
+    _run(br, rx, chk, 10)
+    ctl.submit({"op": "pause_link", "seconds": 0.1})
+    sent = _run(br, rx, chk, 100)
+    assert [k for k, i in sent if i == DSP] == list(range(10, 110, 10))
+    ctl.submit({"op": "net_fault", "kind": "bus_off", "seconds": 0.1})
+    sent = _run(br, rx, chk, 120)
+    assert [k for k, i in sent if i == DSP] == [210, 220]     # silent 110..209
+    assert chk.bad == []

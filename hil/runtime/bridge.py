@@ -787,10 +787,12 @@ class Bridge:
         nf = self.netfaults
         if nf.active:
             nf.begin(k)
-        self._tx_last = k >= self.tx_paused_until and not (nf.active and nf.silent(k))
+        bus_off = nf.active and nf.silent(k)
+        self._tx_last = k >= self.tx_paused_until and not bus_off
         if self._tx_last:
             self._send_sensors(k, y, t_ns + period_ns, self.period_s)
-            if self.restbus is not None:    # the other nodes' frames (hil.runtime.restbus)
+        if not bus_off:                 # the other nodes' frames go on through a pause_link
+            if self.restbus is not None:    # the DBC's other nodes (hil.runtime.restbus)
                 self.restbus.send(k)
             if self.playbus is not None:    # a recorded bus beside (hil.runtime.playbus)
                 self.playbus.send(k)

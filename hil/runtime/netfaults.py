@@ -32,8 +32,8 @@ bus_off         (no frame) the bench's controller bus-off: none of its frames fo
 ==============  ============================================================================
 
 The fault touches what the bench puts on the bus only: the plant, the transducers and the
-values the bench logs as sent are those of a healthy frame (the log's ``/can`` records the
-bytes the bus got).
+values of ``read``/``history`` are those of a healthy frame; the log's ``/can`` records
+the bytes sent (under the frame's own id type and DLC).
 """
 
 from __future__ import annotations
@@ -94,8 +94,7 @@ class NetFaults:
         self.held: list[tuple[int, int, object, bool, bool, bytes, dict | None]] = []
         self.active = False
         self.bus_off_until = -1
-        self.events = 0
-        self._seq = 0
+        self._seq = 0                   # the order of held-back frames
 
     # ---- requests (the loop thread, at a cycle boundary) -----------------------------
     def frame_named(self, name) -> object:
