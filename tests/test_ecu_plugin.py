@@ -81,7 +81,8 @@ steps:
      "steps[0].at: 9 s is after the end (duration 1 s)"),
     ("  - {at: 0.5, faultt: {channel: p_cyl}}",
      "steps[0]: expected one action of fault, clear, set, force, release, pause_link, "
-     "net_fault, net_clear, restbus, stop_ecu, play, uds, got faultt"),
+     "net_fault, net_clear, restbus, stimulus, stimulus_stop, stop_ecu, play, play_bus, uds, "
+     "got faultt"),
     ("  - expect: {signal: x_fork, reach: 1.0}",
      "steps[0].expect.tol: missing (reach needs tol and by)"),
 ])

@@ -134,8 +134,9 @@ def test_a_node_switched_off_and_on_mid_run(bench):
 def test_an_hour_of_restbus_cycles_keeps_every_counter_and_crc_right():
     """3.6 million bench cycles (an hour at 1 kHz) of the restbus alone, in lockstep on a
     bus that checks each of its 468,000 frames as it is sent: every CRC right, every
-    counter one up: the issue's soak, frame by frame. About 7 s on an idle machine, 15 to
-    20 s on a loaded one: an hour of cycles is 3.6 million calls."""
+    counter one up: the issue's soak, frame by frame. Longer than the other tests here
+    (seconds to tens of seconds with the machine's load): an hour of cycles is 3.6 million
+    calls of the restbus and every frame's CRC computed twice."""
     prof, c = contract()
     chk = Checker(c)
 
