@@ -316,3 +316,49 @@ def _call(fn, args):
         return fn(args)
     except HilError as e:
         return f"hil: {e}"
+
+
+def test_faulted_frames_go_through_the_transmit_thread_in_scaled_time():
+    """Out of lockstep the cycle hands its frames to the transmit thread
+    (hil.runtime.busio): a faulted frame keeps its length, id type and copies there."""
+    prof = load_profile(str(NET))
+    ch = profile_channels(prof)
+    c = contract_for(prof, channels=ch, warn=None)
+    chan = f"nft-{uuid.uuid4().hex[:8]}"
+    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}))
+    bus.open()
+    rx = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+    try:
+        ctl = Control(history_s=0)
+        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
+                    channels=ch, mode="scaled", scale=4.0, rt=False, control=ctl)
+        for msg in ({"frame": "HIL_LIFT", "kind": "dlc", "value": 6, "count": 3},
+                    {"frame": "HIL_DRIVE", "kind": "id_type", "count": 2},
+                    {"frame": "HIL_DRIVE", "kind": "burst", "value": 3, "count": 1}):
+            ctl.submit({"op": "net_fault", **msg})
+        s = br.run(0.2)
+        assert s["bus_io"]["mode"] == "thread"
+        got = list(iter(lambda: rx.recv(0), None))
+        lift = [m for m in got if m.arbitration_id == LIFT]
+        drive = [m for m in got if m.arbitration_id == DRIVE]
+        assert [len(m.data) for m in lift[:4]] == [6, 6, 6, 8] and len(lift) == 20
+        # the first HIL_DRIVE: 29-bit, three copies (burst); the second 29-bit; then 11-bit
+        assert [m.is_extended_id for m in drive[:5]] == [True, True, True, True, False]
+        assert len(drive) == 22 and s["frames"]["out_by_id"]["0x3A1"] == 22
+    finally:
+        rx.shutdown()
+        bus.close()
+
+
+def test_on_a_can_fd_frame_the_lengths_are_fds_and_fd_off_is_refused_above_8_bytes():
+    from hil.runtime.netfaults import check_request
+    prof = load_profile("forklift_fd")
+    c = contract_for(prof, channels=profile_channels(prof), warn=None)
+    f, n, _c, _n = check_request(c.sensors, 1e-3, "dlc", "HIL_SENS_FD", 48, count=1)
+    assert f.is_fd and n == 48
+    with pytest.raises(HilError, match="give another length than the frame's 64 .CAN FD: 0, 1"):
+        check_request(c.sensors, 1e-3, "dlc", "HIL_SENS_FD", 50)
+    with pytest.raises(HilError, match="has 64 bytes, more than a classic frame holds"):
+        check_request(c.sensors, 1e-3, "fd", "HIL_SENS_FD")
+    with pytest.raises(HilError, match="HIL_SENS_FD has no E2E protection"):
+        check_request(c.sensors, 1e-3, "crc", "HIL_SENS_FD")
