@@ -362,3 +362,28 @@ def test_on_a_can_fd_frame_the_lengths_are_fds_and_fd_off_is_refused_above_8_byt
         check_request(c.sensors, 1e-3, "fd", "HIL_SENS_FD")
     with pytest.raises(HilError, match="HIL_SENS_FD has no E2E protection"):
         check_request(c.sensors, 1e-3, "crc", "HIL_SENS_FD")
+
+
+def test_the_live_views_network_fault_buttons_are_requests_of_the_control_path(bench):
+    """hil.live.params: ``net.FRAME.KIND`` booleans, on while the fault is active in the
+    bench's state record, switched by net_fault / net_clear (the page draws a bool with a
+    kind as a button in its frame's row)."""
+    from hil.live.feed import bench_state
+    from hil.live.params import describe, to_request, values_from_state
+    d = describe(bench.channels, bench.br)
+    p = d["parameters"]
+    assert {n for n in p if n.startswith("net.HIL_LIFT.")} == {
+        "net.HIL_LIFT.drop", "net.HIL_LIFT.crc", "net.HIL_LIFT.counter_freeze",
+        "net.HIL_LIFT.stale", "net.HIL_LIFT.id_type", "net.HIL_LIFT.fd"}
+    req = to_request(d, "net.HIL_LIFT.crc", True)
+    assert req == {"op": "net_fault", "frame": "HIL_LIFT", "kind": "crc"}
+    r = bench.req(**req)
+    bench.step(1)
+    assert r.ack["ok"]
+    v = values_from_state(d, bench_state(bench.br, 0))
+    assert v["net.HIL_LIFT.crc"] is True and v["net.HIL_LIFT.drop"] is False
+    bench.req(**to_request(d, "net.HIL_LIFT.crc", False))
+    bench.step(1)
+    assert values_from_state(d, bench_state(bench.br, 0))["net.HIL_LIFT.crc"] is False
+    with pytest.raises(ValueError, match="expected true or false"):
+        to_request(d, "net.HIL_LIFT.crc", "on")

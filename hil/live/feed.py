@@ -219,7 +219,9 @@ def bench_state(br, t_ns: int) -> dict:
             "tx_failed": int(br.tx_failed),
             "faults": {n: {k: (None if v is None else float(v)) for k, v in ch.faults.items()}
                        for n, ch in br.channels.items() if ch.faults},
-            "parameters": tunable_values(br), "ecu": ecu_state(br)}
+            "parameters": tunable_values(br), "ecu": ecu_state(br),
+            # the network faults active (hil.runtime.netfaults): [frame, kind] pairs
+            "net_faults": [[a["frame"], a["fault"]] for a in br.netfaults.report()]}
 
 
 class Tee:

@@ -15,6 +15,11 @@ Names and values (Foxglove parameters are name -> value):
                                link (hil.runtime.ecu_link, e.g. ``ecu.target_height``): a
                                number in its SI unit; listed once the controller has
                                connected.
+``net.<FRAME>.<KIND>``         a network fault on one of the bench's frames
+                               (hil.runtime.netfaults), the kinds without a value: drop,
+                               stale, id_type, fd (a frame of up to 8 bytes), and on an
+                               E2E frame crc, counter_freeze: boolean, on until switched
+                               off (``net_fault`` / ``net_clear``).
 =============================  ==========================================================
 
 :func:`describe` lists them for a bench (in the order of its channels), with their
@@ -28,6 +33,15 @@ from __future__ import annotations
 from drivers.faults import FAULT_KINDS, KINDS_WITH_VALUE
 
 BOOL_KINDS = tuple(k for k in FAULT_KINDS if k not in KINDS_WITH_VALUE)   # open_wire, short, stuck
+NET_KINDS = ("drop", "crc", "counter_freeze", "stale", "id_type", "fd")  # the live view's buttons
+
+
+def net_kinds(f) -> tuple[str, ...]:
+    """The network fault buttons of sensor frame ``f`` (the kinds it can take)."""
+    return tuple(k for k in NET_KINDS
+                 if (k not in ("crc", "counter_freeze") or f.e2e)
+                 and (k != "fd" or f.dlc <= 8)
+                 and (k != "id_type" or not f.extended or f.frame_id <= 0x7FF))
 
 
 def _unit(ch, kind: str) -> str:
@@ -84,6 +98,12 @@ def describe(channels: dict, bridge=None) -> dict:
             params[f"param.{n}"] = {"value": v, "type": "number", "param": n,
                                     "unit": decl.unit, "description": getattr(decl, "description", "")}
         params.update(ecu_parameters(ecu_state(bridge)))
+        active = {(a["frame"], a["fault"]) for a in bridge.netfaults.report()}
+        for f in bridge.contract.sensors:
+            for kind in net_kinds(f):
+                params[f"net.{f.name}.{kind}"] = {
+                    "value": (f.name, kind) in active, "type": "bool", "net": f.name,
+                    "kind": kind, "channel": f"{f.name} (network)", "unit": ""}
     for name, ch in channels.items():
         for kind in FAULT_KINDS:
             params[f"fault.{name}.{kind}"] = {
@@ -101,6 +121,9 @@ def values_from_state(desc: dict, state: dict) -> dict:
     for name, p in desc.get("parameters", {}).items():
         if "param" in p and p["param"] in tuned:
             out[name] = tuned[p["param"]]
+        if "net" in p:                  # a network fault button: on while active
+            out[name] = [p["net"], p["kind"]] in (state.get("net_faults") or [])
+            continue
         if "kind" not in p:
             continue
         active = faults.get(p["channel"], {})
@@ -131,6 +154,11 @@ def to_request(desc: dict, name: str, value) -> dict:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{name}: expected a number in {p['unit']}, got {value!r}")
         return {"op": "set", "name": p["param"], "value": float(value)}
+    if "net" in p:
+        if not isinstance(value, bool):
+            raise ValueError(f"{name}: expected true or false, got {value!r}")
+        return ({"op": "net_fault", "frame": p["net"], "kind": p["kind"]} if value
+                else {"op": "net_clear", "frame": p["net"], "kind": p["kind"]})
     ch, kind = p["channel"], p["kind"]
     if p["type"] == "bool":
         if not isinstance(value, bool):
