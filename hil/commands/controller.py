@@ -60,6 +60,8 @@ def cmd_controller(args) -> int:
         elif desc is not None:
             ctl.enable_diagnostics(desc, prof.diagnostics)
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
+        ctl.frame_timeout = not getattr(args, "no_frame_timeout", False)
+        ctl.set_frame_timeout(cfg.watchdog_cycles)
         if getattr(args, "ecu_link", None):
             ctl.attach_link(args.ecu_link)
         ctl.fault_debounce_cycles = fault_debounce_cycles(prof, cfg.period_ns * 1e-9)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 from hil.errors import HilError
+from hil.io.stimulus_table import read_table
 from hil.runtime.control import ControlClient
 
 
@@ -28,6 +29,26 @@ def cmd_ctl(args) -> int:
         msg["input"] = args.input
     elif op == "pause_link":
         msg["seconds"] = args.seconds
+    elif op == "net_fault":
+        msg.update(frame=None if args.frame in (None, "-", "*") else args.frame, kind=args.kind)
+        for key in ("value", "count", "seconds", "seed"):
+            if getattr(args, key, None) is not None:
+                msg[key] = getattr(args, key)
+    elif op == "net_clear":
+        msg.update(frame=args.frame, kind=args.kind)
+    elif op == "restbus":
+        msg.update(node=args.node, on=args.state == "on")
+    elif op == "stimulus":
+        msg.update(target=args.target, kind=args.kind)
+        for kv in args.args:
+            key, sep, val = kv.partition("=")
+            if not sep:
+                raise HilError(f"ctl stimulus: {kv!r}: give KEY=VALUE (from=0 to=100 seconds=2)")
+            msg[key] = val.split(",") if "," in val else val
+        if "file" in msg:                # a table from a CSV, read here, not in the loop
+            msg["t"], msg["v"] = read_table(msg.pop("file"), "ctl stimulus")
+    elif op == "stimulus_stop":
+        msg["target"] = args.target
     elif op == "read":
         msg["names"] = args.names or None
     elif op == "advance":

@@ -35,6 +35,17 @@ force       input, value                 hold a plant input at value (SI), over 
 release     [input]                      end that force (no input: every force)
 pause_link  seconds                      send no sensor frames for that many simulated
                                          seconds (the ECU's own timeout); 0 ends a pause
+net_fault   frame, kind, [value],        a network fault on one of the bench's frames
+            [count | seconds], [seed]    (hil.runtime.netfaults: drop, delay, jitter, cycle,
+                                         crc, counter_freeze, counter_jump, stale, dlc,
+                                         id_type, fd, burst; bus_off without a frame)
+net_clear   [frame], [kind]              end those network faults (none given: every one)
+restbus     node, on                     switch one of the other nodes of the restbus
+                                         (hil.runtime.restbus) off (false) or on (true)
+stimulus    target, kind, [arguments]    a waveform (ramp, sine, steps, table) on u.IN,
+                                         param.NAME or restbus.FRAME.SIGNAL
+                                         (hil.runtime.stimuli)
+stimulus_stop [target]                   end it (no target: every stimulus)
 read        [names]                      the current values (see below)
 history     [names], [since]             every cycle's values from cycle ``since`` on, as
                                          lists (``--control-history`` seconds are kept)
@@ -93,10 +104,11 @@ from hil.config import units
 from hil.config.channels import parse_fault
 from hil.contract.model import SignalKind
 from hil.errors import HilError
+from hil.io.stimulus_table import read_table
 
 MAX_PER_CYCLE = 16          # requests applied per cycle at most; the rest wait a cycle
-OPS = ("fault", "clear", "set", "force", "release", "pause_link", "read", "history",
-       "advance", "stop")
+OPS = ("fault", "clear", "set", "force", "release", "pause_link", "net_fault", "net_clear",
+       "restbus", "stimulus", "stimulus_stop", "read", "history", "advance", "stop")
 DEFAULT_HISTORY_S = 120.0   # simulated seconds of per-cycle values kept for ``history``
 ECU_PREFIX = "ecu."         # ``set ecu.NAME``: a target of the reference controller
 # the longest pause_link of a run without a duration (with one: the run's duration)
@@ -389,6 +401,35 @@ class Control:
         self._event("pause_link", k, seconds=s, until_k=k + n)
         return {"seconds": s, "until_k": k + n}
 
+    def _op_net_fault(self, msg, k):
+        ev = self.bridge.netfaults.start(
+            k, str(self._arg(msg, "kind")), msg.get("frame"), value=msg.get("value"),
+            count=msg.get("count"), seconds=msg.get("seconds"), seed=int(msg.get("seed") or 0),
+            run_s=self.run_s)
+        return {"fault": ev}
+
+    def _op_net_clear(self, msg, k):
+        return {"ended": self.bridge.netfaults.clear(k, msg.get("frame"), msg.get("kind"))}
+
+    def _op_restbus(self, msg, k):
+        rb = self.bridge.restbus
+        if rb is None:
+            raise HilError("restbus: this run has no restbus (no other node's frames in its "
+                           "contract, or hil run without --restbus)")
+        on = msg.get("on")
+        if not isinstance(on, bool):
+            raise HilError(f"restbus: on: {on!r} must be true or false")
+        return rb.switch(k, str(self._arg(msg, "node")), on)
+
+    def _op_stimulus(self, msg, k):
+        args = {a: v for a, v in msg.items() if a not in ("op", "id", "target", "kind", "timeout")}
+        ev = self.bridge.stimuli.start(k, str(self._arg(msg, "target")),
+                                       str(self._arg(msg, "kind")), args)
+        return {"stimulus": ev}
+
+    def _op_stimulus_stop(self, msg, k):
+        return {"ended": self.bridge.stimuli.stop(k, msg.get("target"))}
+
     def _op_read(self, msg, k):
         br = self.bridge
         names = msg.get("names")
@@ -412,6 +453,7 @@ class Control:
                 "commands": br.commands_report(),
                 "period_s": br.period_s, "held": self.hold_k is not None and k >= self.hold_k,
                 "link_paused": br.tx_paused_until > k,
+                "net_faults": br.netfaults.report(),
                 "tunable": {n: float(br.plant.p[br.model.params.index(n)]) for n in br.tunable}}
 
     def _current(self) -> dict:

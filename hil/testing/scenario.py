@@ -24,6 +24,21 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       - {at: 2.0, force: {input: speed_ref, value: 0}}
       - {at: 2.5, release: {input: speed_ref}}               # input: optional
       - {at: 1.0, pause_link: 0.2}
+      # a network fault on one of the bench's frames (hil.runtime.netfaults; kinds drop,
+      # delay, jitter, cycle, crc, counter_freeze, counter_jump, stale, dlc, id_type, fd,
+      # burst; bus_off without a frame), for count frames or seconds; its end
+      - {at: 1.0, net_fault: {frame: HIL_LIFT, kind: crc, seconds: 0.6}}
+      - {at: 1.5, net_clear: {frame: HIL_LIFT}}                # frame, kind: optional
+      - {at: 2.0, restbus: {node: DSP, send: false}}           # a restbus node off (true: on)
+      # a recorded bus (candump .log, .asc, .blf, relative to this file) played beside the
+      # run from ``at`` on, as other nodes' traffic (hil.runtime.playbus; the contract's
+      # frames are never taken from it); at most one play_bus step
+      - {at: 0.5, play_bus: {file: other_machine.asc}}
+      # a waveform on u.IN, param.NAME or restbus.FRAME.SIGNAL (hil.runtime.stimuli):
+      # ramp (from, to, seconds), sine (offset, amplitude, period, seconds), steps (values,
+      # every, seconds), table (file: a CSV t,value relative to this file; or t and v)
+      - {at: 1.0, stimulus: {target: param.load.payload, kind: ramp, from: 0, to: 500, seconds: 2}}
+      - {at: 3.0, stimulus_stop: {target: param.load.payload}}
       - {at: 4.0, stop_ecu: true}                            # the ECU goes silent
       # the ECU's commands from a recording (a session CSV or an MCAP log, relative to this
       # file) instead of its own cycle, from ``at`` on; ``from``/``to`` cut the recording
@@ -80,11 +95,16 @@ from hil.contract.model import SignalKind
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.errors import HilError
 from hil.profiles import shipped_profiles
+from hil.io.cantrace import TRACE_SUFFIXES
+from hil.io.stimulus_table import read_table
 from hil.runtime.control import ECU_PREFIX, si_value, sensor_slots
+from hil.runtime.netfaults import KINDS as NET_KINDS, check_request, frame_named
+from hil.runtime.stimuli import Waveform
 from hil.testing.bench import ECUS, MODES, PLACEHOLDERS, HilAssertion, HilBench, ecu_command
 from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
 
-ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play",
+ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "net_fault",
+           "net_clear", "restbus", "stimulus", "stimulus_stop", "stop_ecu", "play", "play_bus",
            "uds")
 TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", "ecu_ready",
        "duration", "steps", "description")
@@ -94,7 +114,9 @@ TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", 
 EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "control",
           "fault", "bus_failed", "bus_reopen_failed", "bus_reopened", "ecu_link", "ecu_param",
           "ecu_refused", "ecu_fault", "live_refused", "j1939_address_defended",
-          "j1939_address_lost", "sensor_failed", "sensor_recovered", "dm1", "dm2")
+          "j1939_address_lost", "sensor_failed", "sensor_recovered", "dm1", "dm2", "net_fault",
+          "net_fault_end", "restbus_node", "play_bus", "play_bus_end", "stimulus",
+          "stimulus_end")
 # the keys of each kind of expectation (an expectation names exactly one check)
 CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
           "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
@@ -252,9 +274,35 @@ def _load_form(path: str | Path) -> Scenario:
                                     f"a DTC's name")
         elif act == "pause_link":
             args = {"seconds": _num(arg, aw, 0.0)}
+        elif act == "net_fault":
+            args = dict(_map(arg, aw, ("frame", "kind", "value", "count", "seconds", "seed"),
+                             ("kind",)))
+        elif act == "net_clear":
+            args = dict(_map(arg or {}, aw, ("frame", "kind")))
+        elif act == "restbus":
+            # ``send``, not ``on``: YAML reads a key on as true
+            a = _map(arg, aw, ("node", "send"), ("node", "send"))
+            if not isinstance(a["send"], bool):
+                raise ScenarioError(f"{aw}.send: {a['send']!r} must be true or false")
+            args = {"node": a["node"], "on": a["send"]}
         elif act == "play":
             _play_args(sc, marker, arg, aw, t, f)
             continue
+        elif act == "play_bus":
+            _play_bus_args(sc, marker, arg, aw, t)
+            continue
+        elif act == "stimulus":
+            args = dict(_map(arg, aw, ("target", "kind", "from", "to", "seconds", "offset",
+                                       "amplitude", "period", "values", "every", "t", "v", "file"),
+                             ("target", "kind")))
+            if "file" in args:          # the table read now, the run gets its points
+                fp = (sc.path.parent / str(args.pop("file"))).resolve()
+                try:
+                    args["t"], args["v"] = read_table(str(fp), f"{aw}.file")
+                except HilError as e:
+                    raise ScenarioError(f"{aw}.file: {e}") from None
+        elif act == "stimulus_stop":
+            args = dict(_map(arg or {}, aw, ("target",)))
         else:
             if arg is not True:
                 raise ScenarioError(f"{aw}: {arg!r} must be true")
@@ -292,6 +340,24 @@ def _play_args(sc: Scenario, marker: dict, arg, aw: str, t: float, f: str) -> No
         args += ["--play-to", repr(hi)]
     sc.play = {"session": str(path), "at": t, "args": args}
     marker["ecu_args"] = list(marker.get("ecu_args", [])) + args
+
+
+def _play_bus_args(sc: Scenario, marker: dict, arg, aw: str, t: float) -> None:
+    """A ``play_bus`` step: ``hil run --play-bus FILE --play-bus-at T`` (the trace is read
+    by the bench before its loop starts; a trace that does not read fails the start with
+    the reader's one line)."""
+    a = _map(arg, aw, ("file",), ("file",))
+    if any(x == "--play-bus" for x in marker.get("run_args", [])):
+        raise ScenarioError(f"{aw}: a scenario has at most one play_bus step")
+    if not isinstance(a["file"], str) or not a["file"]:
+        raise ScenarioError(f"{aw}.file: {a['file']!r} must be a file name")
+    path = (sc.path.parent / a["file"]).resolve()
+    if not path.is_file():
+        raise ScenarioError(f"{aw}.file: {a['file']}: no such file (relative to {sc.path.parent})")
+    if path.suffix.lower() not in TRACE_SUFFIXES:
+        raise ScenarioError(f"{aw}.file: {a['file']}: not a CAN trace ({', '.join(TRACE_SUFFIXES)})")
+    marker["run_args"] = list(marker.get("run_args", [])) + ["--play-bus", str(path),
+                                                             "--play-bus-at", repr(t)]
 
 
 def _end(x: float, where: str, duration: float) -> float:
@@ -391,6 +457,7 @@ class Names:
     signals: tuple[str, ...]
     channels: dict                       # name -> a transducer channel of its own (a fault is tried on it)
     targets: dict | None                 # the reference controller's targets; None: no ECU link
+    contract: object = None              # the bench's contract (its frames, its restbus)
 
 
 def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
@@ -422,7 +489,7 @@ def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
                 cycle = a.split("=", 1)[1]
         playing = any(a == "--play" or a.startswith("--play=") for a in args)
         targets = {} if playing else cycle_targets(make_cycle(prof, cycle))
-    return Names(prof, signals, channels, targets)
+    return Names(prof, signals, channels, targets, contract)
 
 
 def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=()) -> None:
@@ -444,6 +511,10 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
                                     f"{', '.join(FAULT_KINDS)})")
         elif act == "set":
             _check_set(nm, a, w, ecu)
+        elif act in ("net_fault", "net_clear", "restbus"):
+            _check_net(nm, act, a, w, sc.duration)
+        elif act == "stimulus":
+            _check_stimulus(nm, a, w)
         elif act in ("force", "release"):
             name = a.get("input")
             if name is None and act == "release":
@@ -493,6 +564,70 @@ def _check_dm1(prof, e: dict, w: str, pname: str) -> None:
         have = ", ".join(f"{s}/{f} ({n})" for (s, f), n in sorted(pairs.items()))
         raise ScenarioError(f"{w}.dm1: SPN {e['spn']} FMI {e['fmi']}: not a DTC of {pname} "
                             f"(SPN/FMI: {have})")
+
+
+def _check_net(nm: Names, act: str, a: dict, w: str, duration: float) -> None:
+    """A net_fault step as the control path checks it (hil.runtime.netfaults.check_request:
+    the frame, the kind, its value, count or seconds and their bounds); a net_clear's frame
+    and kind; a restbus step's node."""
+    c = nm.contract
+    try:
+        if act == "net_fault":
+            check_request(c.sensors, nm.profile.bridge.period_s, a.get("kind"), a.get("frame"),
+                          a.get("value"), a.get("count"), a.get("seconds"), run_s=duration)
+        elif act == "net_clear":
+            if a.get("frame") not in (None, "*"):
+                frame_named(c.sensors, a["frame"])
+            if a.get("kind") is not None and a["kind"] not in NET_KINDS:
+                raise HilError(f"kind {a['kind']!r}: unknown (kinds: {', '.join(NET_KINDS)})")
+        else:
+            nodes = sorted({r.node for r in c.restbus})
+            if a["node"] not in nodes:
+                raise HilError(f"node {a['node']!r}: not a restbus node of profile "
+                               f"{nm.profile.name} (nodes: {', '.join(nodes) or 'none'})")
+    except HilError as e:
+        raise ScenarioError(f"{w}: {e}") from None
+
+
+def _check_stimulus(nm: Names, a: dict, w: str) -> None:
+    """A stimulus step: its waveform (hil.runtime.stimuli.Waveform, the run's own check)
+    and its target's name and bounds against the profile."""
+    args = {k: v for k, v in a.items() if k not in ("target", "kind")}
+    try:
+        wf = Waveform(str(a["kind"]), args, f"stimulus: {a['target']}")
+    except HilError as e:
+        raise ScenarioError(f"{w}: {e}") from None
+    target = str(a["target"])
+    prof = nm.profile
+    if target.startswith("u."):
+        name = target[2:]
+        if name not in prof.model.inputs:
+            raise ScenarioError(f"{w}.target: {target}: not an input of profile {prof.name} "
+                                f"(inputs: {', '.join(prof.model.inputs)})")
+        for f in nm.contract.commands:
+            for s in f.by_kind("input"):
+                if s.ref == name and (wf.lo < s.minimum or wf.hi > s.maximum):
+                    raise ScenarioError(f"{w}: {wf.lo:g}..{wf.hi:g} {s.unit} out of the input's "
+                                        f"bounds ({s.minimum:g}..{s.maximum:g} {s.unit})")
+    elif target.startswith("param."):
+        name = target[6:]
+        if name not in prof.bridge.tunable:
+            raise ScenarioError(f"{w}.target: {name}: not tunable (profile {prof.name}'s "
+                                f"bridge.tunable: {', '.join(prof.bridge.tunable) or 'none'})")
+        decl = prof.model.params.get(name)
+        for v in (wf.lo, wf.hi):
+            problem = decl.check(v)
+            if problem:
+                raise ScenarioError(f"{w}: {problem}")
+    elif target.startswith("restbus."):
+        parts = target.split(".")
+        frames = {r.name: r for r in nm.contract.restbus}
+        if len(parts) != 3 or parts[1] not in frames or parts[2] not in frames[parts[1]].values:
+            have = ", ".join(f"restbus.{r.name}.{s}" for r in nm.contract.restbus
+                             for s in r.values if s not in r.e2e_names) or "none"
+            raise ScenarioError(f"{w}.target: {target}: not a restbus signal (signals: {have})")
+    else:
+        raise ScenarioError(f"{w}.target: {target!r}: u.INPUT, param.NAME or restbus.FRAME.SIGNAL")
 
 
 def _dtc_names(prof, w: str) -> tuple[str, ...]:
