@@ -8,19 +8,24 @@ each frame as the ECU would (hil.contract.endpoint)."""
 
 from __future__ import annotations
 
+import json
+import threading
 import uuid
 from pathlib import Path
 
 import can
 import pytest
 
+from hil.cli import build_parser
+from hil.commands.ctl import cmd_ctl
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.contract.endpoint import Endpoint
 from hil.errors import HilError
 from hil.runtime.bridge import Bridge, BridgeConfig
 from hil.runtime.bus import BusConfig, ManagedBus
-from hil.runtime.control import Control
+from hil.runtime.control import Control, ControlServer
+from hil.runtime.restbus import Restbus
 
 NET = Path(__file__).resolve().parent / "profiles" / "forklift_net.yaml"
 LIFT, DRIVE = 0x3A0, 0x3A1
@@ -272,12 +277,6 @@ def test_check_request_is_the_one_check():
 def test_hil_ctl_net_fault_restbus_and_stimulus_reach_the_bench(tmp_path, capsys):
     """``hil ctl`` over the control socket (its argument parsing into requests), the bench
     stepped meanwhile; a refused request is one line, exit 2 (HilError)."""
-    import json
-    import threading
-
-    from hil.cli import build_parser
-    from hil.runtime.control import ControlServer, cmd_ctl
-    from hil.runtime.restbus import Restbus
     b = Bench(duration_s=10.0)
     b.br.restbus = Restbus(b.br, b.contract.restbus)
     b.br.tunable = ("load.payload",)

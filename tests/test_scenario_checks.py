@@ -225,7 +225,7 @@ def test_the_profile_is_found_relative_to_the_scenario(tmp_path, monkeypatch):
     with pytest.raises(ScenarioError) as e:
         load_scenario(p)
     assert str(e.value) == (f"{p}: profile: rigs/nope.yaml: no such profile file (relative to "
-                            f"{scen}) nor a shipped profile (forklift, forklift_ecu, "
+                            f"{scen}) nor a shipped profile (crane, forklift, forklift_ecu, "
                             f"forklift_fd, wheel_loader, wheel_loader_j1939)")
 
 

@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 import random
 
+from hil.contract.model import SignalKind
 from hil.errors import HilError
 from hil.runtime.control import check_bounds, si_value
 
