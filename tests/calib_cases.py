@@ -124,34 +124,50 @@ WHEEL_LOADER_CASES = [
 ]
 
 
-def profile_without(rig: str, effect: str | None, tmp_dir) -> "Path":
+# Grown seal friction on the wheel loader, whose profile has cylinder_friction on as a viscous
+# part alone (b = 2459 N*s/m): the seals' viscous part grown to 4000 N*s/m, and a Coulomb
+# force (1500 N) and a Stribeck hump (1000 N) on top, at three Stribeck velocities. Calibrated against the
+# profile as it is (the friction a re-fit, hil.analysis.known). (case id, overrides, truth)
+WL_PROFILE_B = 2459.0
+GROWN_FRICTION_CASES = [
+    (f"grown_vs{round(vs * 1e3)}",
+     {"effects.cylinder_friction.Fc": 1500.0, "effects.cylinder_friction.Fs": 1000.0,
+      "effects.cylinder_friction.vs": vs, "effects.cylinder_friction.b": 4000.0},
+     {"Fc": 1500.0, "Fs": 1000.0, "vs": vs, "b": 4000.0})
+    for vs in (0.005, 0.01, 0.02)]
+
+
+def profile_without(rig: str, effect: str | None, tmp_dir, edit=None) -> "Path":
     """A snapshot of ``hil/profiles/<rig>.yaml`` in ``tmp_dir`` with ``effect`` set to none (the
     profile under test must not declare the effect the session holds). The snapshot also
-    keeps a test run stable while the repository profile is being edited."""
+    keeps a test run stable while the repository profile is being edited. ``edit(raw)``:
+    a change of the snapshot's YAML (a test's coarser solver step)."""
     from pathlib import Path
     import yaml
     from hil.config.profile import PROFILE_DIR
     raw = yaml.safe_load((PROFILE_DIR / f"{rig}.yaml").read_text())
     if effect and effect in (raw.get("effects") or {}):
         raw["effects"][effect] = "none"
+    if edit is not None:
+        edit(raw)
     p = Path(tmp_dir) / f"{rig}_without_{effect or 'nothing'}.yaml"
     p.write_text(yaml.safe_dump(raw, sort_keys=False))
     return p
 
 
 def run_case(rig, tmp_path, cid, effect, overrides, *, disturb=None, seed=11, commands=None,
-             fs=500.0, plots=False, hidden_start=None):
+             fs=500.0, plots=False, hidden_start=None, edit_profile=None):
     """Generate a session (secret: overrides/disturb) and calibrate it against the profile
     without ``effect``. Returns (report, secret). Without the plots (``hil calibrate
     --no-plots``) unless asked: the report's figures are checked once
     (test_calibrate_forklift.py), and they cost a few CPU seconds a case.
     ``hidden_start``: the session starts at rest at this ``init.x0`` [m], which its sidecar
-    does not say (a secret too)."""
+    does not say (a secret too). ``edit_profile``: profile_without's ``edit``."""
     from hil.analysis.calibrate import calibrate
     from hil.config.profile import load_profile
     from hil.analysis.synthetic import generate
     pp = profile_without(rig, effect if effect and not effect.startswith("sensor_") else None,
-                         tmp_path)
+                         tmp_path, edit=edit_profile)
     prof = load_profile(pp)
     if commands is None:
         commands = forklift_commands() if rig == "forklift" else wheel_loader_commands(fs)

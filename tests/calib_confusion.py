@@ -20,6 +20,14 @@ from tests import calib_cases as cc
 from tests import calib_cases_ivp as ci
 
 
+GROWN = "grown: cylinder_friction"    # the profile's own effect grown (calibrated as a re-fit)
+
+
+def _effect(eff):
+    """The catalogue effect whose parameters a case's truth names."""
+    return eff.removeprefix("grown: ") if eff else eff
+
+
 def cases(rig):
     if rig == "forklift":
         for c in cc.FORKLIFT_CASES:
@@ -31,6 +39,8 @@ def cases(rig):
     else:
         for c in cc.WHEEL_LOADER_CASES:
             yield c[0], c[1], c[2], c[3], None
+        for cid, ov, truth in cc.GROWN_FRICTION_CASES:
+            yield cid, GROWN, ov, truth, None
         yield "ctrl", None, {}, {}, None
         yield "periodic", "outside: periodic p3 9 Hz", {}, {}, cc.periodic_pressure(9.0, 4e5, "p3")
 
@@ -41,6 +51,8 @@ def truths() -> dict:
     for rig, cs in (("forklift", cc.FORKLIFT_CASES), ("wheel_loader", cc.WHEEL_LOADER_CASES)):
         for c in cs:
             out[(rig, c[0])] = c[3]
+    for cid, _ov, truth in cc.GROWN_FRICTION_CASES:
+        out[("wheel_loader", cid)] = truth
     for c in ci.IVP_CASES:
         out[("ivp", c[0])] = c[3]
     return out
@@ -59,7 +71,7 @@ def from_record(path) -> None:
         if key in seen:
             continue
         seen.add(key)
-        eff = r["effect"]
+        eff = r["effect"] or ("cylinder_friction" if r["case"].startswith("grown_") else None)
         errs = [f"{k} {100 * (r['params'][f'{eff}.{k}'] / v - 1):+.1f} %"
                 if f"{eff}.{k}" in r["params"] else f"{k} -" for k, v in tr.get(key, {}).items()]
         best = max(r["before"], key=lambda c: (r["after"][c] or 0) - (r["before"][c] or 0))
@@ -78,12 +90,12 @@ def main(rigs):
             with tempfile.TemporaryDirectory() as d:
                 t0 = time.time()
                 seed = int(cid[4:]) if cid.startswith("ctrl") and cid[4:].isdigit() else (5 if cid == "ctrl" else 11)
-                real = eff if eff and not eff.startswith("outside") else None
+                real = eff if eff and not eff.startswith(("outside", "grown")) else None
                 rep, _ = cc.run_case(rig, Path(d), cid, real, ov, disturb=dist, seed=seed)
                 wall = time.time() - t0
             errs = []
             for k, v in truth.items():
-                key = f"{eff}.{k}"
+                key = f"{_effect(eff)}.{k}"
                 if key in rep["params"]:
                     errs.append(f"{k} {100 * (rep['params'][key]['value'] / v - 1):+.1f} %")
                 else:

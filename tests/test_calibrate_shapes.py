@@ -14,6 +14,7 @@ calibration it kills.
 """
 
 import numpy as np
+import pytest
 import yaml
 
 from hil.analysis.calibrate import calibrate
@@ -155,3 +156,42 @@ def test_joint_refit_rejects_a_spurious_third_effect(tmp_path):
     out = load_profile(tmp_path / "out" / "profile.yaml")
     assert {"pump_leakage", "cylinder_friction"} <= set(out.enabled_effects())
     assert "cylinder_leakage" not in out.enabled_effects()
+
+
+@pytest.mark.parametrize("cid", [c[0] for c in cc.GROWN_FRICTION_CASES])
+def test_grown_seal_friction_comes_back_part_by_part(tmp_path, cid):
+    """Wheel loader, whose profile has cylinder_friction on as a viscous part alone
+    (b = 2459 N*s/m): the seals grown to b = 4000 N*s/m with a Coulomb force of 1500 N and a
+    Stribeck hump of 1000 N on top, at a Stribeck velocity of 5, 10 or 20 mm/s. Found as the
+    profile's friction re-fitted, every part supported and within 15 % (observed within
+    3 %), the added viscous part (b over the profile's) too, the sign's smoothing stated.
+    Kills: a shape fit judged where its evaluation limit stopped it (SHAPE_CONTINUE = 0: at
+    20 mm/s the hump trades with the viscous and Coulomb parts, and the fit stopped at 20
+    evaluations lands with b -21 %, vs -27 %); a part rule or start that loses a part.
+    About a minute a case on a quiet machine (the shape's part rule re-fits each part's
+    absence)."""
+    _, ov, truth = next(c for c in cc.GROWN_FRICTION_CASES if c[0] == cid)
+    rep, _ = cc.run_case("wheel_loader", tmp_path, cid, None, ov)
+    assert rep["verdict"] == "effect_found", (rep["verdict"], rep["unexplained"])
+    assert rep["selected"] == ["cylinder_friction"], rep["selected"]
+    sel = [c for c in rep["candidates"] if c["selected"]]
+    assert len(sel) == 1 and sel[0]["kind"] == "refit"
+    sh = rep["shapes"]["cylinder_friction"]
+    assert sh["supported"] == ["coulomb", "stribeck", "viscous"], sh
+    for k, v in truth.items():
+        e = rep["params"][f"cylinder_friction.{k}"]
+        assert e["supported"] and e["identifiable"], (k, e)
+        assert abs(e["value"] / v - 1.0) <= 0.15, (k, e["value"], v)
+    b = rep["params"]["cylinder_friction.b"]
+    assert b["profile_value"] == cc.WL_PROFILE_B
+    added = (b["value"] - cc.WL_PROFILE_B) / (truth["b"] - cc.WL_PROFILE_B)
+    assert abs(added - 1.0) <= 0.15, ("added viscous part", added)
+    for c, d in rep["channels"].items():
+        assert d["verdict"] in ("effect", "within_tolerance"), (c, d)
+    # the sign's smoothing at zero velocity: held, and said so (the catalogue's 1 mm/s, which
+    # the session's plant ran with too)
+    sm = sh["sign_smoothing"]
+    assert sm["param"] == "cylinder_friction.v_eps" and sm["fitted"] is False
+    assert sm["value"] == 1e-3 and "catalogue" in sm["source"], sm
+    md = (tmp_path / f"out_{cid}" / "report.md").read_text()
+    assert "Sign at zero velocity: tanh(v / v_eps), cylinder_friction.v_eps = 1 mm/s, not fitted" in md
