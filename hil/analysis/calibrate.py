@@ -474,6 +474,7 @@ def _add_counts(prob, outs):
 
 
 PART_GAIN_MIN = 0.1     # held-out gain a part of an effect's law must bring over the other parts
+SHAPE_CONTINUE = 3      # continuations of a shape's full fit while its training cost falls
 
 SHAPE_RULE = ("each part of the law (Coulomb, Stribeck, viscous) is fitted together with the "
               f"others and kept while the data support it: held-out robust cost at least "
@@ -512,8 +513,20 @@ def fit_shape(prob, res, base: dict, base_val: float, Y_base, extra, progress=_p
     start = ft.shape_start(e, res.values)
     start.update({fp.name: res.values[fp.name] for fp in extra if fp.name in res.values})
     names = [p.name for p in ft.SHAPES[e]]
-    cur = _add_counts(prob, [_fit_job(prob, ft.shape_candidate(prob.model, e, names, start, kind),
-                                      base, base_val, start, 2 * MAX_NFEV, extra)])[0]
+    full = ft.shape_candidate(prob.model, e, names, start, kind)
+    cur = _add_counts(prob, [_fit_job(prob, full, base, base_val, start, 2 * MAX_NFEV, extra)])[0]
+    for _ in range(SHAPE_CONTINUE):
+        # the parts trade off (a Stribeck hump reaching the working speeds against the
+        # Coulomb force and the viscous part): a fit stopped by its evaluation limit goes on
+        # from its end while its training cost falls, so that the parts are judged on a
+        # converged fit (the wheel loader's hump at 20 mm/s needed 38 evaluations)
+        if cur.nfev < 2 * MAX_NFEV:
+            break
+        nxt = _add_counts(prob, [_fit_job(prob, full, base, base_val, cur.values, 2 * MAX_NFEV,
+                                          extra)])[0]
+        if not nxt.train_cost < (1.0 - 1e-3) * cur.train_cost:
+            break
+        cur = nxt
     progress(f"    {e} shape ({', '.join(names)}): held-out gain {cur.validation_gain:+.1%}")
     kept = list(names)
     parts: dict = {}
@@ -539,8 +552,14 @@ def fit_shape(prob, res, base: dict, base_val: float, Y_base, extra, progress=_p
         gain, imp = _with_without(prob, cur.Y, cur.val_cost, Y_base, base_val)
         parts[kept[0]] = {"status": "supported", "held_out_gain": gain, "improvement_tol": imp,
                           "note": "the last part: it stands or falls with the effect"}
-    cur.shape = {"parts": {p: parts[p] for p in names}, "supported": kept, "rule": SHAPE_RULE}
+    cur.shape = {"parts": {p: parts[p] for p in names}, "supported": kept, "rule": SHAPE_RULE,
+                 "sign_smoothing": ft.sign_smoothing(prob, e, base)}
     cur.warnings = _shape_warnings(cur)
+    sm, vs = cur.shape["sign_smoothing"], cur.values.get(f"effects.{e}.vs")
+    if sm and "stribeck" in kept and vs is not None and vs < 3.0 * sm["value"]:
+        cur.warnings.append(f"effects.{e}.vs: {vs:.3g} m/s within three times the sign's "
+                            f"smoothing v_eps = {sm['value']:.3g} m/s (held): the hump merges "
+                            "with the sign's ramp, vs and the breakaway force trade off with it")
     progress(f"    {e}: supported parts {', '.join(kept)}; held-out gain {cur.validation_gain:+.1%}")
     return cur
 
@@ -1242,6 +1261,11 @@ def write_markdown(report: dict, out: Path) -> Path:
             lines.append(f"| {part} | {st['status']} | {st['held_out_gain']:+.1%} | "
                          f"{st['improvement_tol']:.2f} | {st.get('reason', st.get('note', ''))} |")
         lines += ["", sh["rule"] + "."]
+        sm = sh.get("sign_smoothing")
+        if sm:
+            lines += ["", f"Sign at zero velocity: tanh(v / {sm['param'].split('.')[-1]}), "
+                          f"{sm['param']} = {fmt_num(sm['value'] * 1e3)} mm/s, not fitted: "
+                          f"{sm['source']}."]
     jr = report.get("joint_refit")
     if jr:
         lines += ["", "## Joint refit", "", f"Effects from the rounds: {', '.join(jr['effects'])}; "

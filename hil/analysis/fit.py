@@ -656,6 +656,28 @@ SHAPES = {
 }
 
 
+def sign_smoothing(prob, effect: str, base: dict) -> dict | None:
+    """The smoothing of a friction's sign at zero velocity, tanh(v/v_eps), as the shape fit
+    holds it (stated, not fitted): the value the model runs with and where it comes from
+    (the profile's leaf, an earlier round, or the catalogue's default). A fitted v_eps
+    would trade with the Stribeck velocity and the breakaway force at every start and stop
+    the data carry; held, a fitted vs within a few v_eps of it is flagged instead."""
+    full = f"effects.{effect}.v_eps"
+    if full not in prob.model.params:
+        return None
+    decl = next((q for q in CATALOGUE[effect].params if q.name == "v_eps"), None)
+    if full in base:
+        value, source = float(base[full]), "held at an earlier round's value"
+    elif full in prob.profile.sources:
+        value = float(prob.profile.values[full])
+        source = f"held at the profile's value ({prob.profile.sources[full]})"
+    else:
+        value = float(prob.profile.values.get(full, decl.default))
+        source = "held at the catalogue's default (plant.effects: numerical regularisation)"
+    return {"param": full.removeprefix("effects."), "value": value, "unit": "m/s",
+            "fitted": False, "source": source}
+
+
 def shape_candidate(model, effect: str, parts, start: dict, kind: str = "plant") -> Candidate:
     """A candidate of ``effect`` with only the named ``parts`` fitted (starting at
     ``start``, full parameter names, SI); the other parts fixed at the catalogue's defaults
