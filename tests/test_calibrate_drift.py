@@ -217,10 +217,19 @@ def test_a_laminar_leakage_growing_with_the_oil_warming_is_explained(tmp_path):
     the leakage's growth over the session within 15 % (observed 0.1 %). Kills: a drift
     without a leakage, the cylinder's leakage as the carrier (its fit leaves the pump's
     pressure), a tau fitted from one start (a local minimum at 0.24 training cost against
-    the truth's 0.068). About 2-4 minutes: the windows' trend test runs three times (plain,
-    with each leakage) and the carried fits start from three time constants."""
+    the truth's 0.068). About 560 plant runs: the windows' trend test runs three times
+    (plain, with each leakage) and the carried fits start from three time constants. So the
+    replay runs at the converter's modulation period, 125 us, four times the profile's
+    31.25 us (the forklift's convergence test puts it 0.05 % from the fine step;
+    docs/plant.md), and the session is generated at half that: the same runs and verdicts,
+    the growth and K as at the profile's step within 0.1 %, in half the time (1-2 minutes
+    instead of 2-4; the case is about what the drift carries, not the step)."""
+    def coarse(raw):
+        raw["solver"]["dt"] = {"value": 125, "unit": "us",
+                               "source": "test: conv.T_mod, the convergence test's 0.05 % step"}
     rep, _ = cc.run_case("forklift", tmp_path, "leakgrow", None,
-                         {**_on("pump_leakage", K=1e-12), **_on("viscosity_drift", r=0.5, tau=6.0)})
+                         {**_on("pump_leakage", K=1e-12), **_on("viscosity_drift", r=0.5, tau=6.0)},
+                         edit_profile=coarse)
     assert rep["verdict"] == "effect_found", (rep["selected"], rep["unexplained"])
     assert rep["selected"] == ["viscosity_drift"], rep["selected"]
     for c in ("speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el"):
