@@ -168,8 +168,8 @@ def test_grown_seal_friction_comes_back_part_by_part(tmp_path, cid):
     Kills: a shape fit judged where its evaluation limit stopped it (SHAPE_CONTINUE = 0: at
     20 mm/s the hump trades with the viscous and Coulomb parts, and the fit stopped at 20
     evaluations lands with b -21 %, vs -27 %); a part rule or start that loses a part.
-    About a minute a case on a quiet machine (the shape's part rule re-fits each part's
-    absence)."""
+    Longer than most cases: the shape's full fit may be continued, and the part rule
+    re-fits each part's absence."""
     _, ov, truth = next(c for c in cc.GROWN_FRICTION_CASES if c[0] == cid)
     rep, _ = cc.run_case("wheel_loader", tmp_path, cid, None, ov)
     assert rep["verdict"] == "effect_found", (rep["verdict"], rep["unexplained"])
