@@ -158,7 +158,11 @@ def test_joint_refit_rejects_a_spurious_third_effect(tmp_path):
     assert "cylinder_leakage" not in out.enabled_effects()
 
 
-@pytest.mark.parametrize("cid", [c[0] for c in cc.GROWN_FRICTION_CASES])
+# the suite runs the 20 mm/s case, where the hump reaches the working speeds and the parts
+# trade off (the one that failed); 5 and 10 mm/s are by_hand (and confusion-table) cases
+@pytest.mark.parametrize("cid", [pytest.param(c[0], marks=[] if c[0] == "grown_vs20" else
+                                              [pytest.mark.by_hand])
+                                 for c in cc.GROWN_FRICTION_CASES])
 def test_grown_seal_friction_comes_back_part_by_part(tmp_path, cid):
     """Wheel loader, whose profile has cylinder_friction on as a viscous part alone
     (b = 2459 N*s/m): the seals grown to b = 4000 N*s/m with a Coulomb force of 1500 N and a
