@@ -317,6 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where in the recording to start (s from its start; default 0)")
     p.add_argument("--play-to", type=positive_float, default=None, metavar="S",
                    help="where in the recording to end (default: its end); the last command is then held")
+    _output(p, "--a2l", default=None, metavar="F.a2l",
+            help="write the A2L of the XCP slave's variables (the profile's xcp: section) at start")
     p.set_defaults(target="hil.ecu.controller:cmd_controller")
 
     p = sub.add_parser("uds", help="UDS diagnostics (ISO 14229) with any ECU on the bus: DTCs, DIDs, sessions")

@@ -55,7 +55,7 @@ from plant.rigs import get_rig
 # the sections a profile may have (channels, sensors, adcs: hil.config.channels)
 TOP_LEVEL = ("name", "rig", "description", "citations", "params", "variants", "solver",
              "effects", "sensor_effects", "defaults", "channels", "sensors", "adcs", "bridge",
-             "logging", "contract", "diagnostics", "base")
+             "logging", "contract", "diagnostics", "xcp", "base")
 
 
 def _accuracy_only(entries) -> bool:
@@ -93,6 +93,8 @@ class Profile:
     logging: schema.LoggingSection = field(init=False, repr=False)
     diagnostics: schema.DiagnosticsSection | None = field(init=False, repr=False)
     """``diagnostics:``, UDS over ISO-TP (None: the profile has no diagnostics)"""
+    xcp: schema.XcpSection | None = field(init=False, repr=False)
+    """``xcp:``, XCP on CAN (None: the profile has no XCP)"""
     solver: schema.SolverSection = field(init=False, repr=False)
     defaults: dict[str, float] = field(init=False, repr=False)      # command -> SI
     variants: dict[str, dict[str, float]] = field(init=False, repr=False)
@@ -106,6 +108,7 @@ class Profile:
         sec = schema.check_sections(raw, spath)
         self.bridge, self.logging = sec.bridge, sec.logging
         self.diagnostics = sec.diagnostics
+        self.xcp = sec.xcp
         for i, name in enumerate(self.bridge.tunable):      # hil.runtime.control `set`
             if name not in model.params:
                 raise ProfileError(f"{spath}: bridge.tunable[{i}]: {name}: unknown parameter "

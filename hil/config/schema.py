@@ -631,6 +631,29 @@ class DiagnosticsSection:
         return sec
 
 
+# ------------------------------------------------------------------------------ xcp
+@dataclass(frozen=True)
+class XcpSection:
+    """``xcp:``, XCP on CAN (ASAM MCD-1 XCP) on the contract's bus (docs/diagnostics.md):
+    the reference controller's XCP slave and the bench's master. 11-bit ids."""
+    cmd_id: int = n("cmd_id", 0x6E0, "master -> slave id, the commands (CTO; default 0x6E0, "
+                    "chosen: free in the shipped contracts and beside UDS's 0x7E0)",
+                    lo=0, hi=0x7FF, unit="CAN id")
+    res_id: int = n("res_id", 0x6E1, "slave -> master id, the answers and the DAQ frames "
+                    "(default 0x6E1)", lo=0, hi=0x7FF, unit="CAN id")
+    a2l: str | None = text("a2l", "the A2L of an ECU under test, relative to the profile "
+                                  "(the reference controller writes its own)")
+
+    @classmethod
+    def parse(cls, raw: Any, file: str) -> "XcpSection | None":
+        if raw is None:
+            return None
+        sec = parse_section(cls, raw, file, "xcp")
+        if sec.cmd_id == sec.res_id:
+            raise ProfileError(f"{file}: xcp.res_id: 0x{sec.res_id:X} is also the cmd_id")
+        return sec
+
+
 # ------------------------------------------------------------------------------ logging
 @dataclass(frozen=True)
 class LoggingSection:
@@ -656,6 +679,7 @@ class Sections:
     bridge: BridgeSection
     logging: LoggingSection
     diagnostics: DiagnosticsSection | None = None
+    xcp: XcpSection | None = None
 
 
 def check_sections(raw: dict, file: str) -> Sections:
@@ -663,7 +687,8 @@ def check_sections(raw: dict, file: str) -> Sections:
     profile."""
     return Sections(bridge=BridgeSection.parse(raw.get("bridge"), file),
                     logging=LoggingSection.parse(raw.get("logging"), file),
-                    diagnostics=DiagnosticsSection.parse(raw.get("diagnostics"), file))
+                    diagnostics=DiagnosticsSection.parse(raw.get("diagnostics"), file),
+                    xcp=XcpSection.parse(raw.get("xcp"), file))
 
 
 # ------------------------------------------------------------------------------ rig-named

@@ -39,6 +39,11 @@ with each watched channel's test results (open wire, short, out of range from th
 own detection, stale when the channel's frame misses ``stale_cycles`` of its cycles);
 docs/diagnostics.md. The DTCs do not stop the machine: the stop above does, and latches.
 
+XCP. With an ``xcp:`` section the controller is also an XCP slave on CAN
+(hil.ecu.xcp_slave) over its table of variables (hil.ecu.xcp_memory: the cycle's state,
+position error, approach loop, targets, gains), and ``--a2l PATH`` writes the A2L of that
+table; its event channel is the control tick, sampled after the tick's command is sent.
+
 With ``--ecu-link PATH`` (hil.runtime.ecu_link; the bench's ``hil run --ecu-link PATH``) the
 controller offers its cycle's targets (``TARGETS`` of each cycle: the ``bridge.controller:``
 keys, with the schema's unit and bounds) as parameters the bench may change while it runs,
@@ -66,6 +71,8 @@ from hil.contract.endpoint import Endpoint
 from hil.ecu.cycles import (_SCHEMA, ForkliftCycle, PlaybackCycle, WheelLoaderCycle,  # noqa: F401
                             _si, check_target, cycle_targets, make_cycle)
 from hil.ecu.dtc_memory import DtcMemory, channel_results
+from hil.ecu.xcp_memory import XcpMemory, a2l_text, variables_for
+from hil.ecu.xcp_slave import XcpSlave
 try:        # the diag extra (udsoncan, can-isotp); without it the stand-in serves no UDS
     from hil.ecu.uds_server import UdsServer
     DIAG_MISSING = None
@@ -159,6 +166,7 @@ class Controller:
         self._volts: dict[str, float] = {}
         self._seen_k: dict[int, int] = {}
         self._diag_frames: list[tuple[int, tuple[str, ...], int]] = []
+        self.xcp: XcpSlave | None = None          # enable_xcp
         self._dec = {}
         for f in contract.sensors:
             conv = []
@@ -239,6 +247,34 @@ class Controller:
             chans = tuple(s.ref for s in f.signals if s.kind == "channel" and s.ref in watched)
             if chans:
                 self._diag_frames.append((f.frame_id, chans, every))
+
+    def enable_xcp(self, section, ecu_id: str) -> None:
+        """Serve XCP on CAN (hil.ecu.xcp_slave) on ``section``'s ids over the table of
+        hil.ecu.xcp_memory."""
+        ours = {f.frame_id for f in self.contract.sensors} | {f.frame_id for f in self.cmd_frames}
+        for key in ("cmd_id", "res_id"):
+            if getattr(section, key) in ours:
+                raise HilError(f"{self.contract.name}: xcp.{key}: "
+                               f"0x{getattr(section, key):X} is a frame of the contract")
+        mem = XcpMemory(variables_for(self), {0: ecu_id.encode(), 1: self.a2l_name().encode()})
+        self.xcp = XcpSlave(mem, section.cmd_id, section.res_id, self._send_xcp, self.period_s)
+
+    def a2l_name(self) -> str:
+        return f"hil_ref_{self.contract.name}"
+
+    def a2l(self) -> str:
+        """The A2L of the XCP slave's table (enable_xcp first)."""
+        return a2l_text(self.xcp.mem.table, project=self.a2l_name(),
+                        can={"cmd_id": self.xcp.cmd_id, "res_id": self.xcp.res_id},
+                        daq={"event": "tick", "period_s": self.period_s,
+                             "ticks": self.xcp.ts_ticks},
+                        ecu_id=self.a2l_name())
+
+    def _send_xcp(self, can_id: int, data: bytes) -> bool:
+        if self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False)):
+            return True
+        self.send_failed += 1
+        return False
 
     def _send_diag(self, can_id: int, data: bytes) -> None:
         if not self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False)):
@@ -397,6 +433,8 @@ class Controller:
         cpu0 = time.process_time()
         link = self.link
         uds = self.uds
+        xcp = self.xcp
+        xcp_id = xcp.cmd_id if xcp is not None else None
         while not self.stop_requested:
             if link is not None and not link.connected:
                 self._link_hello()          # until the bench's socket is there
@@ -410,6 +448,9 @@ class Controller:
                     and msg.arbitration_id in uds.ids:
                 uds.on_frame(msg.arbitration_id, msg.data)
                 uds.service()
+                continue
+            if msg is not None and msg.arbitration_id == xcp_id and not msg.is_extended_id:
+                xcp.on_frame(msg.data)
                 continue
             if msg is None:
                 if self.k is None and now - wall0 > wait_first_s:
@@ -470,6 +511,8 @@ class Controller:
                 cmd = self.cycle.step(t, self.meas)
             self.last_cmd = cmd
             self._send(cmd)
+            if xcp is not None and xcp.running:
+                xcp.tick(self.k)            # event 0: this tick's values, after its command
             if record_every and (self.k % record_every == 0):
                 self.record.append((self.k, self.bench_state, self.meas.get(pos),
                                     *[cmd.get(n, 0.0) for n in sorted(cmd)]))
@@ -503,6 +546,7 @@ class Controller:
                     "applied": self.link_applied},
                 "fault_detection": self.fault_detection, **self.cycle.report(),
                 "uds": None if self.uds is None else self.uds.report(),
+                "xcp": None if self.xcp is None else self.xcp.report(),
                 "position_channel": (self.channels[self.cycle.position].describe()
                                      if getattr(self.cycle, "position", None) in self.channels
                                      and hasattr(self.channels[self.cycle.position], "describe")
@@ -616,6 +660,13 @@ def cmd_controller(args) -> int:
                   flush=True)
         elif desc is not None:
             ctl.enable_diagnostics(desc, prof.diagnostics)
+        if prof.xcp is not None:
+            ctl.enable_xcp(prof.xcp, f"HIL-REF-CTL {prof.name} {cycle.name}")
+            if getattr(args, "a2l", None):
+                Path(args.a2l).parent.mkdir(parents=True, exist_ok=True)
+                Path(args.a2l).write_text(ctl.a2l())
+        elif getattr(args, "a2l", None):
+            raise HilError(f"--a2l: {prof.path}: xcp: missing (the profile has no XCP slave)")
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
         if getattr(args, "ecu_link", None):
             ctl.link = EcuEnd(args.ecu_link)

@@ -6,7 +6,11 @@ bench may change while it runs (``TARGETS``) with the schema's units and bounds.
   (acceleration), run at ``speed_max`` (constant speed), and decelerate on the decoded fork
   position: ``w <= w_max * sqrt(d / d_full)``, d the distance to go, ``d_full`` the braking
   distance from full speed at the ramp rate, estimated online from the measured fork speed
-  per unit pump speed; creep at ``speed_min`` in the last millimetres; stop within
+  per unit pump speed; and no faster than the approach loop, a fork speed of ``Kp * d + Ki *
+  integral(d dt)`` (its gains the characteristics an XCP master calibrates, hil.ecu.xcp_slave;
+  by default Kp = 40 1/s and Ki = 0, which the braking law always undercuts above the
+  tolerance, so the loop shapes the approach only once calibrated); creep at ``speed_min``
+  in the last millimetres; stop within
   ``tolerance``, wait ``settle`` with speed 0, close the valve; hold; then the same down to
   ``bottom_height``; close the valve; done.
 - wheel loader ``S1``..``S4`` (Rudzki 2025 Table 3: valve openings, i.e. flow rates
@@ -102,19 +106,31 @@ class ForkliftCycle:
         self.phases: list[dict] = []
         self.reached: dict[str, float] = {}
         self.done = False
+        # the approach loop (fork speed Kp * d + Ki * integral of d; calibrated over XCP)
+        self.kp = 40.0
+        self.ki = 0.0
+        self.integ = 0.0
+
+    def pos_error(self, x: float) -> float:
+        """The move's target minus the position ``x``: the top until the lower begins, then
+        the bottom."""
+        return (self.bottom if self.phase in ("lower", "stop_bottom", "done") else self.target) - x
 
     def _enter(self, phase, t, x):
         self.phase, self.t_phase = phase, t
         self.phases.append({"phase": phase, "t": round(t, 6), "x": x})
+        self.integ = 0.0
 
     def _move(self, t, x, w_meas, d, sign):
         """Speed reference for a move with ``d`` metres to go (sign +1 up, -1 down)."""
         dw = self.w_max * self.period / self.ramp
         w_ramp = abs(self.w) + dw
         w = min(self.w_max, w_ramp)
+        self.integ += max(d, 0.0) * self.period
         if self.gain is not None:
             d_full = self.gain * self.w_max * self.ramp / 2.0
-            w = min(w, self.w_max * math.sqrt(max(d, 0.0) / d_full))
+            w = min(w, self.w_max * math.sqrt(max(d, 0.0) / d_full),
+                    (self.kp * max(d, 0.0) + self.ki * self.integ) / self.gain)
         return sign * max(self.w_min, w)
 
     def step(self, t: float, meas: dict) -> dict:

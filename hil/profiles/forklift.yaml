@@ -232,6 +232,13 @@ diagnostics:
   block_size: 0                # the ECU receives a request's consecutive frames without blocks
   stmin: {value: 0, unit: ms, source: "chosen: the stand-in takes frames as fast as they come"}
 
+# --- xcp (owner: hil.ecu's XCP slave, hil.contract.xcp): XCP on CAN ---
+# docs/diagnostics.md. The reference controller is an XCP slave on these ids and writes its
+# A2L (its variables, their addresses) from the same table it serves.
+xcp:
+  cmd_id: 0x6E0                # master -> slave (chosen: free in the forklift's contracts)
+  res_id: 0x6E1                # slave -> master: answers and DAQ frames
+
 # --- logging (owner: hil io) ---
 logging:                       # read by hil.io.mcap_log (McapLogger)
   state_rate: {value: 1000, unit: Hz, source: "chosen: every 1 ms cycle, so that a logged run is a full-rate session and replays to the plant exactly (at 100 Hz the replay sees the 1 kHz commands only every 10 ms: fit 95-99 % on the demo instead of > 99.9 %)"}

@@ -28,6 +28,7 @@ hil.testing.html_report).
 from __future__ import annotations
 
 import json
+import math
 import os
 import shlex
 import shutil
@@ -41,6 +42,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from mcap.writer import Writer as McapWriter
 
 from hil.commands.demo import free_udp_port
 from hil.config.profile import load_profile
@@ -50,6 +52,7 @@ try:        # the diag extra (udsoncan, can-isotp): hil_bench.uds
     DIAG_MISSING = None
 except ModuleNotFoundError as e:
     UdsTester, DIAG_MISSING = None, e.name
+from hil.contract.xcp import XcpMaster, need_xcp, read_a2l
 from hil.errors import HilError
 from hil.procs import Child, error_tail
 from hil.runtime.bridge import all_rejected_lines
@@ -208,6 +211,9 @@ class HilBench:
         self._silenced: list[tuple[float, float]] = []  # (from, to): the test silenced the ECU
         self._closed = False
         self._uds: UdsTester | None = None
+        self._xcp: BenchXcp | None = None
+        # the A2L of the reference controller's XCP slave (it writes it at start)
+        self.a2l_path = self.out / "ecu.a2l"
         self.bus_args: list[str] = []
 
     # ---- start and stop ---------------------------------------------------------------
@@ -262,7 +268,9 @@ class HilBench:
                 "hil controller",
                 _hil("controller", "--profile", s.profile, *bus, *rt, "--linger", "1e6",
                      "--wait", "600", "--record", str(self.out / "ecu.json"),
-                     "--ecu-link", str(self.link_path), *s.ecu_args),
+                     "--ecu-link", str(self.link_path),
+                     *(["--a2l", str(self.a2l_path)] if self.profile.xcp is not None else []),
+                     *s.ecu_args),
                 log=self.ecu_err_path).start()
         if s.ecu_cmd:
             self._start_ecu_cmd()
@@ -403,6 +411,21 @@ class HilBench:
                 raise
         return self._uds.client
 
+    @property
+    def xcp(self) -> "BenchXcp":
+        """The bench's XCP master (pyxcp, hil.contract.xcp) on the bench's bus, to the ECU's
+        slave on the profile's ``xcp:`` ids, by the names of its A2L; opened at first use,
+        closed with the bench (its measurements then written to ``xcp.mcap``)."""
+        if self._xcp is None:
+            self._xcp = BenchXcp(self)
+        return self._xcp
+
+    def _open_bus(self):
+        opts = [self.bus_args[i + 1] for i, a in enumerate(self.bus_args) if a == "--bus-opt"]
+        cfg = bus_config(self.profile.bridge, self.spec.bus, self.spec.channel, opts,
+                         str(self.profile.path))
+        return open_bus(cfg)[0]
+
     def close(self) -> None:
         """Stop the bridge (its log is finished and kept) and the ECU."""
         if self._closed:
@@ -411,6 +434,8 @@ class HilBench:
         if self._uds is not None:
             self._uds.close()
             self._uds.bus.shutdown()
+        if self._xcp is not None:
+            self._xcp.close()
         try:
             if self.client is not None:
                 try:
@@ -578,7 +603,8 @@ class HilBench:
 
     # ---- assertions -------------------------------------------------------------------
     def _hist_for(self, name: str) -> Signal:
-        s = self.history(name)
+        # ``xcp.NAME``: a variable measured in the ECU over XCP (hil_bench.xcp)
+        s = self.xcp.signal(name[4:]) if name.startswith("xcp.") else self.history(name)
         self.asserted[name] = s
         return s
 
@@ -851,3 +877,135 @@ def _around(s: Signal, t: float, lo, hi, n: int = 6, disp: Display | None = None
         shown = disp.value(s.name, float(v)) if disp is not None else v
         lines.append(f"    t={s.t[j]:9.3f} s  {shown: .6g}{flag}")
     return "\n".join(lines)
+
+
+class BenchXcp:
+    """XCP in an ECU test (``hil_bench.xcp``): measure the ECU's variables by their A2L
+    names on a DAQ list of its control tick, read and calibrate them.
+
+    The samples carry the slave's timestamp; the reference controller's counts bench cycles,
+    so a sample's time is the plant's clock (``k * period``, the time of ``hil_bench.t``).
+    They are kept in memory and written to ``xcp.mcap`` beside the bridge's ``run.mcap``
+    when the bench closes (the bridge owns its log): topic ``/xcp/daq`` (one JSON message
+    per sample: ``t`` and each variable) and ``/xcp/download`` (each calibration), each
+    message's log time the plant's time."""
+
+    WAIT_S = 5.0            # wall seconds for the samples of the ticks the bench has run
+
+    def __init__(self, bench: HilBench):
+        need_xcp("hil_bench.xcp")
+        sec = bench.profile.xcp
+        if sec is None:
+            raise HilError(f"{bench.profile.path}: xcp: missing (no XCP on this profile)")
+        self.bench = bench
+        if sec.a2l is not None:
+            self.a2l_path = (Path(bench.profile.path).parent / sec.a2l)
+        elif bench.spec.reference:
+            self.a2l_path = bench.a2l_path
+        else:
+            raise HilError(f"{bench.profile.path}: xcp.a2l: missing (the A2L of the ECU "
+                           f"under test)")
+        self.variables = read_a2l(self.a2l_path)
+        self.bus = bench._open_bus()
+        try:
+            self.master = XcpMaster(self.bus, sec.cmd_id, sec.res_id, self.variables,
+                                    where="hil_bench.xcp")
+        except BaseException:
+            self.bus.shutdown()
+            raise
+        self.period_s = bench.period_s
+        self.rate = None
+        self.downloads: list[dict] = []
+        self.mcap_path = bench.out / "xcp.mcap"
+
+    def measure(self, names: list[str], rate: float) -> None:
+        """Measure ``names`` every ``rate`` seconds (a whole number of bench cycles: the
+        DAQ list's prescaler on the control tick) from now on."""
+        n = rate / self.period_s
+        if not (n >= 1 and abs(n - round(n)) < 1e-6):
+            raise HilError(f"hil_bench.xcp.measure: rate {rate:g} s is not a whole number of "
+                           f"bench cycles ({self.period_s * 1e3:g} ms)")
+        self.master.measure(list(names), int(round(n)))
+        self.rate = rate
+        self.k_start = self.bench.k
+
+    def upload(self, name: str) -> float:
+        return self.master.upload(name)
+
+    def download(self, name: str, value: float) -> None:
+        """Calibrate the characteristic ``name``: the ECU computes with it from its next
+        tick on (the bench holds in lockstep while it is written)."""
+        self.master.download(name, value)
+        rec = {"name": name, "value": float(value), "t": self.bench.t}
+        self.downloads.append(rec)
+        self.bench.changes.append({"op": "xcp_download", "t": self.bench.t,
+                                   "label": f"xcp {name} = {value:g}", "name": name,
+                                   "value": float(value)})
+        self.bench.marks.append((self.bench.t, f"xcp {name} = {value:g}"))
+
+    def _rows(self):
+        ts, rows = self.master.samples()
+        return np.asarray(ts, dtype=np.int64), rows
+
+    def signal(self, name: str) -> Signal:
+        """The samples of ``name`` so far, on the plant's clock; waits (wall time) for the
+        samples of the ticks the bench has run, and fails if they do not come."""
+        if name not in self.master.names:
+            raise HilError(f"hil_bench.xcp: {name}: not measured (measure({self.master.names}))")
+        b = self.bench
+        want = b.k - self.master.prescaler - 1     # the newest due sample the ECU has answered
+        deadline = time.monotonic() + self.WAIT_S
+        while True:
+            ts, rows = self._rows()
+            k_last = int(round(ts[-1] * 1e-9 / self.period_s)) if len(ts) else -1
+            if k_last >= want or time.monotonic() > deadline:
+                break
+            time.sleep(0.01)
+        if k_last < want:
+            raise HilError(f"hil_bench.xcp: {name}: the DAQ's last sample is at "
+                           f"{'none' if k_last < 0 else f't={k_last * self.period_s:.3f} s'}, "
+                           f"the bench at t={b.t:.3f} s")
+        i = self.master.names.index(name)
+        return Signal(f"xcp.{name}", ts * 1e-9, np.asarray([r[i] for r in rows], dtype=float))
+
+    def close(self) -> None:
+        try:
+            ts, rows = self._rows()
+            self.master.close()
+        finally:
+            self.bus.shutdown()
+        self._write_mcap(ts, rows)
+
+    def _write_mcap(self, ts, rows) -> None:
+        if not len(ts) and not self.downloads:
+            return
+        from_names = list(self.master.names)
+        with open(self.mcap_path, "wb") as f:
+            w = McapWriter(f)
+            w.start(profile="hil-bench", library="hil.testing.bench (xcp)")
+            sid = w.register_schema(name="hil.xcp.Sample", encoding="jsonschema", data=json.dumps(
+                {"type": "object", "properties": {"t": {"type": "number"}, **{
+                    n: {"type": "number", "description": self.variables[n].unit}
+                    for n in from_names}}}).encode())
+            daq = w.register_channel(topic="/xcp/daq", message_encoding="json", schema_id=sid,
+                                     metadata={"rate_s": str(self.rate),
+                                               "a2l": str(self.a2l_path)})
+            for t_ns, row in zip(ts.tolist(), rows):
+                msg = {"t": t_ns * 1e-9, **{n: _json_num(v) for n, v in zip(from_names, row)}}
+                w.add_message(channel_id=daq, log_time=t_ns, publish_time=t_ns, sequence=0,
+                              data=json.dumps(msg).encode())
+            if self.downloads:
+                sd = w.register_schema(name="hil.xcp.Download", encoding="jsonschema",
+                                       data=b'{"type": "object"}')
+                dl = w.register_channel(topic="/xcp/download", message_encoding="json",
+                                        schema_id=sd)
+                for d in self.downloads:
+                    t_ns = int(round(d["t"] * 1e9))
+                    w.add_message(channel_id=dl, log_time=t_ns, publish_time=t_ns, sequence=0,
+                                  data=json.dumps(d).encode())
+            w.finish()
+
+
+def _json_num(v):
+    v = float(v)
+    return v if math.isfinite(v) else None

@@ -40,6 +40,12 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       # polled every 10 ms from ``after`` (default 0) on; a clear (all, or a DTC's name)
       - expect: {dtc: P_CYL_OPEN_WIRE, status: confirmed, after: 3.0, within: 0.5}
       - {at: 5.0, uds: {clear_dtc: all}}
+      # XCP (the profile's xcp:, docs/diagnostics.md): measure the ECU's variables by their
+      # A2L names every ``rate`` s on its control tick (then ``xcp.NAME`` is a signal of the
+      # expectations), calibrate a characteristic (checked against the A2L's limits)
+      - {at: 0.0, xcp: {measure: [PosError, PidInt], rate: 0.01}}
+      - {at: 0.0, xcp: {download: {Kp: 4.0}}}
+      - expect: {signal: xcp.PosError, band: [-0.010, 0.010], from: 3.5, to: 4.0}
 
 An expectation names exactly one check (reach, band, or one of equals/above/below) and only
 that check's keys; its window lies within the run (``by``, ``to``, ``after + within`` at most
@@ -63,6 +69,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -73,7 +80,9 @@ from hil.config.profile import PROFILE_DIR, load_profile
 from hil.config.yamlfile import read_yaml
 from hil.contract.diagnostics import description_of
 from hil.contract.dbc import contract_for, profile_channels
+from hil.contract.xcp import read_a2l
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
+from hil.ecu.xcp_memory import variables_for
 from hil.errors import HilError
 from hil.profiles import shipped_profiles
 from hil.runtime.control import ECU_PREFIX, si_value, sensor_slots
@@ -81,7 +90,7 @@ from hil.testing.bench import ECUS, MODES, PLACEHOLDERS, HilAssertion, HilBench,
 from hil.testing.report import BENCH_ATTR, VERDICT_ATTR, raise_no_ecu, spec_for
 
 ACTIONS = ("fault", "clear", "set", "force", "release", "pause_link", "stop_ecu", "play",
-           "uds")
+           "uds", "xcp")
 TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", "ecu_ready",
        "duration", "steps", "description")
 # the kinds of event a bench run books (--events-file, the MCAP's /events): what an
@@ -246,6 +255,8 @@ def _load_form(path: str | Path) -> Scenario:
             if not isinstance(args["clear_dtc"], str) or not args["clear_dtc"]:
                 raise ScenarioError(f"{aw}.clear_dtc: {args['clear_dtc']!r} must be all or "
                                     f"a DTC's name")
+        elif act == "xcp":
+            args = _xcp_args(arg, aw)
         elif act == "pause_link":
             args = {"seconds": _num(arg, aw, 0.0)}
         elif act == "play":
@@ -295,6 +306,23 @@ def _end(x: float, where: str, duration: float) -> float:
     if x > duration + 1e-9:
         raise ScenarioError(f"{where}: {x:g} s is after the end (duration {duration:g} s)")
     return x
+
+
+def _xcp_args(arg, aw: str) -> dict:
+    """An ``xcp:`` step: ``{measure: [NAME, ...], rate: S}`` or ``{download: {NAME: V}}``."""
+    if isinstance(arg, dict) and "download" in arg:
+        a = _map(arg, aw, ("download",), ("download",))
+        d = a["download"]
+        if not isinstance(d, dict) or len(d) != 1:
+            raise ScenarioError(f"{aw}.download: {d!r} must be one {{NAME: value}}")
+        (name, v), = d.items()
+        return {"op": "download", "name": str(name), "value": _num(v, f"{aw}.download.{name}")}
+    a = _map(arg, aw, ("measure", "rate"), ("measure", "rate"))
+    names = a["measure"]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) and n
+                                                           for n in names):
+        raise ScenarioError(f"{aw}.measure: {names!r} must be a list of A2L names")
+    return {"op": "measure", "names": list(names), "rate": _num(a["rate"], f"{aw}.rate", 0.0)}
 
 
 def _expect(e, w: str, duration: float) -> dict:
@@ -439,6 +467,12 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
                     si_value(a["value"], None, f"{w}.value")
                 except HilError as e:
                     raise ScenarioError(str(e)) from None
+    xcp_vars = None
+    measured: set[str] = set()
+    for (_t, act, a), w in zip(sc.stimuli, sc.places):
+        if act == "xcp":
+            xcp_vars = _xcp_vars(prof, ecu, ecu_args, w) if xcp_vars is None else xcp_vars
+            _check_xcp(xcp_vars, a, w, prof.bridge.period_s, measured)
     dtc_names = None
     for (_t, act, a), w in zip(sc.stimuli, sc.places):
         if act == "uds":
@@ -457,9 +491,59 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
             if e["event"] not in EVENTS:
                 raise ScenarioError(f"{w}.event: {e['event']!r}: not an event of the bench "
                                     f"(events: {', '.join(EVENTS)})")
+        elif e["signal"].startswith("xcp."):
+            if e["signal"][4:] not in measured:
+                raise ScenarioError(f"{w}.signal: {e['signal']!r}: not measured by an xcp "
+                                    f"step (measured: {', '.join(sorted(measured)) or 'none'})")
         elif e["signal"] not in nm.signals:
             raise ScenarioError(f"{w}.signal: {e['signal']!r}: not a signal of {pname} "
                                 f"(signals: {', '.join(nm.signals)})")
+
+
+def _xcp_vars(prof, ecu: str, ecu_args, w: str) -> dict:
+    """The XCP variables of the bench's ECU (name -> (kind, lo, hi)): the reference
+    controller's table for its cycle (the same its A2L is written from), or the A2L the
+    profile's ``xcp.a2l`` names (read with pya2ldb)."""
+    if prof.xcp is None:
+        raise ScenarioError(f"{w}: profile {prof.name} has no xcp: section (no XCP)")
+    if prof.xcp.a2l is not None:
+        try:
+            vs = read_a2l(Path(prof.path).parent / prof.xcp.a2l)
+        except HilError as e:
+            raise ScenarioError(f"{w}: {e}") from None
+        return {n: (v.kind, v.lo, v.hi) for n, v in vs.items()}
+    if ecu != "reference":
+        raise ScenarioError(f"{w}: profile {prof.name}: xcp.a2l: missing (the A2L of the "
+                            f"ECU under test)")
+    args = list(ecu_args)
+    cycle = next((args[i + 1] for i, x in enumerate(args[:-1]) if x == "--cycle"), None)
+    shim = SimpleNamespace(cycle=make_cycle(prof, cycle), meas={}, k=0)
+    return {v.name: (v.kind, v.lo, v.hi) for v in variables_for(shim)}
+
+
+def _check_xcp(vs: dict, a: dict, w: str, period_s: float, measured: set) -> None:
+    if a["op"] == "download":
+        kind, lo, hi = vs.get(a["name"], (None, 0, 0))
+        if kind != "characteristic":
+            have = sorted(n for n, x in vs.items() if x[0] == "characteristic")
+            raise ScenarioError(f"{w}.download.{a['name']}: not a characteristic of the ECU "
+                                f"(characteristics: {', '.join(have) or 'none'})")
+        if not lo <= a["value"] <= hi:
+            raise ScenarioError(f"{w}.download.{a['name']}: {a['value']:g} is outside its "
+                                f"limits {lo:g} to {hi:g}")
+        return
+    for n in a["names"]:
+        if vs.get(n, (None,))[0] != "measurement":
+            have = sorted(m for m, x in vs.items() if x[0] == "measurement")
+            raise ScenarioError(f"{w}.measure: {n!r}: not a measurement of the ECU "
+                                f"(measurements: {', '.join(have)})")
+    r = a["rate"] / period_s
+    if not (r >= 1 and abs(r - round(r)) < 1e-6 and round(r) <= 255):
+        raise ScenarioError(f"{w}.rate: {a['rate']:g} s must be 1 to 255 bench cycles "
+                            f"({period_s * 1e3:g} ms each)")
+    if measured:
+        raise ScenarioError(f"{w}: a second xcp measure (one DAQ list a bench)")
+    measured.update(a["names"])
 
 
 def _dtc_names(prof, w: str) -> tuple[str, ...]:
@@ -546,6 +630,10 @@ def run_scenario(sc: Scenario, bench: HilBench) -> None:
             group = args["clear_dtc"]
             bench.at(t, lambda g=group: bench.uds.clear_dtc(
                 0xFFFFFF if g == "all" else bench.diagnostics.dtcs[g].number))
+        elif act == "xcp" and args["op"] == "download":
+            bench.at(t, lambda a=args: bench.xcp.download(a["name"], a["value"]))
+        elif act == "xcp":
+            bench.at(t, lambda a=args: bench.xcp.measure(a["names"], a["rate"]))
         else:
             bench.at(t, act, **args)
     for e in sc.expects:
