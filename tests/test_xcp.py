@@ -261,3 +261,25 @@ def test_a_scenario_xcp_step_of_the_right_form_loads(tmp_path):
     assert [a for _, act, a in sc.stimuli if act == "xcp"] == [
         {"op": "download", "name": "Kp", "value": 4.0},
         {"op": "measure", "names": ["PosError"], "rate": 0.01}]
+
+
+def test_random_frames_never_break_the_slave(forklift):
+    """20,000 random frames (random command codes and lengths, seeded) after CONNECT: each
+    answered with a positive answer or an error packet, or ignored after a DISCONNECT,
+    never an exception in the control task; the cycle's gains stay finite and in their
+    limits."""
+    slave, ctl, sent = _slave(forklift)
+    rng = np.random.default_rng(27)
+    codes = list(range(0xC0, 0x100))
+    for i in range(20_000):
+        if not slave.connected:
+            slave.on_frame(bytes([0xFF, 0]))
+        n = int(rng.integers(1, 9))
+        frame = bytes([codes[int(rng.integers(len(codes)))]]) + rng.bytes(n - 1)
+        before = len(sent)
+        slave.on_frame(frame)
+        if slave.running:
+            slave.tick(i)
+        assert all(f[1][:1] in (b"\xff", b"\xfe") or f[1][0] < 0xFC for f in sent[before:])
+    assert slave.counts["errors"] > 1000 and slave.counts["commands"] > 19_000
+    assert 0.1 <= ctl.cycle.kp <= 1000 and 0.0 <= ctl.cycle.ki <= 1000

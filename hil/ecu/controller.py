@@ -252,10 +252,11 @@ class Controller:
         """Serve XCP on CAN (hil.ecu.xcp_slave) on ``section``'s ids over the table of
         hil.ecu.xcp_memory."""
         ours = {f.frame_id for f in self.contract.sensors} | {f.frame_id for f in self.cmd_frames}
+        uds = set(self.uds.ids) | {self.uds.response_id} if self.uds is not None else set()
         for key in ("cmd_id", "res_id"):
-            if getattr(section, key) in ours:
-                raise HilError(f"{self.contract.name}: xcp.{key}: "
-                               f"0x{getattr(section, key):X} is a frame of the contract")
+            if getattr(section, key) in ours | uds:
+                raise HilError(f"{self.contract.name}: xcp.{key}: 0x{getattr(section, key):X} "
+                               f"is a frame of the contract or of UDS")
         mem = XcpMemory(variables_for(self), {0: ecu_id.encode(), 1: self.a2l_name().encode()})
         self.xcp = XcpSlave(mem, section.cmd_id, section.res_id, self._send_xcp, self.period_s)
 
