@@ -78,6 +78,10 @@ class RigSpec:
     module: str | None = None       # the compiled module, e.g. "plant.rigs.forklift"
     # rig-specific checks of validate: f(spec, p, dt) -> problem or None (plain Python)
     checks: tuple[Callable, ...] = field(default_factory=tuple)
+    # learned terms (plant.learned_spec): the sites where the step adds them, the signals
+    # they may be written in; () for a rig without slots
+    learned_sites: tuple[str, ...] = ()
+    learned_signals: tuple[str, ...] = ()
 
     def index(self, name: str) -> int:
         """Position of parameter ``name`` in the parameter vector."""
@@ -214,6 +218,15 @@ class Plant:
         self.x = self.model.init(self.p)
         self.y[:] = 0.0
         self.t = 0.0
+
+    def warm_up(self, u) -> None:
+        """One step with inputs ``u``, then back to the state before it: every compiled path
+        dispatched once before a paced loop starts."""
+        x0 = self.x.copy()
+        t0 = self.t
+        self.advance(u, 1)
+        self.x[:] = x0
+        self.t = t0
 
     def advance(self, u, n_sub: int = 1) -> np.ndarray:
         """``n_sub`` steps with inputs ``u``; returns the outputs (a view, copy to keep)."""

@@ -12,6 +12,7 @@ import yaml
 from hil.contract import e2e
 from hil.contract.busload import bus_load, check_bus_load, frame_bits
 from hil.contract.dbc import build_contract
+from hil.contract.model import E2E_KINDS, SignalKind
 from hil.errors import HilError
 from hil.config.profile import PROFILE_DIR
 
@@ -200,7 +201,7 @@ def test_precompiled_codec_equals_cantools_on_every_signal(name):
                 assert got == reread.decode(payload, decode_choices=False, scaling=True)
                 n_dec += 1
         # the bridge's input-only decode plan gives the same values as the full decode
-        names = [s.name for s in f.signals if s.kind == "input"]
+        names = [s.name for s in f.signals if s.kind == SignalKind.INPUT]
         if names:
             plan = codec.decoder(names)
             for _ in range(200):
@@ -241,7 +242,7 @@ def test_command_frames_carry_crc_and_counter():
     crc, cnt = cmd.signals[0], cmd.signals[1]
     assert (crc.start, crc.length) == (0, 8) and (cnt.start, cnt.length) == (8, 4)
     for s in c.sensors:
-        assert not any(x.kind in ("crc", "counter") for x in s.signals)
+        assert not any(x.kind in E2E_KINDS for x in s.signals)
 
 
 def test_bad_spec_one_line_errors():
@@ -260,9 +261,9 @@ def test_bad_spec_one_line_errors():
         build_contract("t", b, inputs=bridge_tiny.MODEL.inputs, outputs=bridge_tiny.MODEL.outputs, channels=None)
 
 
-@pytest.mark.parametrize("name", ["forklift", "wheel_loader"])
+@pytest.mark.parametrize("name", ["forklift", "wheel_loader", "crane"])
 def test_shipped_dbc_matches_the_profile(name):
-    """hil/profiles/NAME.dbc (for the ECU team) is what the bridge builds from the profile;
+    """profiles/NAME.dbc (for the ECU team) is what the bridge builds from the profile;
     after a change to the frames or the channels' encoding: hil dbc --profile NAME -o it."""
     c = _profile_contract(name)
     shipped = cantools.database.load_file(str(PROFILE_DIR / f"{name}.dbc"))
@@ -270,12 +271,12 @@ def test_shipped_dbc_matches_the_profile(name):
     for f in c.frames:
         m = shipped.get_message_by_frame_id(f.frame_id)
         assert (m.name, m.length, m.cycle_time) == (f.name, f.dlc, int(f.cycle_ms)), \
-            f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o hil/profiles/{name}.dbc"
+            f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o profiles/{name}.dbc"
         got = {(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.minimum, s.maximum, s.unit or "")
                for s in m.signals}
         want = {(s.name, s.start, s.length, s.signed, s.scale, s.offset, s.minimum, s.maximum, s.unit or "")
                 for s in f.signals}
-        assert got == want, f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o hil/profiles/{name}.dbc"
+        assert got == want, f"{name}.dbc is stale: regenerate with hil dbc --profile {name} -o profiles/{name}.dbc"
 
 
 @pytest.mark.parametrize("name", ["forklift", "wheel_loader"])

@@ -12,9 +12,16 @@ from pathlib import Path
 
 from hil.analysis.calibrate import calibrate, fmt_num
 from hil.analysis.fleet import calibrate_many
+from hil.config.profile import load_profile
+from hil.errors import HilError
 
 
 def cmd_calibrate(args) -> int:
+    prof = load_profile(args.profile)
+    if getattr(prof.model, "fmu", None) is not None:
+        raise HilError(f"{prof.path}: plant: hil calibrate fits the rigs' effects "
+                       f"(plant.effects); an FMU plant ({prof.model.fmu.path.name}) has none "
+                       f"(docs/fmu.md)")
     sessions = list(args.session) if isinstance(args.session, (list, tuple)) else [args.session]
     if len(sessions) > 1 or Path(sessions[0]).is_dir():
         rows = calibrate_many(sessions, args.profile, args.out, scheduler=args.scheduler,
@@ -23,7 +30,8 @@ def cmd_calibrate(args) -> int:
         for r in rows:
             print(f"{r['session']}: {r['verdict']}" + (f": {', '.join(r['effects'])}" if r["effects"] else ""))
         return 0
-    rep = calibrate(sessions[0], args.profile, args.out, plots=not args.no_plots)
+    rep = calibrate(sessions[0], args.profile, args.out, plots=not args.no_plots,
+                    adopt=getattr(args, "adopt", False))
     print(f"{rep['verdict']}" + (f": {', '.join(rep['selected'])}" if rep["selected"] else ""))
     for k, v in rep["params"].items():
         ci = v["ci95"]
@@ -39,4 +47,10 @@ def cmd_calibrate(args) -> int:
         print(f"  unexplained: {d['signature']}")
     for c, d in rep["imperfections"].items():
         print(f"  plain imperfection: {d['signature']}")
+    for law in (rep.get("proposed") or {}).get("laws", []):
+        print(f"  proposed ({law['status']}): {law['formula']}")
+        for c, d in law["held_out_systematic_rms"].items():
+            if d["before"] > d["tolerance"]:
+                print(f"    {c}: held-out {d['before']:.4g} -> {d['after']:.4g} {d['unit']} rms "
+                      f"(tolerance {d['tolerance']:.4g})")
     return 0

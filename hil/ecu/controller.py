@@ -37,7 +37,11 @@ Diagnostics. With a ``diagnostics:`` section in the profile the controller is a 
 (hil.ecu.uds_server) on the same bus, its DTC memory (hil.ecu.dtc_memory) fed every tick
 with each watched channel's test results (open wire, short, out of range from the channel's
 own detection, stale when the channel's frame misses ``stale_cycles`` of its cycles);
-docs/diagnostics.md. The DTCs do not stop the machine: the stop above does, and latches.
+docs/diagnostics.md. On a J1939 contract whose description gives SPNs it also speaks
+J1939-73's DM1/DM2/DM3/DM11 from its command frames' source address (hil.ecu.dm_server),
+out of the same DTC memory; a channel the contract carries as a value is tested for the
+value the contract gives a failed channel (signal_error). The DTCs do not stop the machine:
+the stop above does, and latches.
 
 XCP. With an ``xcp:`` section the controller is also an XCP slave on CAN
 (hil.ecu.xcp_slave) over its table of variables (hil.ecu.xcp_memory: the cycle's state,
@@ -54,22 +58,19 @@ run and in its summary.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import signal
 import sys
 import time
-from pathlib import Path
 
 import can
 
-from hil.config.profile import load_profile
-from hil.contract.dbc import Contract, contract_for, profile_channels
-from hil.contract.diagnostics import description_of
+from hil.contract.dbc import Contract
 from hil.contract.endpoint import Endpoint
+from hil.contract.model import SignalKind
 from hil.ecu.cycles import (_SCHEMA, ForkliftCycle, PlaybackCycle, WheelLoaderCycle,  # noqa: F401
                             _si, check_target, cycle_targets, make_cycle)
+from hil.ecu.dm_server import DmServer
 from hil.ecu.dtc_memory import DtcMemory, channel_results
 from hil.ecu.xcp_memory import XcpMemory, a2l_text, variables_for
 from hil.ecu.xcp_slave import XcpSlave
@@ -79,11 +80,19 @@ try:        # the diag extra (udsoncan, can-isotp); without it the stand-in serv
 except ModuleNotFoundError as e:
     UdsServer, DIAG_MISSING = None, e.name
 from hil.errors import HilError
-from hil.io.sessions import load_session
-from hil.runtime.bridge import BridgeConfig
-from hil.runtime.bus import ManagedBus, bus_config, with_fd
+from hil.runtime.bus import ManagedBus
 from hil.runtime.ecu_link import EcuEnd
-from hil.runtime.loop import realtime_setup
+
+
+# the ``bridge.controller:`` keys, the targets a diagnostics description may name
+TARGET_KEYS = tuple(_SCHEMA)
+
+
+def fault_debounce_cycles(profile, period_s: float) -> int:
+    """The profile's ``bridge.controller.fault_debounce`` (default 5 ms) in cycles of
+    ``period_s``, at least one."""
+    return max(1, int(round(_si(profile.controller, "fault_debounce", 5e-3, str(profile.path))
+                            / period_s)))
 
 
 class Controller:
@@ -102,15 +111,15 @@ class Controller:
         # (hil.contract.endpoint: identity, DLC, decode, clamp; encode, clamp, E2E)
         self.rx = {f.frame_id: Endpoint(f) for f in contract.sensors}
         self.tx = [Endpoint(f) for f in contract.commands]
-        trig = [f for f in contract.sensors if f.by_kind("tick")]
+        trig = [f for f in contract.sensors if f.by_kind(SignalKind.TICK)]
         if not trig:
             raise HilError(f"{contract.name}: bridge.frames: no sensor frame has a tick signal")
         self.trigger = trig[0]
-        self.tick_mod = 1 << self.trigger.by_kind("tick")[0].length
-        self._tick_name = self.trigger.by_kind("tick")[0].name
+        self.tick_mod = 1 << self.trigger.by_kind(SignalKind.TICK)[0].length
+        self._tick_name = self.trigger.by_kind(SignalKind.TICK)[0].name
         self.cmd_frames = contract.commands
         # command signal name -> the plant input it carries, per command frame
-        self._inputs = [[(s.name, s.ref) for s in f.by_kind("input")] for f in self.cmd_frames]
+        self._inputs = [[(s.name, s.ref) for s in f.by_kind(SignalKind.INPUT)] for f in self.cmd_frames]
         self.meas: dict[str, float] = {}
         self.raw: dict[str, float] = {}
         self.bench_state = None
@@ -141,7 +150,7 @@ class Controller:
         # state (another ECU stopped), then take over; found from the raw state bits
         self.join_after_watchdog = False
         self.joined_at_k = None
-        st = [(f.frame_id, s) for f in contract.sensors for s in f.signals if s.kind == "state"]
+        st = [(f.frame_id, s) for f in contract.sensors for s in f.signals if s.kind == SignalKind.STATE]
         self._state_sig = st[0] if st else None
         self._seen_running = False
         self.stop_requested = False
@@ -167,19 +176,24 @@ class Controller:
         self._seen_k: dict[int, int] = {}
         self._diag_frames: list[tuple[int, tuple[str, ...], int]] = []
         self.xcp: XcpSlave | None = None          # enable_xcp
+        # on a J1939 contract: its DM1/DM2/DM3/DM11 (hil.ecu.dm_server), and per channel the
+        # contract carries as a value, the value it gives a failed channel (signal_error)
+        self.dm: DmServer | None = None
+        self._value_fail: dict[str, tuple[float, float]] = {}
+        self._fresh_ticks = 1 << 62
         self._dec = {}
         for f in contract.sensors:
             conv = []
             for s in f.signals:
-                if s.kind == "channel":
+                if s.kind == SignalKind.CHANNEL:
                     ch = self.channels[s.ref]
                     form = s.channel_form          # counts, volts, or the value in SI
                     cnt = form == "counts"
                     conv.append((s.name, s.ref, ch.from_counts if cnt else
                                  ch.from_volts if form == "volts" else None, cnt))
-                elif s.kind == "output":
+                elif s.kind == SignalKind.OUTPUT:
                     conv.append((s.name, s.ref, None, False))
-                elif s.kind == "state":
+                elif s.kind == SignalKind.STATE:
                     conv.append((s.name, "_state", None, False))
             self._dec[f.frame_id] = conv
 
@@ -196,6 +210,9 @@ class Controller:
             self.raw[ref] = v
             if fn is None:
                 self.meas[ref] = float(v)
+                if counts:          # (fail value, tolerance): a value DTCs watch (signal_error)
+                    self._code_now[ref] = ("signal_error" if abs(v - counts[0]) <= counts[1]
+                                           else None)
             else:
                 x = float(fn(int(round(v)))) if counts else float(fn(float(v)))
                 self.meas[ref] = x
@@ -239,14 +256,35 @@ class Controller:
             if getattr(section, key) in ours:
                 raise HilError(f"{description.path}: diagnostics.{key}: "
                                f"0x{getattr(section, key):X} is a frame of the contract")
-        self.dtcs = DtcMemory(description, self.period_s)
+        # evaluated once a tick frame: on the J1939 contract every 10 bench periods
+        self.dtcs = DtcMemory(description, self.period_s, every=self._tick_every)
         self.uds = UdsServer(description, section, self.dtcs, self._send_diag, self.diag_value,
                              reset_refused=self._reset_refused)
         watched = set(self.dtcs.channels)
         for f, every in zip(self.contract.sensors, self._every):
-            chans = tuple(s.ref for s in f.signals if s.kind == "channel" and s.ref in watched)
+            chans = tuple(s.ref for s in f.signals if s.kind == SignalKind.CHANNEL and s.ref in watched)
             if chans:
                 self._diag_frames.append((f.frame_id, chans, every))
+                # every sensor frame came within this many ticks: none is stale (the quick
+                # test of _diagnose, before the one per frame)
+                self._fresh_ticks = min(self._fresh_ticks, description.stale_cycles * every)
+            for s in f.signals:
+                if s.kind == "channel" and s.ref in watched and s.channel_form == "value":
+                    fail = s.maximum if s.fail_value is None else s.fail_value
+                    self._value_fail[s.ref] = (float(fail), 0.5 * abs(s.scale or 1.0))
+            # in the frame's decoding plan, a value channel's 4th field is its fail value
+            self._dec[f.frame_id] = [(n, ref, fn, self._value_fail[ref] if fn is None and ref in
+                                      self._value_fail else counts)
+                                     for n, ref, fn, counts in self._dec[f.frame_id]]
+        if self.contract.j1939 is not None and any(d.spn is not None
+                                                   for d in description.dtcs.values()):
+            # the ECU's source address: that of its command frames (the contract's)
+            self.dm = DmServer(self.dtcs, self.cmd_frames[0].frame_id & 0xFF, self.period_s,
+                               self._send_j1939)
+
+    def _send_j1939(self, can_id: int, data: bytes) -> None:
+        if not self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=True)):
+            self.send_failed += 1
 
     def enable_xcp(self, section, ecu_id: str) -> None:
         """Serve XCP on CAN (hil.ecu.xcp_slave) on ``section``'s ids over the table of
@@ -304,12 +342,13 @@ class Controller:
         moving = [n for n, v in self.last_cmd.items() if abs(v) > 0.0]
         return f"commands {', '.join(moving)} not 0" if moving else None
 
-    def _diagnose(self) -> None:
-        """This tick's test results into the DTC memory."""
+    def _diagnose(self) -> bool:
+        """This tick's test results into the DTC memory; False when it was skipped."""
         k, n = self.k, self.dtcs.description.stale_cycles
-        if self.dtcs.settled and not any(self._code_now.values()) and all(
-                k - self._seen_k[fid] <= n * every for fid, _, every in self._diag_frames):
-            return          # every test passes again: this tick changes nothing
+        if self.dtcs.settled and not any(self._code_now.values()) and (
+                k - min(self._seen_k.values()) <= self._fresh_ticks or all(
+                k - self._seen_k[fid] <= n * every for fid, _, every in self._diag_frames)):
+            return False    # every test passes again: this tick changes nothing
         results = {}
         for fid, chans, every in self._diag_frames:
             stale = k - self._seen_k.setdefault(fid, k) > n * every
@@ -318,6 +357,7 @@ class Controller:
                                                      self._code_now.get(ref), stale).items():
                     results[(ref, fault)] = failed
         self.dtcs.evaluate(k, results, self.uds.snapshot)
+        return True
 
     def _status_value(self, kind: str, names: dict, sig) -> float:
         """The value (the DBC's scaling) of one status signal: ``phase`` the cycle's phase,
@@ -368,6 +408,12 @@ class Controller:
                 self.commands_sent += 1
             else:
                 self.send_failed += 1
+
+    def attach_link(self, path: str) -> None:
+        """The bench's side channel at ``path`` (``--ecu-link``, hil.runtime.ecu_link): this
+        cycle's targets offered at once, and again until the bench's socket is there."""
+        self.link = EcuEnd(path)
+        self._link_hello()
 
     def _link_hello(self) -> None:
         self.link.hello({"cycle": self.cycle.name, "targets": cycle_targets(self.cycle)})
@@ -436,19 +482,25 @@ class Controller:
         uds = self.uds
         xcp = self.xcp
         xcp_id = xcp.cmd_id if xcp is not None else None
+        uds_active = False
         while not self.stop_requested:
             if link is not None and not link.connected:
                 self._link_hello()          # until the bench's socket is there
             self.bus.poll()
-            busy = uds is not None and uds.busy
+            # the server is asked whether it is busy only after a frame of its own, until
+            # it is not (its ISO-TP state is a few calls: not paid every frame)
+            busy = uds_active and uds.busy
             if busy:
                 uds.service()               # consecutive frames, STmin, a pending answer
+            else:
+                uds_active = False
             msg = self.bus.recv(0.0005 if busy else 0.2)
             now = time.monotonic()
             if uds is not None and msg is not None and not msg.is_extended_id \
                     and msg.arbitration_id in uds.ids:
                 uds.on_frame(msg.arbitration_id, msg.data)
                 uds.service()
+                uds_active = True
                 continue
             if msg is not None and msg.arbitration_id == xcp_id and not msg.is_extended_id:
                 xcp.on_frame(msg.data)
@@ -462,7 +514,9 @@ class Controller:
                 continue
             f = self.sensors.get(msg.arbitration_id)
             if f is None or msg.is_error_frame:
-                self.other_frames += 1
+                if not (self.dm is not None and msg.is_extended_id and not msg.is_error_frame
+                        and self.dm.on_request(msg.arbitration_id, msg.data)):
+                    self.other_frames += 1
                 continue
             ep = self.rx[f.frame_id]
             why = ep.receive(msg.data, msg.is_extended_id, msg.is_fd)
@@ -503,7 +557,9 @@ class Controller:
                     if link is not None:        # the bench books it (event ecu_fault)
                         link.send({"op": "fault", **self.fault})
             if self.dtcs is not None:
-                self._diagnose()
+                evaluated = self._diagnose()
+                if self.dm is not None and (evaluated or self.k >= self.dm.due_k):
+                    self.dm.tick(self.k, evaluated)
             if self.fault is not None:
                 # stopped: every command 0 (speed 0, valves closed); the cycle stays stopped
                 cmd = {ref: 0.0 for ref in self._cmd_names()}
@@ -548,6 +604,7 @@ class Controller:
                 "fault_detection": self.fault_detection, **self.cycle.report(),
                 "uds": None if self.uds is None else self.uds.report(),
                 "xcp": None if self.xcp is None else self.xcp.report(),
+                "j1939_dm": None if self.dm is None else self.dm.report(),
                 "position_channel": (self.channels[self.cycle.position].describe()
                                      if getattr(self.cycle, "position", None) in self.channels
                                      and hasattr(self.channels[self.cycle.position], "describe")
@@ -556,7 +613,7 @@ class Controller:
                            + sorted(self._cmd_names()), "rows": self.record}}
 
     def _cmd_names(self):
-        return [s.ref for f in self.cmd_frames for s in f.by_kind("input")]
+        return [s.ref for f in self.cmd_frames for s in f.by_kind(SignalKind.INPUT)]
 
 
 def status_plan(contract: Contract, status: dict, period_s: float, source: str):
@@ -577,7 +634,7 @@ def status_plan(contract: Contract, status: dict, period_s: float, source: str):
         sig = next((x for x in ef.message.signals if x.name == sname), None)
         if sig is None:
             raise HilError(f"{where}: no signal {sname} in {fname}")
-        if ef.command is not None and any(d.name == sname and d.kind != "const"
+        if ef.command is not None and any(d.name == sname and d.kind != SignalKind.CONST
                                           for d in ef.command.signals):
             raise HilError(f"{where}: {sname} is mapped (the bench reads it as a command)")
         if not sig.choices:
@@ -622,80 +679,3 @@ def off_the_bridge_cpu() -> dict:
         return {"applied": True, "cpus": sorted(rest), "avoid": cpus[-1]}
     except (AttributeError, OSError) as e:
         return {"applied": False, "why": getattr(e, "strerror", None) or str(e)}
-
-
-def cmd_controller(args) -> int:
-    # the profile with its rig's numba-free spec: the ECU side compiles no plant step
-    prof = load_profile(args.profile)
-    bridge_sec = prof.bridge
-    channels = profile_channels(prof)
-    contract = contract_for(prof, channels=channels, warn=None)
-    cfg = BridgeConfig.from_section(bridge_sec)
-    # the cycle steps once per tick frame, at that frame's cycle time
-    ticks = [f.cycle_ms * 1e-3 for f in contract.sensors if f.by_kind("tick")]
-    step_s = max(ticks[0] if ticks else 0.0, cfg.period_ns * 1e-9)
-    cycle = make_cycle(prof, args.cycle, target=getattr(args, "target_height", None),
-                       hold=getattr(args, "hold", None), period=step_s)
-    if getattr(args, "play", None):
-        # a recorded session's commands as this ECU's, from --play-at on (loaded before
-        # the bus opens: the loop never waits for a file)
-        cycle = PlaybackCycle(cycle, load_session(args.play, prof), at=args.play_at,
-                              from_s=args.play_from, to_s=args.play_to,
-                              inputs=prof.model.inputs, period=step_s)
-    bcfg = with_fd(bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None),
-                              str(prof.path)), contract.has_fd)
-    bus = ManagedBus(bcfg)
-    # from here on every exit, a HilError included, closes the bus (an open python-can bus
-    # left to the garbage collector says it "was not properly shut down")
-    ctl = None
-    try:
-        bus.open()
-        ctl = Controller(contract, channels, cycle, bus, cfg.period_ns * 1e-9,
-                         status=prof.contract.controller if prof.contract is not None else None,
-                         source=str(prof.path))
-        ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
-        desc = description_of(prof, channels=tuple(channels or ()), targets=tuple(_SCHEMA))
-        if desc is not None and UdsServer is None:
-            print(f"controller: {prof.path}: diagnostics: no UDS server, {DIAG_MISSING} is "
-                  f"not installed (pip install 'hil-bench-bridge[diag]')", file=sys.stderr,
-                  flush=True)
-        elif desc is not None:
-            ctl.enable_diagnostics(desc, prof.diagnostics)
-        if prof.xcp is not None:
-            ctl.enable_xcp(prof.xcp, f"HIL-REF-CTL {prof.name} {cycle.name}")
-            if getattr(args, "a2l", None):
-                Path(args.a2l).parent.mkdir(parents=True, exist_ok=True)
-                Path(args.a2l).write_text(ctl.a2l())
-        elif getattr(args, "a2l", None):
-            raise HilError(f"--a2l: {prof.path}: xcp: missing (the profile has no XCP slave)")
-        ctl.fault_detection = not getattr(args, "no_fault_detection", False)
-        if getattr(args, "ecu_link", None):
-            ctl.link = EcuEnd(args.ecu_link)
-            ctl._link_hello()
-        ctl.fault_debounce_cycles = max(1, int(round(
-            _si(prof.controller, "fault_debounce", 5e-3, str(prof.path)) / (cfg.period_ns * 1e-9))))
-
-        def stop(*_):
-            ctl.stop_requested = True
-        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-            signal.signal(sig, stop)
-        rt = ({"sched_fifo": {"applied": False, "why": "--no-rt"}} if getattr(args, "no_rt", False)
-              else {"sched_fifo": realtime_setup(priority=40, cpu=None, mlock=False)["sched_fifo"],
-                    "affinity": off_the_bridge_cpu()})
-        print(f"hil controller: {prof.name} cycle {cycle.name} on {bcfg.describe()}; SCHED_FIFO "
-              f"{'applied' if rt['sched_fifo']['applied'] else 'not applied'}", file=sys.stderr, flush=True)
-        s = ctl.run(duration_s=args.duration, linger_s=getattr(args, "linger", 0.5),
-                    wait_first_s=getattr(args, "wait", 60.0))
-    finally:
-        bus.close()
-        if ctl is not None and ctl.link is not None:
-            ctl.link.close()
-    print(f"controller: {s['sensor_frames']} sensor frames, {s['commands_sent']} commands, "
-          f"{s['tick_gaps']} missed ticks, kernel drops {s['kernel_drops']}, "
-          f"rejected {s['rejected']}, done {s['done']}; "
-          f"reached {s['reached']}", file=sys.stderr)
-    s["realtime"] = rt
-    if getattr(args, "record", None):
-        Path(args.record).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.record).write_text(json.dumps(s))
-    return 0 if s["done"] or s["fault"] or args.duration is not None else 1

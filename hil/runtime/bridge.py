@@ -53,6 +53,7 @@ import numpy as np
 from hil.config.schema import BridgeSection
 from hil.contract.dbc import Contract
 from hil.contract.endpoint import RESYNC, Endpoint
+from hil.contract.model import E2E_KINDS, SignalKind
 from hil.errors import HilError
 from hil.runtime.bus import ManagedBus
 from hil.runtime.busio import BusIO, OwnFrames
@@ -181,11 +182,11 @@ class Bridge:
         self.stats = LoopStats(capacity=2_000_000, period_ns=cfg.period_ns)
         # the receiving end of each command frame (hil.contract.endpoint): identity, DLC,
         # E2E, decode and clamp of its input signals; and where each value goes in u
-        self.cmd_rx = {f.frame_id: Endpoint(f, [s.name for s in f.by_kind("input")],
+        self.cmd_rx = {f.frame_id: Endpoint(f, [s.name for s in f.by_kind(SignalKind.INPUT)],
                                             cfg.counter_max_delta)
                        for f in contract.commands}
         self._cmd_idx = {f.frame_id: tuple((s.name, self.model.inputs.index(s.ref))
-                                           for s in f.by_kind("input"))
+                                           for s in f.by_kind(SignalKind.INPUT))
                          for f in contract.commands}
         self.sensor_ids = {f.frame_id for f in contract.sensors}
         # each command frame's watchdog, a time: the frame's own (contract.frames.F.watchdog,
@@ -213,7 +214,7 @@ class Bridge:
         # lockstep: the ECU answers the tick frame of cycle k in cycle k + 1 when its
         # command is due, i.e. when the tick value is a multiple of the command's cycle
         self._lock_every = min(self._cmd_every.values(), default=1)
-        ticks = [int(s.maximum) for f in contract.sensors for s in f.by_kind("tick")]
+        ticks = [int(s.maximum) for f in contract.sensors for s in f.by_kind(SignalKind.TICK)]
         self._tick_mask = ticks[0] if ticks else (1 << 62) - 1
         # the sensor frames this bridge sent lately: the bus's echo of them is not another
         # bench's (hil.runtime.busio.OwnFrames)
@@ -254,6 +255,10 @@ class Bridge:
         self.j1939 = contract.j1939      # the bench's J1939 node, on a J1939 contract
         self.j1939_frames = 0            # requests and address claims answered
         self._asked: set[int] = set()    # own frames requested (J1939): sent next cycle
+        # the diagnostic traffic on the bus, decoded and logged (hil.contract.diag_trace:
+        # UDS, J1939 DM); set by hil run; None reads none of it
+        self.diag = None
+        self.diag_frames = 0
         self._build_tx()
         self.control = control
         self.ecu_link = None        # hil.runtime.ecu_link.BenchLink (hil run --ecu-link)
@@ -294,12 +299,12 @@ class Bridge:
         chan_used = {}
         # the frame with the tick goes last: it ends the cycle for the ECU, whose task then
         # has every value of the cycle (the others keep the contract's order)
-        sensors = sorted(self.contract.sensors, key=lambda f: bool(f.by_kind("tick")))
+        sensors = sorted(self.contract.sensors, key=lambda f: bool(f.by_kind(SignalKind.TICK)))
         # each channel is sampled once a cycle, whatever forms (counts, volts, measured
         # value) the frames carry it in: its slots in the cycle's list are contiguous
         forms: dict[str, list[str]] = {}
         for f in sensors:
-            for s in f.by_kind("channel"):
+            for s in f.by_kind(SignalKind.CHANNEL):
                 fl = forms.setdefault(s.ref, [])
                 if s.channel_form not in fl:
                     fl.append(s.channel_form)
@@ -316,7 +321,7 @@ class Bridge:
                                f"multiple of the period {period_ms:g} ms")
             sigs = []
             for s in f.signals:
-                if s.kind == "channel":
+                if s.kind == SignalKind.CHANNEL:
                     ch = self.channels[s.ref]
                     if s.ref not in chan_used:
                         chan_used[s.ref] = (ch, outs.index(s.ref), slot[(s.ref, forms[s.ref][0])])
@@ -324,19 +329,19 @@ class Bridge:
                     fv = s.maximum if s.fail_value is None else s.fail_value
                     sigs.append((s.name, "channel", slot[(s.ref, s.channel_form)],
                                  s.minimum, s.maximum, (fv, s.fail, f.name, s.ref)))
-                elif s.kind == "mux":                 # a multiplexed frame: its pages in turn
+                elif s.kind == SignalKind.MUX:         # a multiplexed frame: its pages in turn
                     sigs.append((s.name, "mux", tuple(s.ref), s.minimum, s.maximum, None))
-                elif s.kind == "const":               # an unmapped signal: its initial value
+                elif s.kind == SignalKind.CONST:       # an unmapped signal: its initial value
                     sigs.append((s.name, "const", float(s.ref), s.minimum, s.maximum, None))
-                elif s.kind == "output":
+                elif s.kind == SignalKind.OUTPUT:
                     sigs.append((s.name, "output", outs.index(s.ref), s.minimum, s.maximum,
                                  (s.maximum, "max", f.name, None)))
-                elif s.kind == "tick":
+                elif s.kind == SignalKind.TICK:
                     sigs.append((s.name, "tick", int(s.maximum), s.minimum, s.maximum, None))
-                elif s.kind in ("crc", "counter"):
+                elif s.kind in E2E_KINDS:
                     continue                          # written by the frame's E2E scheme
                 else:
-                    sigs.append((s.name, s.kind, None, s.minimum, s.maximum, None))
+                    sigs.append((s.name, str(s.kind), None, s.minimum, s.maximum, None))
             msg = can.Message(arbitration_id=f.frame_id, data=bytes(f.dlc),
                               is_extended_id=f.extended, is_fd=f.is_fd, bitrate_switch=f.is_fd)
             # the sending end of the frame (hil.contract.endpoint): its precompiled encoder;
@@ -428,6 +433,8 @@ class Bridge:
                     if got is not None:
                         self.logger.log("/ecu/" + got[0].name, t_ns, {"t": round(t_ns * 1e-9, 9), **got[1]})
                 return False
+            if self.diag is not None and self._diag(msg, t_ns):
+                return False
             if self.j1939 is not None and msg.is_extended_id and self._j1939(msg):
                 return False
             if fid in self.sensor_ids:
@@ -467,6 +474,33 @@ class Bridge:
                 cmd_u[idx] = vals[name]
             return True
         return False
+
+    def _diag(self, msg, t_ns: int) -> bool:
+        """A diagnostic frame (UDS, J1939 DM, hil.contract.diag_trace): its decoded
+        messages on their MCAP topics; a DM1 that changed and every DM2 an event (``dm1``,
+        ``dm2``: what ``hil_bench.dm1`` and the scenarios' ``dm1`` step read). True when
+        the frame was only that."""
+        got = self.diag.take(msg.arbitration_id, msg.is_extended_id, msg.data, t_ns * 1e-9)
+        if got is None:
+            return False
+        recs, consumed = got
+        lg = self.logger
+        for topic, rec in recs:
+            if lg is not None:
+                lg.log(topic, t_ns, {"t": round(t_ns * 1e-9, 9), **rec})
+            if rec.get("dm") in ("DM1", "DM2") and rec.get("changed"):
+                f = dict(source_address=rec["source_address"], dtcs=rec["dtcs"],
+                         lamps=rec["lamps"], transport=rec["transport"])
+                if rec["dm"] == "DM1":
+                    self.event("dm1", **f)
+                else:
+                    self.event("dm2", **f)
+        if consumed:
+            self.diag_frames += 1
+            if lg is not None:
+                lg.log_frame(t_ns, msg.arbitration_id, msg.is_extended_id, msg.dlc, msg.data,
+                             "rx", fd=msg.is_fd)
+        return consumed
 
     def _j1939(self, msg) -> bool:
         """A J1939 network-management frame for the bench (hil.contract.j1939): answer it.
@@ -607,6 +641,8 @@ class Bridge:
         for f, n_every, sigs, data, msg, encode in self.tx:
             if k % n_every and not (asked and f.frame_id in asked):
                 continue
+            # the plan's tags are plain words (the plan is built from the SignalKinds in
+            # _build_tx): a str compare here, no enum lookup per signal and cycle
             for sname, kind, ref, lo, hi, fail in sigs:
                 if kind == "channel":
                     v = cv[ref]
@@ -812,10 +848,7 @@ class Bridge:
                               for k in ("sched_fifo", "affinity", "mlockall")}
             self.interruptions = {"why": why}
         # warm up every path once outside the loop (numba dispatch), then start clean
-        x0 = self.plant.x.copy()
-        self.plant.advance(self.safe_u, 1)
-        self.plant.x[:] = x0
-        self.plant.t = 0.0
+        self.plant.warm_up(self.safe_u)
         fast = self.mode == "fast"
         pacer = self.pacer
         self._loop_thread = threading.get_ident()
@@ -981,6 +1014,8 @@ class Bridge:
                        "clamped": dict(self.clamped),
                        "resync": sum(rx.resyncs for rx in self.cmd_rx.values()),
                        "unknown_ids": self.unknown_ids, "error_frames": self.error_frames,
+                       "diagnostic": self.diag_frames,
+                       "diag_trace": None if self.diag is None else self.diag.report(),
                        "echo": self.echo_frames, "foreign": self.foreign_frames,
                        "foreign_by_id": {f"0x{k:X}": v for k, v in sorted(self.foreign_ids.items())},
                        "sensor_clamped": self.sensor_clamped,
@@ -1010,6 +1045,9 @@ class Bridge:
             "watchdog_s": {n: round(v, 9) for n, v in self.watchdog_s.items()},
             "final": {n: float(y[i]) for i, n in enumerate(self.model.outputs)},
         }
+        timing = getattr(self.plant, "timing", None)   # an FMU plant: its cycles' cost (hil.fmu)
+        if timing is not None:
+            out["plant"] = {"fmu": str(self.model.fmu.path), **timing(self.period_s)}
         if self.trace_every:
             out["trace"] = {"columns": self.trace_cols, "rows": self.trace}
         return out

@@ -91,6 +91,7 @@ import numpy as np
 
 from hil.config import units
 from hil.config.channels import parse_fault
+from hil.contract.model import SignalKind
 from hil.errors import HilError
 
 MAX_PER_CYCLE = 16          # requests applied per cycle at most; the rest wait a cycle
@@ -177,7 +178,7 @@ class Control:
         self.input_range: dict[str, tuple[float, float]] = {}
         self.input_unit: dict[str, str] = {}
         for f in getattr(getattr(bridge, "contract", None), "commands", ()):
-            for s in f.by_kind("input"):
+            for s in f.by_kind(SignalKind.INPUT):
                 lo, hi = self.input_range.get(s.ref, (s.minimum, s.maximum))
                 self.input_range[s.ref] = (min(lo, s.minimum), max(hi, s.maximum))
                 self.input_unit.setdefault(s.ref, s.unit)
@@ -709,34 +710,3 @@ class ControlClient:
 
     def __exit__(self, *exc):
         self.close()
-
-
-def cmd_ctl(args) -> int:
-    """``hil ctl --socket PATH OP ...``: one request, its acknowledgement as JSON on stdout;
-    a refused request is one line ``hil: ctl OP: PROBLEM``, exit 2."""
-    op = args.op.replace("-", "_")
-    msg: dict = {"op": op}
-    if op == "fault":
-        msg.update(channel=args.channel, kind=args.kind)
-        if args.value is not None:
-            msg["value"] = args.value
-    elif op == "clear":
-        msg.update(channel=args.channel, kind=args.kind)
-    elif op == "set":
-        msg.update(name=args.name, value=args.value)
-    elif op == "force":
-        msg.update(input=args.input, value=args.value)
-    elif op == "release":
-        msg["input"] = args.input
-    elif op == "pause_link":
-        msg["seconds"] = args.seconds
-    elif op == "read":
-        msg["names"] = args.names or None
-    elif op == "advance":
-        msg["seconds"] = args.seconds
-    with ControlClient(args.socket, timeout=args.timeout) as c:
-        ack = c.request(msg)
-    if not ack.get("ok"):
-        raise HilError(f"ctl: {ack.get('error')}")
-    print(json.dumps(ack))
-    return 0

@@ -38,7 +38,9 @@ from pathlib import Path
 from hil.config.channels import apply_faults
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
+from hil.contract.diag_trace import diag_trace_for
 from hil.errors import HilError
+from hil.fmu.plant import preflight_line
 from hil.io.mcap_log import McapLogger
 from hil.live.feed import LiveFeed, Tee, parse_live
 from hil.live.guard import TOKEN_ENV, check_origin_text
@@ -111,10 +113,9 @@ def mode_of(args) -> tuple[str, float]:
     return "realtime", 1.0
 
 
-def cmd_run(args) -> int:
-    if getattr(args, "live", None) is None and (getattr(args, "live_write", False)
-                                                or getattr(args, "live_allow_origin", None)):
-        raise HilError("--live-write, --live-allow-origin: only with --live")
+def run_from_args(args) -> int:
+    """The run ``hil run``'s arguments ask for (hil.commands.run), start to summary; its
+    exit code."""
     prof = load_profile(args.profile)
     bridge_sec = prof.bridge
     channels = profile_channels(prof)
@@ -133,6 +134,9 @@ def cmd_run(args) -> int:
     fault_events = apply_faults(channels or {}, args.fault)
     plant = prof.make_plant()
     mode, scale = mode_of(args)
+    slow = preflight_line(plant, cfg.period_ns * 1e-9, mode, scale)   # an FMU too slow for it
+    if slow:
+        print(f"hil run: {slow}", file=sys.stderr, flush=True)
     control_path = getattr(args, "control", None)
     hold = bool(getattr(args, "hold", False))
     if hold and not control_path:
@@ -162,6 +166,7 @@ def cmd_run(args) -> int:
                     rt=not getattr(args, "no_rt", False), control=control,
                     tunable=bridge_sec.tunable)
         bridge_ref["b"] = br
+        br.diag = diag_trace_for(prof, channels)
         if ecu_link_path:
             # the reference controller's targets and fault reports (hil.runtime.ecu_link)
             link = br.ecu_link = BenchLink(ecu_link_path, on_event=br.event).start()

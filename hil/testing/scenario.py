@@ -46,6 +46,10 @@ values as ``hil ctl`` takes them, SI numbers or texts with a unit)::
       - {at: 0.0, xcp: {measure: [PosError, PidInt], rate: 0.01}}
       - {at: 0.0, xcp: {download: {Kp: 4.0}}}
       - expect: {signal: xcp.PosError, band: [-0.010, 0.010], from: 3.5, to: 4.0}
+      # J1939 (docs/diagnostics.md): a DM1 the bench decoded (from any ECU, or from
+      # source_address) holding the DTC SPN/FMI at some time from ``after`` (default 0)
+      # to ``after + within``; a DTC of the profile's description when it gives SPNs
+      - expect: {dm1: {spn: 520192, fmi: 19}, after: 1.0, within: 1.0}
 
 An expectation names exactly one check (reach, band, or one of equals/above/below) and only
 that check's keys; its window lies within the run (``by``, ``to``, ``after + within`` at most
@@ -66,7 +70,6 @@ steps[I].KEY: PROBLEM``.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -80,6 +83,7 @@ from hil.config.profile import PROFILE_DIR, load_profile
 from hil.config.yamlfile import read_yaml
 from hil.contract.diagnostics import description_of
 from hil.contract.dbc import contract_for, profile_channels
+from hil.contract.model import SignalKind
 from hil.contract.xcp import read_a2l
 from hil.ecu.controller import check_target, cycle_targets, make_cycle
 from hil.ecu.xcp_memory import variables_for
@@ -99,7 +103,7 @@ TOP = ("name", "profile", "mode", "ecu", "ecu_args", "ecu_expected", "ecu_cmd", 
 EVENTS = ("watchdog", "resume", "ecu_connected", "second_bench", "log_failed", "control",
           "fault", "bus_failed", "bus_reopen_failed", "bus_reopened", "ecu_link", "ecu_param",
           "ecu_refused", "ecu_fault", "live_refused", "j1939_address_defended",
-          "j1939_address_lost", "sensor_failed", "sensor_recovered")
+          "j1939_address_lost", "sensor_failed", "sensor_recovered", "dm1", "dm2")
 # the keys of each kind of expectation (an expectation names exactly one check)
 CHECKS = {"reach": ("reach", "tol", "by", "hold_until"), "band": ("band", "from", "to"),
           "equals": ("equals", "after", "within"), "above": ("above", "after", "within"),
@@ -338,6 +342,19 @@ def _expect(e, w: str, duration: float) -> dict:
         _end(after + within, f"{w}.within: after + within", duration)
         return {"kind": "dtc", "dtc": e["dtc"], "status": e["status"], "after": after,
                 "within": within, "where": w, "polls": []}
+    if isinstance(e, dict) and "dm1" in e:
+        e = _map(e, w, ("dm1", "after", "within"), ("dm1", "within"))
+        d = _map(e["dm1"], f"{w}.dm1", ("spn", "fmi", "source_address"), ("spn", "fmi"))
+        for key, hi in (("spn", (1 << 19) - 1), ("fmi", 31), ("source_address", 0xFD)):
+            v = d.get(key, 0)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+                raise ScenarioError(f"{w}.dm1.{key}: {v!r} must be an integer 0..{hi}")
+        after = _num(e.get("after", 0.0), f"{w}.after", 0)
+        within = _num(e["within"], f"{w}.within", 0)
+        _end(after + within, f"{w}.within: after + within", duration)
+        return {"kind": "dm1", "spn": d["spn"], "fmi": d["fmi"],
+                "source_address": d.get("source_address"), "after": after, "within": within,
+                "where": w}
     if isinstance(e, dict) and "event" in e:
         e = _map(e, w, ("event", "after", "within"), ("event", "after", "within"))
         if not isinstance(e["event"], str) or not e["event"]:
@@ -414,7 +431,7 @@ def bench_names(profile: str, ecu: str = "reference", ecu_args=()) -> Names:
     # the control path's sensor names (hil.runtime.control.sensor_slots): sensor.CH and
     # sensor.CH.FORM for each form a frame carries the channel in
     forms = dict.fromkeys((s.ref, s.channel_form) for f in contract.sensors
-                          for s in f.by_kind("channel"))
+                          for s in f.by_kind(SignalKind.CHANNEL))
     sensors = sensor_slots({key: i for i, key in enumerate(forms)})
     m = prof.model
     signals = (tuple(m.outputs) + tuple(f"u.{n}" for n in m.inputs)
@@ -487,6 +504,8 @@ def check_names(sc: Scenario, profile: str, ecu: str = "reference", ecu_args=())
             if e["dtc"] not in dtc_names:
                 raise ScenarioError(f"{w}.dtc: {e['dtc']!r}: not a DTC of {pname} "
                                     f"(DTCs: {', '.join(dtc_names)})")
+        elif e["kind"] == "dm1":
+            _check_dm1(prof, e, w, pname)
         elif e["kind"] == "event":
             if e["event"] not in EVENTS:
                 raise ScenarioError(f"{w}.event: {e['event']!r}: not an event of the bench "
@@ -544,6 +563,20 @@ def _check_xcp(vs: dict, a: dict, w: str, period_s: float, measured: set) -> Non
     if measured:
         raise ScenarioError(f"{w}: a second xcp measure (one DAQ list a bench)")
     measured.update(a["names"])
+
+
+def _check_dm1(prof, e: dict, w: str, pname: str) -> None:
+    """A DM1 expectation's SPN/FMI: a DTC of the profile's description when the description
+    gives SPNs (an ECU of its own, undescribed, may send any)."""
+    try:
+        desc = description_of(prof)
+    except HilError as err:
+        raise ScenarioError(str(err)) from None
+    pairs = {(d.spn, d.fmi): n for n, d in (desc.dtcs.items() if desc else ()) if d.spn is not None}
+    if pairs and (e["spn"], e["fmi"]) not in pairs:
+        have = ", ".join(f"{s}/{f} ({n})" for (s, f), n in sorted(pairs.items()))
+        raise ScenarioError(f"{w}.dm1: SPN {e['spn']} FMI {e['fmi']}: not a DTC of {pname} "
+                            f"(SPN/FMI: {have})")
 
 
 def _dtc_names(prof, w: str) -> tuple[str, ...]:
@@ -679,6 +712,9 @@ def check(bench: HilBench, e: dict) -> None:
                 f"t={e['after']:g} s ({len(e['polls'])} polls; last status "
                 + (f"0x{last[1]:02X} at t={last[0]:.3f} s)" if last else "none)"))
         return
+    if k == "dm1":
+        bench.assert_dm1(e["spn"], e["fmi"], e["after"], e["within"], e["source_address"])
+        return
     if k == "reach":
         bench.assert_reaches(e["signal"], e["target"], e["tol"], e["by"], e["hold_until"])
     elif k == "band":
@@ -757,45 +793,3 @@ class ScenarioItem(pytest.Item):
 
     def reportinfo(self):
         return self.path, 0, f"scenario: {self.name}"
-
-
-def cmd_test(args) -> int:
-    """``hil test SCENARIO.hil.yaml [PYTEST ARGS]``: pytest on the scenario with the plugin;
-    pytest's exit code (0 passed, 1 failed, ...)."""
-    p = Path(args.scenario)
-    if not p.is_file():
-        raise HilError(f"{p}: -: no such scenario file")
-    if not p.name.endswith(".hil.yaml"):
-        raise HilError(f"{p}: -: a scenario file is named *.hil.yaml")
-    # a broken scenario is one line here, not a pytest error: checked against the bench the
-    # options give, as the plugin's collection checks it
-    load_scenario(p, **_bench_options(args.pytest_args))
-    # pytest loads the plugin by its entry point; with autoloading off, name it
-    extra = ["-p", "hil"] if os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD") else []
-    return int(pytest.main([str(p), *extra, *args.pytest_args]))
-
-
-def _bench_options(argv) -> dict:
-    """``--hil-profile``, ``--hil-ecu`` and ``--hil-ecu-arg`` among pytest's arguments (as
-    ``--opt VALUE`` or ``--opt=VALUE``), as :func:`load_scenario` takes them."""
-    out = {"profile": None, "ecu": None, "ecu_args": [], "ecu_cmd": None}
-    keys = {"--hil-profile": "profile", "--hil-ecu": "ecu", "--hil-ecu-arg": "ecu_args",
-            "--hil-ecu-cmd": "ecu_cmd"}
-    argv = list(argv)
-    i = 0
-    while i < len(argv):
-        a, val = argv[i], None
-        opt, eq, v = a.partition("=")
-        if opt in keys:
-            if eq:
-                val = v
-            elif i + 1 < len(argv):
-                val = argv[i + 1]
-                i += 1
-        if val is not None:
-            if keys[opt] == "ecu_args":
-                out["ecu_args"].append(val)
-            else:
-                out[keys[opt]] = val
-        i += 1
-    return out
