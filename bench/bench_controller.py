@@ -4,7 +4,8 @@ of its own that hands it the bench's sensor frames of ``TICKS`` ticks, made befo
 (each channel at 40 % of its span, as a healthy reading; the tick counting up) and keeps
 what it sends; the CPU of its ``run`` over them, per tick frame, best of ``REPEATS``.
 
-- forklift: 1 ms ticks, its UDS server and DTC memory on (diagnostics:), no request;
+- forklift: 1 ms ticks, its UDS server and DTC memory on (diagnostics:), its XCP slave
+  (xcp:), no request, no master;
 - wheel_loader_j1939: 10 ms ticks; with its diagnostics: its UDS server, DTC memory and
   J1939 DM server (DM1 once a second), no request; a checkout without them runs it bare.
 
@@ -130,12 +131,15 @@ def one(name: str) -> dict:
         bus.ctl = ctl
         if desc is not None:
             ctl.enable_diagnostics(desc, prof.diagnostics)
+        if getattr(prof, "xcp", None) is not None:          # a checkout with the XCP slave
+            ctl.enable_xcp(prof.xcp, f"HIL-REF-CTL {prof.name}")
         cpu0 = time.process_time()
         ctl.run(duration_s=None, linger_s=1e9, wait_first_s=1e9, record_every=0)
         cpu = time.process_time() - cpu0
         best = cpu if best is None else min(best, cpu)
         sent = bus.sent
-        diag = {"uds": ctl.uds is not None, "dm": getattr(ctl, "dm", None) is not None}
+        diag = {"uds": ctl.uds is not None, "dm": getattr(ctl, "dm", None) is not None,
+                "xcp": getattr(ctl, "xcp", None) is not None}
     return {f"controller_{name}_cpu_us_per_tick": round(best / ticks * 1e6, 2),
             f"controller_{name}_sent": sent,
             f"controller_{name}_ticks": ticks,

@@ -16,6 +16,7 @@ from hil.contract.model import SignalKind
 from hil.ecu.controller import (DIAG_MISSING, TARGET_KEYS, Controller, UdsServer,
                                 fault_debounce_cycles, off_the_bridge_cpu)
 from hil.ecu.cycles import PlaybackCycle, make_cycle
+from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.runtime.bridge import BridgeConfig
 from hil.runtime.bus import ManagedBus, bus_config, with_fd
@@ -59,6 +60,13 @@ def cmd_controller(args) -> int:
                   flush=True)
         elif desc is not None:
             ctl.enable_diagnostics(desc, prof.diagnostics)
+        if prof.xcp is not None:
+            ctl.enable_xcp(prof.xcp, f"HIL-REF-CTL {prof.name} {cycle.name}")
+            if getattr(args, "a2l", None):
+                Path(args.a2l).parent.mkdir(parents=True, exist_ok=True)
+                Path(args.a2l).write_text(ctl.a2l())
+        elif getattr(args, "a2l", None):
+            raise HilError(f"--a2l: {prof.path}: xcp: missing (the profile has no XCP slave)")
         ctl.fault_detection = not getattr(args, "no_fault_detection", False)
         ctl.frame_timeout = not getattr(args, "no_frame_timeout", False)
         ctl.set_frame_timeout(cfg.watchdog_cycles)
