@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import math
 import os
 import re
@@ -398,8 +399,32 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class _Stderr(logging.StreamHandler):
+    """A handler on whatever ``sys.stderr`` is when a record comes (not when it was made)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value):
+        pass
+
+
+def configure_logging() -> None:
+    """The library's diagnostics (module loggers under ``hil``) on stderr, one line each as
+    the library words them (``hil: warning: ...``, the summary on SIGUSR1): what a user of
+    the command line sees. A script that imports hil chooses its own."""
+    handler = _Stderr()
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    top = logging.getLogger("hil")
+    top.handlers[:] = [h for h in top.handlers if not isinstance(h, _Stderr)] + [handler]
+    top.setLevel(logging.INFO)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    configure_logging()
     module, func = args.target.split(":")
     try:
         check_outputs(args)

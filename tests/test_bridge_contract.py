@@ -3,6 +3,8 @@ hand computation, and the DBC round trip of every signal of every profile."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 
 import cantools
@@ -292,7 +294,8 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
     import can
     import numpy as np
 
-    from hil.runtime.bridge import Bridge, BridgeConfig
+    from hil.runtime.bridge import Bridge
+    from hil.runtime.spec import RunSpec
     from hil.runtime.bus import BusConfig, ManagedBus
     from hil.contract.dbc import contract_for, profile_channels
     from hil.config.profile import load_profile
@@ -306,8 +309,7 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
     bus.open()
     peer = can.Bus(interface="virtual", channel=chan)
     try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge),
-                    bus, channels=channels, mode="fast", rt=False)
+        br = Bridge(c, prof.make_plant(), dataclasses.replace(RunSpec.from_section(prof.bridge), mode="fast", realtime_setup=False), bus, channels=channels)
         assert all(f.codec.fast for f in c.sensors), "every frame is packed by the codec itself"
         outs = br.model.outputs
         rng = random.Random(7)

@@ -3,6 +3,8 @@ loop run end to end in lockstep against an ECU thread over a real python-can bus
 
 from __future__ import annotations
 
+import dataclasses
+
 import threading
 import uuid
 
@@ -11,7 +13,8 @@ import numpy as np
 import pytest
 
 from hil.contract import e2e
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.errors import HilError
 from hil.runtime.loop import LoopStats, Pacer, find_interruptions
@@ -75,10 +78,10 @@ def test_bridge_lockstep_against_ecu_thread():
     frame is answered by one command; no frame lost, none rejected, deterministic result."""
     chan = f"lk-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
     bus = ManagedBus(BusConfig("virtual", chan, {}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="fast", rt=False, trace_every=1)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="fast", realtime_setup=False, trace_every=1), bus)
     cmd, sens = c.frame("T_Cmd"), c.frame("T_Sens")
     stop = threading.Event()
     sent = [0]
@@ -128,10 +131,10 @@ def test_commands_waiting_when_a_stop_request_comes_are_booked_not_lost():
     a lockstep run loses no frame, and the demo's and the procs test's exact counts hold."""
     chan = f"st-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
     bus = ManagedBus(BusConfig("virtual", chan, {}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="fast", rt=False)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="fast", realtime_setup=False), bus)
     cmd = c.frame("T_Cmd")
     ecu = can.Bus(interface="virtual", channel=chan)
     snd = e2e.Sender(cmd.frame_id)
@@ -169,11 +172,11 @@ def test_paced_bridge_delivers_every_frame_in_order(bus_io):
     # spin 50 us of the 250 us wall period: the loop sleeps every cycle, so the ECU thread of
     # this same process gets the GIL (a spinning loop holds it for the 5 ms switch interval)
     # (the watchdog is set out of reach: a host stall must not make this a timing test)
-    cfg = BridgeConfig.from_section({**bridge_tiny.BRIDGE, "bus_io": bus_io, "watchdog_cycles": 10**6,
+    cfg = RunSpec.from_section({**bridge_tiny.BRIDGE, "bus_io": bus_io, "watchdog_cycles": 10**6,
                                      "spin": {"value": 50, "unit": "us", "source": "test"}}, "tiny")
     bus = ManagedBus(BusConfig("virtual", chan, {}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="scaled", scale=4.0, rt=False)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="scaled", scale=4.0, realtime_setup=False), bus)
     cmd, sens = c.frame("T_Cmd"), c.frame("T_Sens")
     stop = threading.Event()
     ticks, sent, ready = [], [0], threading.Event()
@@ -232,10 +235,10 @@ def test_bus_failure_in_an_io_thread_is_an_event_of_the_loop_and_the_bus_reopens
     failure is booked by the loop thread as an event, the loop reopens the bus and goes on."""
     chan = f"bf-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
     bus = ManagedBus(BusConfig("virtual", chan, {}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="scaled", scale=4.0, rt=False)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="scaled", scale=4.0, realtime_setup=False), bus)
     threads_seen = set()
     real_event = br.event
 
@@ -266,8 +269,8 @@ def test_bus_failure_in_an_io_thread_is_an_event_of_the_loop_and_the_bus_reopens
 
 def test_bus_io_setting_is_checked():
     with pytest.raises(HilError, match=r"^tiny: bridge.bus_io: 'interrupt' must be 'thread' or 'cycle'$"):
-        BridgeConfig.from_section({**bridge_tiny.BRIDGE, "bus_io": "interrupt"}, "tiny")
-    assert BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny").bus_io == "thread"
+        RunSpec.from_section({**bridge_tiny.BRIDGE, "bus_io": "interrupt"}, "tiny")
+    assert RunSpec.from_section(bridge_tiny.BRIDGE, "tiny").bus_io == "thread"
 
 
 class InterruptedClock:
@@ -337,10 +340,10 @@ class StuckSendBus(ManagedBus):
 def test_a_blocking_send_holds_up_the_transmit_thread_not_the_loop():
     chan = f"st-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section({**bridge_tiny.BRIDGE, "watchdog_cycles": 10**6}, "tiny")
+    cfg = RunSpec.from_section({**bridge_tiny.BRIDGE, "watchdog_cycles": 10**6}, "tiny")
     bus = StuckSendBus(BusConfig("virtual", chan, {}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="scaled", scale=4.0, rt=False)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="scaled", scale=4.0, realtime_setup=False), bus)
     peer = can.Bus(interface="virtual", channel=chan)
 
     def progress(b, k):                  # every 1000 cycles

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import signal
 import socket
@@ -19,7 +21,8 @@ import pytest
 from hil.config.profile import load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for, profile_channels
-from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
+from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import (BusConfig, ManagedBus, bus_config, kernel_drops, open_bus,
                              underlying_socket, with_fd)
 from hil.commands.demo import free_udp_port
@@ -63,11 +66,10 @@ def test_udp_receive_buffer_and_kernel_drop_counter():
 def test_bus_failure_is_reopened_with_backoff_and_the_plant_keeps_state():
     chan = f"re-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
-    events = []
-    bus = ManagedBus(BusConfig("virtual", chan, {}, 0), on_event=lambda k, **kw: events.append(k))
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
+    bus = ManagedBus(BusConfig("virtual", chan, {}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="fast", rt=False)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="fast", realtime_setup=False), bus)
     ecu = can.Bus(interface="virtual", channel=chan)
     snd = e2e.Sender(0x100)
     f = c.frame("T_Cmd")
@@ -87,6 +89,8 @@ def test_bus_failure_is_reopened_with_backoff_and_the_plant_keeps_state():
         br.step_cycle()                      # the loop keeps running meanwhile
         time.sleep(0.001)
         assert time.monotonic() - t_fail < 5.0
+    # the bus's events are the bridge's (it names itself to the bus it is given)
+    events = [e["kind"] for e in br.events if e["kind"].startswith("bus_")]
     assert events[0] == "bus_failed" and "bus_reopened" in events
     assert time.monotonic() - t_fail >= ManagedBus.BACKOFF_MIN * 0.9   # waited the backoff
     assert br.state == STATE_SAFE            # no commands meanwhile: the watchdog fired

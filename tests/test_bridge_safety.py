@@ -6,13 +6,16 @@ frames sent before it."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import uuid
 
 import can
 import pytest
 
 from hil.contract import e2e
-from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
+from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import BusConfig, ManagedBus
 
 import bridge_tiny
@@ -50,10 +53,10 @@ class Ecu:
 def rig():
     chan = f"t-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="fast", rt=False)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="fast", realtime_setup=False), bus)
     ecu = Ecu(c, chan)
     yield br, ecu
     ecu.bus.shutdown()

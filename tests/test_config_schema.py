@@ -74,7 +74,7 @@ def test_a_variant_applies_its_si_values(raws):
 
 # ------------------------------------------------------------------ units into SI
 def test_a_value_in_another_unit_lands_in_si(tmp_path, raws):
-    from hil.runtime.bridge import BridgeConfig
+    from hil.runtime.spec import RunSpec
 
     def edit(r):
         r["bridge"]["period"] = {"value": 1000, "unit": "us", "source": "t"}
@@ -86,7 +86,7 @@ def test_a_value_in_another_unit_lands_in_si(tmp_path, raws):
         r["bridge"]["controller"]["idle"] = 0.25            # a bare number: SI (s)
     prof = load_profile(_write(tmp_path, _edit(raws, "forklift", edit)))
     assert prof.bridge.period_s == pytest.approx(1e-3)
-    cfg = BridgeConfig.from_section(prof.bridge)
+    cfg = RunSpec.from_section(prof.bridge)
     assert cfg.period_ns == 1_000_000                       # 1000 us == 1 ms exactly
     assert cfg.lockstep_timeout_s == pytest.approx(0.15)
     assert cfg.lockstep_idle_s == pytest.approx(0.015)

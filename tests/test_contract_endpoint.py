@@ -6,6 +6,8 @@ bus; the controller runs its real receive loop on the same kind of bus."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import uuid
 
 import can
@@ -14,7 +16,8 @@ import pytest
 from hil.contract import e2e
 from hil.contract.endpoint import Endpoint
 from hil.ecu.controller import Controller
-from hil.runtime.bridge import STATE_ACTIVE, Bridge, BridgeConfig
+from hil.runtime.bridge import STATE_ACTIVE, Bridge
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import BusConfig, ManagedBus
 
 import bridge_tiny
@@ -24,10 +27,10 @@ import bridge_tiny
 def rig():
     chan = f"t-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="fast", rt=False)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="fast", realtime_setup=False), bus)
     ecu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     yield br, ecu, c
     ecu.shutdown()

@@ -4,6 +4,8 @@ acknowledged with that cycle, booked as events; the socket, ``hil run --control 
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import subprocess
@@ -18,9 +20,11 @@ from hil.config.profile import load_profile
 from hil.contract.dbc import profile_channels
 from hil.commands.demo import free_udp_port, hil_command
 from hil.io.mcap_read import read_mcap
-from hil.runtime.bridge import STATE_SAFE, Bridge, BridgeConfig
+from hil.runtime.bridge import STATE_SAFE, Bridge
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.control import MAX_PER_CYCLE, Control, ControlClient, ControlServer
+from hil.runtime.run import open_bench
 
 import bridge_tiny
 from test_bridge_safety import Ecu
@@ -32,12 +36,12 @@ ROOT = Path(__file__).resolve().parent.parent
 def rig():
     chan = f"t-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
     bus.open()
-    ctl = Control(history_s=1.0)
-    br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="fast", rt=False, control=ctl,
-                tunable=("tau",))
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(
+        cfg, mode="fast", realtime_setup=False, tunable=("tau",), control_history_s=1.0), bus)
+    ctl = Control(br.port, history_s=1.0)
     ecu = Ecu(c, chan)
     yield br, ctl, ecu
     ecu.bus.shutdown()
@@ -47,10 +51,10 @@ def rig():
 def test_requests_apply_at_the_next_cycle_boundary_and_ack_with_it(rig):
     br, ctl, ecu = rig
     for _ in range(5):
-        br.step_cycle()
+        br.step_cycle(ctl)
     r = ctl.submit({"op": "force", "input": "speed_ref", "value": 50.0, "id": 7})
     assert r.ack is None                       # nothing happens between cycles
-    br.step_cycle()                            # cycle 5 applies it
+    br.step_cycle(ctl)                            # cycle 5 applies it
     ack = r.wait(0)
     assert ack["ok"] and ack["id"] == 7 and ack["k"] == 5 and ack["t"] == pytest.approx(5e-3)
     # forced over the safe state (no ECU has spoken: the bench is safe)
@@ -58,27 +62,27 @@ def test_requests_apply_at_the_next_cycle_boundary_and_ack_with_it(rig):
     ev = br.events[-1]
     assert ev["kind"] == "control" and ev["op"] == "force" and ev["k"] == 5
     r = ctl.submit({"op": "release"})
-    br.step_cycle()
+    br.step_cycle(ctl)
     assert r.wait(0)["inputs"] == ["speed_ref"] and br.u[0] == 0.0
 
 
 def test_at_most_max_per_cycle_requests_per_cycle(rig):
     br, ctl, _ecu = rig
     reqs = [ctl.submit({"op": "read", "names": ["k"]}) for _ in range(MAX_PER_CYCLE + 3)]
-    br.step_cycle()
+    br.step_cycle(ctl)
     assert [r.ack["k"] for r in reqs[:MAX_PER_CYCLE]] == [0] * MAX_PER_CYCLE
     assert all(r.ack is None for r in reqs[MAX_PER_CYCLE:])
-    br.step_cycle()
+    br.step_cycle(ctl)
     assert [r.ack["k"] for r in reqs[MAX_PER_CYCLE:]] == [1] * 3
 
 
 def test_set_changes_a_tunable_parameter_and_refuses_others(rig):
     br, ctl, _ecu = rig
-    br.step_cycle()
+    br.step_cycle(ctl)
     ok = ctl.submit({"op": "set", "name": "tau", "value": "20 ms"})
     bad = ctl.submit({"op": "set", "name": "g", "value": 1.0})
     neg = ctl.submit({"op": "set", "name": "tau", "value": -1})
-    br.step_cycle()
+    br.step_cycle(ctl)
     assert ok.ack["ok"] and ok.ack["value"] == pytest.approx(0.02) and ok.ack["old"] == 0.05
     assert br.plant.p[bridge_tiny.I_TAU] == pytest.approx(0.02)
     assert not bad.ack["ok"] and "g: not tunable" in bad.ack["error"]
@@ -87,14 +91,14 @@ def test_set_changes_a_tunable_parameter_and_refuses_others(rig):
 
 def test_pause_link_sends_no_sensor_frames_for_its_cycles(rig):
     br, ctl, ecu = rig
-    br.step_cycle()
+    br.step_cycle(ctl)
     ctl.submit({"op": "pause_link", "seconds": 0.01})      # 10 cycles
     while ecu.bus.recv(0) is not None:
         pass
     sent = []
     for _ in range(14):
         k = br.pacer.k
-        br.step_cycle()
+        br.step_cycle(ctl)
         if any(m.arbitration_id == 0x200 for m in iter(lambda: ecu.bus.recv(0), None)):
             sent.append(k)
     assert sent == [11, 12, 13, 14]
@@ -105,11 +109,11 @@ def test_history_and_read_give_the_cycles_values(rig):
     ctl.submit({"op": "force", "input": "speed_ref", "value": 100.0})
     ctl.submit({"op": "force", "input": "valve_open", "value": 1.0})
     for _ in range(30):
-        br.step_cycle()
+        br.step_cycle(ctl)
     h = ctl.submit({"op": "history", "names": ["k", "t", "speed", "u.speed_ref", "state"],
                     "since": 10})
     rd = ctl.submit({"op": "read", "names": ["speed", "x_fork", "state"]})
-    br.step_cycle()
+    br.step_cycle(ctl)
     cols = h.ack["columns"]
     assert cols["k"] == list(range(10, 30)) and cols["t"][0] == pytest.approx(0.01)
     assert cols["u.speed_ref"] == [100.0] * 20 and set(cols["state"]) == {1.0}
@@ -118,18 +122,18 @@ def test_history_and_read_give_the_cycles_values(rig):
     assert rd.ack["values"]["speed"] == cols["speed"][-1]
     assert rd.ack["values"]["x_fork"] > 0
     bad = ctl.submit({"op": "history", "names": ["nope"]})
-    br.step_cycle()
+    br.step_cycle(ctl)
     assert not bad.ack["ok"] and "unknown name 'nope'" in bad.ack["error"]
 
 
 def test_advance_is_acknowledged_when_reached(rig):
     br, ctl, _ecu = rig
     r = ctl.submit({"op": "advance", "cycles": 3})
-    br.step_cycle()              # applied at 0: target 3
-    br.step_cycle()
-    br.step_cycle()
+    br.step_cycle(ctl)              # applied at 0: target 3
+    br.step_cycle(ctl)
+    br.step_cycle(ctl)
     assert r.ack is None
-    br.step_cycle()              # the boundary before cycle 3
+    br.step_cycle(ctl)              # the boundary before cycle 3
     assert r.wait(0)["reached_k"] == 3
 
 
@@ -137,7 +141,7 @@ def test_bad_requests_are_refused_not_raised(rig):
     br, ctl, _ecu = rig
     rs = [ctl.submit(m) for m in ({"op": "fly"}, {"op": "force", "input": "nope", "value": 1},
                                   {"op": "advance", "cycles": "ten"}, {"op": "clear"})]
-    br.step_cycle()
+    br.step_cycle(ctl)
     errs = [r.ack["error"] for r in rs]
     assert "unknown" in errs[0] and "unknown input 'nope'" in errs[1]
     assert "bad arguments" in errs[2] and "missing 'channel'" in errs[3]
@@ -157,7 +161,7 @@ def test_socket_server_speaks_json_lines_and_refuses_after_the_end(rig, tmp_path
         th.start()
         end = time.monotonic() + 5
         while th.is_alive() and time.monotonic() < end:
-            br.step_cycle()
+            br.step_cycle(ctl)
             time.sleep(0.001)
         th.join(1)
         assert out["a"]["ok"] and out["a"]["values"]["state"] == 1
@@ -305,26 +309,20 @@ def test_a_channel_carried_in_two_forms_is_recorded_and_read_under_its_own_names
     ECU's DBC (cantools), with the fork's transducer offset by 0.3 m and the cylinder's by
     20 bar, so that no other channel can stand in for them."""
     import can
-    prof = load_profile("forklift_ecu")
-    chans = profile_channels(prof)
-    from hil.contract.dbc import contract_for
-    c = contract_for(prof, channels=chans, warn=None)
     chan = f"t-{uuid.uuid4().hex[:8]}"
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     ecu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
-    ctl = Control(history_s=history_s)
-    try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=chans, mode="fast", rt=False, control=ctl)
+    spec = RunSpec.from_profile("forklift_ecu", bus="virtual", channel=chan, mode="fast",
+                                control_history_s=history_s)
+    with open_bench(spec) as run, ecu:
+        br, ctl, c = run.bridge, run.control, run.contract
         ctl.submit({"op": "fault", "channel": "x_fork", "kind": "offset", "value": "0.3 m"})
         ctl.submit({"op": "fault", "channel": "p_cyl", "kind": "offset", "value": "20 bar"})
         for _ in range(101):                # cycles 0..100: every frame is sent in cycle 100
-            br.step_cycle()
+            br.step_cycle(ctl)
         rd = ctl.submit({"op": "read"})
         names = ["sensor.x_fork", "sensor.p_pump.volts", "sensor.p_pump.counts", "sensor.p_cyl"]
         hist = ctl.submit({"op": "history", "since": 100, "names": ["k", *names]})
-        br.step_cycle()
+        br.step_cycle(ctl)
         vals = rd.wait(0)["values"]
         last = {}
         while (m := ecu.recv(0)) is not None:
@@ -347,6 +345,3 @@ def test_a_channel_carried_in_two_forms_is_recorded_and_read_under_its_own_names
                 assert cols[n] == [vals[n]], n
         else:
             assert not ack["ok"] and "keeps none" in ack["error"]
-    finally:
-        ecu.shutdown()
-        bus.close()

@@ -14,6 +14,8 @@ CI's guest run). Without vcan0 those skip; HIL_REQUIRE_VCAN=1 makes that a failu
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import os
@@ -326,17 +328,17 @@ def test_each_command_frame_s_cycle_time_sets_its_watchdog(ecu):
     """LIFT_CTRL_REQ is a 10 ms frame at a 1 ms bench period: its watchdog is
     watchdog_cycles of 10 ms, and the safe state comes that many bench cycles after the
     last frame, not watchdog_cycles."""
-    from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
+    from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge
+    from hil.runtime.spec import RunSpec
     from hil.runtime.bus import BusConfig, ManagedBus
     prof, channels, c = ecu
     chan = f"e-{uuid.uuid4().hex[:8]}"
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
     bus.open()
     peer = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
-    cfg = BridgeConfig.from_section(prof.bridge)
-    cfg.watchdog_cycles = 5
+    cfg = RunSpec.from_section(prof.bridge, watchdog_cycles=5)
     try:
-        br = Bridge(c, prof.make_plant(), cfg, bus, channels=channels, mode="fast", rt=False)
+        br = Bridge(c, prof.make_plant(), dataclasses.replace(cfg, mode="fast", realtime_setup=False), bus, channels=channels)
         tx = Endpoint(c.frame("LIFT_CTRL_REQ"))
         last = None
         for k in range(200):
@@ -510,7 +512,8 @@ def test_j1939_address_claim_request_and_nack():
     PGN it does not have, ignores a global one, and defends its address against a higher
     NAME but gives it up to a lower one."""
     from hil.contract import j1939
-    from hil.runtime.bridge import Bridge, BridgeConfig
+    from hil.runtime.bridge import Bridge
+    from hil.runtime.spec import RunSpec
     from hil.runtime.bus import BusConfig, ManagedBus
     prof = load_profile("wheel_loader_j1939")
     channels = profile_channels(prof)
@@ -531,9 +534,9 @@ def test_j1939_address_claim_request_and_nack():
         peer.send(can.Message(arbitration_id=j1939.frame_id(j1939.PGN_REQUEST, 0x27, 6, da),
                               data=pgn.to_bytes(3, "little"), is_extended_id=True))
     try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=channels, mode="fast", rt=False)
-        br.cfg.lockstep_idle_s = 0.001
+        # lockstep_idle_s: a tenth of the timeout, 1 ms
+        br = Bridge(c, prof.make_plant(), RunSpec.from_section(
+            prof.bridge, mode="fast", lockstep_timeout_s=0.01), bus, channels=channels)
         br.run(duration_s=0.003)
         first = drain()[0]
         assert first.arbitration_id == 0x18EEFF80 and first.is_extended_id   # prio 6, PGN 0xEE00
@@ -589,7 +592,8 @@ def test_a_j1939_contract_checks_source_addresses(tmp_path):
 def test_a_protected_sensor_frame_goes_out_with_its_e2e(tmp_path):
     """E2E on a bench -> ECU frame: the bridge writes the counter and the CRC, and the
     ECU's endpoint accepts every frame in sequence."""
-    from hil.runtime.bridge import Bridge, BridgeConfig
+    from hil.runtime.bridge import Bridge
+    from hil.runtime.spec import RunSpec
     from hil.runtime.bus import BusConfig, ManagedBus
     old = (' SG_ PumpPress_cnt : 0|16@1+ (1,0) [0|65535] "" VCU\n')
     new = (' SG_ Diag_Crc : 0|8@1+ (1,0) [0|255] "" VCU\n SG_ Diag_Ctr : 8|4@1+ (1,0) [0|15] "" VCU\n'
@@ -609,8 +613,7 @@ def test_a_protected_sensor_frame_goes_out_with_its_e2e(tmp_path):
     bus.open()
     peer = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=channels, mode="fast", rt=False)
+        br = Bridge(c, prof.make_plant(), dataclasses.replace(RunSpec.from_section(prof.bridge), mode="fast", realtime_setup=False), bus, channels=channels)
         rx = Endpoint(f)
         verdicts = []
         for _k in range(501):
@@ -711,28 +714,21 @@ def test_a_failed_channel_sends_what_its_mapping_chooses_and_is_logged_by_signal
 
     import can
 
-    from hil.runtime.bridge import Bridge, BridgeConfig
-    from hil.runtime.bus import BusConfig, ManagedBus
-    from hil.runtime.control import Control
+    from hil.runtime.bridge import Bridge
+    from hil.runtime.spec import RunSpec
+    from hil.runtime.run import open_bench
     p = _j1939_with_fail(tmp_path, {"PressA1": "error", "PressB1": "NotAvailable",
                                     "PressA2": {"raw": 0xFB00}},
                          'VAL_ 2365534336 PressB1 65024 "Error" 65535 "NotAvailable" ;\n')
-    prof = load_profile(p)
-    chans = profile_channels(prof)
-    c = contract_for(prof, channels=chans, warn=None)
     chan = f"t-{uuid.uuid4().hex[:8]}"
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     ecu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
-    ctl = Control(history_s=0.0)
-    msg = c.frame("BOOM_PRESS").source_message
-    try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=chans, mode="fast", rt=False, control=ctl)
+    with open_bench(RunSpec.from_profile(p, bus="virtual", channel=chan, mode="fast")) as run:
+        br, ctl = run.bridge, run.control
+        msg = run.contract.frame("BOOM_PRESS").source_message
 
         def press_frames(n):
             for _ in range(n):
-                br.step_cycle()
+                br.step_cycle(ctl)
             out = []
             while (m := ecu.recv(0)) is not None:
                 if m.arbitration_id == msg.frame_id:
@@ -744,9 +740,7 @@ def test_a_failed_channel_sends_what_its_mapping_chooses_and_is_logged_by_signal
         failed = press_frames(30)
         ctl.submit({"op": "clear", "channel": "p1"})
         after = press_frames(20)
-    finally:
-        ecu.shutdown()
-        bus.close()
+    ecu.shutdown()
     assert healthy and all(f["PressA1"] < 0xFB00 for f in healthy)
     assert failed and all(f == {"PressA1": 0xFE00, "PressB1": 0xFFFF, "PressA2": 0xFB00,
                                 "PressB2": 64255} for f in failed), failed[:2]

@@ -6,6 +6,8 @@ ECU team's DBC attached to the MCAP as given; ``hil contract check``'s warnings.
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import subprocess
 import threading
@@ -25,7 +27,8 @@ from hil.config.profile import PROFILE_DIR, load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for
 from hil.errors import HilError
-from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
+from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.ecu_frames import INTERVALS_KEPT, EcuFrameReader
 from hil.runtime.busio import BusIO
@@ -160,8 +163,7 @@ def _tiny_bridge(frames_edit=None):
     chan = f"t-{uuid.uuid4().hex[:8]}"
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
     bus.open()
-    br = Bridge(c, bridge_tiny.plant(), BridgeConfig.from_section(spec, "tiny"), bus,
-                mode="fast", rt=False)
+    br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(RunSpec.from_section(spec, "tiny"), mode="fast", realtime_setup=False), bus)
     ecu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     return br, ecu, bus, c.frame("T_Cmd")
 

@@ -100,10 +100,24 @@ def test_live_options_without_live_and_a_bad_origin_are_one_line_exit_2():
 
 
 # ---------------------------------------------------------------- the control socket
+class _Port:
+    """The least of a bridge's port (hil.runtime.bridge.BridgePort) a Control needs."""
+    period_s, outputs, inputs, sensor_slots, n_sensor_values, k = 1e-3, (), (), {}, 0, 0
+
+    def __init__(self):
+        self.paused = []
+
+    def pause(self, until_k):
+        self.paused.append(until_k)
+
+    def event(self, *a, **kw):
+        pass
+
+
 def test_control_socket_is_the_owners_only_and_its_folder_checked(tmp_path):
     old = os.umask(0o000)             # even under the most permissive umask
     try:
-        srv = ControlServer(Control(), tmp_path / "c.sock").start()
+        srv = ControlServer(Control(_Port()), tmp_path / "c.sock").start()
     finally:
         os.umask(old)
     try:
@@ -115,7 +129,7 @@ def test_control_socket_is_the_owners_only_and_its_folder_checked(tmp_path):
     open_dir.mkdir()
     open_dir.chmod(0o777)             # any user could swap the socket for their own
     with pytest.raises(HilError, match=r"^--control: .*shared/c\.sock: its folder .* is writable by every user"):
-        ControlServer(Control(), open_dir / "c.sock")
+        ControlServer(Control(_Port()), open_dir / "c.sock")
     assert not (open_dir / "c.sock").exists()
 
 
@@ -332,12 +346,12 @@ def test_hil_ctl_writes_within_bounds_are_applied(run):
 
 def test_pause_link_without_a_run_duration_has_a_stated_maximum():
     from hil.runtime.control import MAX_PAUSE_S
-    ctl = Control(history_s=0)
-    ctl.bridge = type("B", (), {"period_s": 1e-3, "tx_paused_until": 0,
-                                "event": lambda *a, **k: None})()
+    port = _Port()
+    ctl = Control(port, history_s=0)
     with pytest.raises(HilError, match=rf"<= {MAX_PAUSE_S:g} s; the stated maximum"):
         ctl._op_pause_link({"op": "pause_link", "seconds": 1e9}, 0)
     assert ctl._op_pause_link({"op": "pause_link", "seconds": MAX_PAUSE_S}, 0)["seconds"] == MAX_PAUSE_S
+    assert port.paused == [int(round(MAX_PAUSE_S / 1e-3))]
 
 
 # ---------------------------------------------------------------- beyond loopback

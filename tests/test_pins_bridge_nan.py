@@ -12,6 +12,8 @@ bridge cycle over a python-can virtual bus."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import re
 import uuid
@@ -22,7 +24,8 @@ import pytest
 
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.contract.dbc import contract_for, profile_channels
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import BusConfig, ManagedBus
 from plant.rig import Plant
 
@@ -74,8 +77,8 @@ def _received(tmp_path, encoding, n_cycles=6, k_nan=3):
     try:
         p = prof.param_vector()
         plant = _NanFrom(prof.model, p, prof.dt, CH, k_nan)
-        cfg = BridgeConfig.from_section(prof.bridge)
-        br = Bridge(c, plant, cfg, bus, channels=channels, mode="fast", rt=False)
+        cfg = RunSpec.from_section(prof.bridge)
+        br = Bridge(c, plant, dataclasses.replace(cfg, mode="fast", realtime_setup=False), bus, channels=channels)
         for _ in range(n_cycles):
             br.step_cycle()
             while (msg := peer.recv(0.0)) is not None:

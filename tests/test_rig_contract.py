@@ -129,10 +129,11 @@ def test_validate_refuses_bad_vectors_options_and_steps():
 
 def test_bridge_validates_the_plant_at_start():
     from hil.errors import HilError
-    from hil.runtime.bridge import Bridge, BridgeConfig
+    from hil.runtime.bridge import Bridge
+    from hil.runtime.spec import RunSpec
     f = load_profile("forklift")
     plant = f.make_plant(dt=7e-6)
-    cfg = BridgeConfig.from_section(f.section("bridge") or {}, str(f.path))
+    cfg = RunSpec.from_section(f.section("bridge") or {}, str(f.path))
     with pytest.raises(HilError, match="rig forklift: solver.dt = 7e-06 s must divide"):
         Bridge(None, plant, cfg, None)
 

@@ -18,6 +18,8 @@ receive thread's path), and two bridges stepped in turn (the cycle's path).
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import resource
 import signal
@@ -33,7 +35,8 @@ from mcap.reader import make_reader
 
 from hil.commands.demo import free_udp_port, hil_command
 from hil.io.mcap_read import read_mcap
-from hil.runtime.bridge import FOREIGN_LIMIT, Bridge, BridgeConfig
+from hil.runtime.bridge import FOREIGN_LIMIT, Bridge
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.busio import OwnFrames
 
@@ -97,12 +100,12 @@ def test_a_second_bench_on_the_bus_refuses_to_start(tmp_path):
     assert not [e for e in s["events"] if e["kind"] == "second_bench"]
 
 
-def test_a_second_bench_appearing_mid_run_stops_the_bridge(capsys):
+def test_a_second_bench_appearing_mid_run_stops_the_bridge(caplog):
     """The receive thread's path (real time, bus I/O in threads): a bench that appears while
     the bridge runs (one that did not listen first) stops it within FOREIGN_LIMIT frames."""
     chan = f"t-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": True}, 0))
     bus.open()
     other = can.Bus(interface="virtual", channel=chan)
@@ -120,8 +123,8 @@ def test_a_second_bench_appearing_mid_run_stops_the_bridge(capsys):
                                                         "bench_state": 1, "tick": tick})))
             time.sleep(0.001)
     try:
-        br = Bridge(c, bridge_tiny.plant(), cfg, bus, mode="realtime", rt=False)
-        assert br.cfg.bus_io == "thread"
+        br = Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="realtime", realtime_setup=False), bus)
+        assert br.spec.bus_io == "thread"
         timer = threading.Timer(0.0, intrude)
         timer.start()
         s = br.run(5.0)
@@ -135,7 +138,8 @@ def test_a_second_bench_appearing_mid_run_stops_the_bridge(capsys):
     fr = s["frames"]
     assert fr["foreign_by_id"] == {"0x200": fr["foreign"]} and fr["foreign"] >= FOREIGN_LIMIT
     assert fr["echo"] > 100 and s["bus_io"]["mode"] == "thread"
-    assert "another bench is sending this bridge's sensor frames (0x200" in capsys.readouterr().err
+    # said through the bridge's logger (the command line puts it on stderr as it is)
+    assert "another bench is sending this bridge's sensor frames (0x200" in caplog.text
 
 
 def _limit_file_size(n_bytes):
@@ -220,16 +224,16 @@ def test_a_hil_error_after_the_bus_opened_is_one_line():
         "hil: bridge.period: 0.00037 s is not a whole number of plant steps of 3.125e-05 s"]
 
 
-def test_two_bridges_in_cycle_mode_tell_echo_from_the_other_bench(capsys):
+def test_two_bridges_in_cycle_mode_tell_echo_from_the_other_bench(caplog):
     chan = f"t-{uuid.uuid4().hex[:8]}"
     c = bridge_tiny.contract()
-    cfg = BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny")
+    cfg = RunSpec.from_section(bridge_tiny.BRIDGE, "tiny")
     buses, brs = [], []
     for _ in range(2):
         bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": True}, 0))
         bus.open()
         buses.append(bus)
-        brs.append(Bridge(c, bridge_tiny.plant(), cfg, bus, mode="fast", rt=False))
+        brs.append(Bridge(c, bridge_tiny.plant(), dataclasses.replace(cfg, mode="fast", realtime_setup=False), bus))
     a, b = brs
     try:
         # bridge a runs alone for longer than it keeps its own payloads (two generations):
@@ -248,8 +252,7 @@ def test_two_bridges_in_cycle_mode_tell_echo_from_the_other_bench(capsys):
         assert a.stop_requested and a.foreign_frames == FOREIGN_LIMIT
         assert a.second_bench["ids"][0] == "0x200"
         assert n <= FOREIGN_LIMIT                      # one foreign 1 ms frame or more a cycle
-        err = capsys.readouterr().err
-        assert "another bench is sending this bridge's sensor frames" in err
+        assert "another bench is sending this bridge's sensor frames" in caplog.text
         # b, started later, saw a at once (a's ticks are ahead of its own)
         assert b.second_bench is not None and b.second_bench["k"] < a.second_bench["k"] - n_alone
     finally:

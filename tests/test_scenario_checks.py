@@ -5,6 +5,7 @@ scenario names before a bench starts; the profile is found relative to the scena
 
 from __future__ import annotations
 
+
 import re
 import shutil
 import subprocess
@@ -16,9 +17,8 @@ import pytest
 
 from hil.config.profile import PROFILE_DIR, load_profile
 from hil.contract.dbc import contract_for, profile_channels
-from hil.runtime.bridge import Bridge, BridgeConfig
-from hil.runtime.bus import BusConfig, ManagedBus
-from hil.runtime.control import Control
+from hil.runtime.run import open_bench
+from hil.runtime.spec import RunSpec
 from hil.testing.scenario import EVENTS, ScenarioError, bench_names, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -156,22 +156,13 @@ def test_the_names_checked_are_the_running_bridges(profile):
     """bench_names gives the names the control path of a bridge of that profile answers to
     (read and history: Control.columns, k and t) and its channels: built here in-process on
     a virtual bus, as hil run builds it."""
-    prof = load_profile(profile)
-    channels = profile_channels(prof)
-    contract = contract_for(prof, channels=channels, warn=None)
-    bus = ManagedBus(BusConfig("virtual", f"n-{uuid.uuid4().hex[:8]}", {}, 0))
-    bus.open()
-    try:
-        ctl = Control(history_s=0.01)
-        br = Bridge(contract, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=channels, mode="fast", rt=False, control=ctl,
-                    tunable=prof.bridge.tunable)
+    spec = RunSpec.from_profile(profile, bus="virtual", channel=f"n-{uuid.uuid4().hex[:8]}",
+                                mode="fast", control_history_s=0.01)
+    with open_bench(spec) as run:
         nm = bench_names(profile)
-        ecu = br.ecu.names()
-        assert sorted(nm.signals) == sorted([*ctl.columns(), "k", "t", *ecu])
-        assert sorted(nm.channels) == sorted(br.channels)
-    finally:
-        bus.close()
+        ecu = run.port.ecu.names()
+        assert sorted(nm.signals) == sorted([*run.control.columns(), "k", "t", *ecu])
+        assert sorted(nm.channels) == sorted(run.port.channels)
 
 
 def test_every_event_the_sources_book_is_known_to_the_scenarios():

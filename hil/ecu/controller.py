@@ -73,7 +73,7 @@ except ModuleNotFoundError as e:
     UdsServer, DIAG_MISSING = None, e.name
 from hil.errors import HilError
 from hil.io.sessions import load_session
-from hil.runtime.bridge import BridgeConfig
+from hil.runtime.spec import RunSpec
 from hil.runtime.bus import ManagedBus, bus_config, with_fd
 from hil.runtime.ecu_link import EcuEnd
 from hil.runtime.loop import realtime_setup
@@ -585,10 +585,10 @@ def cmd_controller(args) -> int:
     bridge_sec = prof.bridge
     channels = profile_channels(prof)
     contract = contract_for(prof, channels=channels, warn=None)
-    cfg = BridgeConfig.from_section(bridge_sec)
+    period_s = RunSpec.from_profile(prof).period_ns * 1e-9     # the bench's cycle
     # the cycle steps once per tick frame, at that frame's cycle time
     ticks = [f.cycle_ms * 1e-3 for f in contract.sensors if f.by_kind("tick")]
-    step_s = max(ticks[0] if ticks else 0.0, cfg.period_ns * 1e-9)
+    step_s = max(ticks[0] if ticks else 0.0, period_s)
     cycle = make_cycle(prof, args.cycle, target=getattr(args, "target_height", None),
                        hold=getattr(args, "hold", None), period=step_s)
     if getattr(args, "play", None):
@@ -605,7 +605,7 @@ def cmd_controller(args) -> int:
     ctl = None
     try:
         bus.open()
-        ctl = Controller(contract, channels, cycle, bus, cfg.period_ns * 1e-9,
+        ctl = Controller(contract, channels, cycle, bus, period_s,
                          status=prof.contract.controller if prof.contract is not None else None,
                          source=str(prof.path))
         ctl.join_after_watchdog = bool(getattr(args, "join_after_watchdog", False))
@@ -621,7 +621,7 @@ def cmd_controller(args) -> int:
             ctl.link = EcuEnd(args.ecu_link)
             ctl._link_hello()
         ctl.fault_debounce_cycles = max(1, int(round(
-            _si(prof.controller, "fault_debounce", 5e-3, str(prof.path)) / (cfg.period_ns * 1e-9))))
+            _si(prof.controller, "fault_debounce", 5e-3, str(prof.path)) / (period_s))))
 
         def stop(*_):
             ctl.stop_requested = True

@@ -21,6 +21,7 @@ in the loop.
 from __future__ import annotations
 
 import json
+import logging
 import secrets
 import sys
 import threading
@@ -28,12 +29,14 @@ import threading
 from hil.errors import HilError
 from hil.io.mcap_log import McapLogger
 from hil.live.guard import TOKEN_ENV, is_loopback
-from hil.live.params import ecu_state, tunable_values
+from hil.live.params import ecu_state
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765              # Foxglove's default WebSocket port: the app connects to it as is
 LIVE_PENDING_BYTES = 4 << 20     # bound of the loop side's buffer towards the live server
 STATE_PERIOD_S = 0.05            # /bench/state every 50 ms of simulated time (20 Hz)
+
+log = logging.getLogger(__name__)
 
 
 def parse_live(text: str | None) -> tuple[str, int]:
@@ -55,14 +58,14 @@ class LiveFeed(McapLogger):
     ``LiveFeed(host, port, http_port=None, profile=None, dbc_text=None, params=None)``;
     ``start()`` returns once the server listens (``ws_port`` and ``http_port`` are then the
     bound ports, also with port 0). ``params`` is the description of the parameters and
-    faults the server offers (hil.live.params). ``on_request(fn)`` gets each client request
-    (a dict) in the feed's reader thread.
+    faults the server offers (hil.live.params). ``on_request`` gets each client request
+    (a dict) in the feed's reader thread, ``on_event`` each refusal the server reports.
     """
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
                  http_port: int | None = None, profile=None, dbc_text: str | None = None,
                  params: dict | None = None, name: str = "hil", token: str | None = None,
-                 write: bool = False, allow_origins=(), **kw):
+                 write: bool = False, allow_origins=(), on_request=None, on_event=None, **kw):
         kw.setdefault("max_pending_bytes", LIVE_PENDING_BYTES)
         kw.setdefault("fsync", False)
         super().__init__(f"live-{host}-{port}", profile=profile, dbc_text=dbc_text,
@@ -74,8 +77,8 @@ class LiveFeed(McapLogger):
         self.server_name = name
         self.ws_port: int | None = None
         self.http_port: int | None = None
-        self._on_request = None
-        self._on_event = None
+        self._on_request = on_request
+        self._on_event = on_event
         self._reader: threading.Thread | None = None
         self.requests = 0
         # who may steer (hil.live.guard): with the run's token, on loopback or --live-write
@@ -177,7 +180,7 @@ class LiveFeed(McapLogger):
                     try:
                         fn(obj.get("event") or {})
                     except Exception as e:          # must not end the reader
-                        print(f"hil: live: event {obj.get('event')!r}: {e}", file=sys.stderr)
+                        log.warning("hil: live: event %r: %s", obj.get("event"), e)
                 continue
             if not isinstance(obj, dict) or obj.get("op") != "request":
                 # the stats line: leave it for close() (McapLogger._read_child reads it)
@@ -189,7 +192,7 @@ class LiveFeed(McapLogger):
                 try:
                     fn(obj["request"])
                 except Exception as e:              # a bad request must not end the reader
-                    print(f"hil: live: request {obj.get('request')!r}: {e}", file=sys.stderr)
+                    log.warning("hil: live: request %r: %s", obj.get("request"), e)
 
     def _read_child(self, timeout: float) -> dict:
         if self._reader is not None:
@@ -207,34 +210,35 @@ class LiveFeed(McapLogger):
         return {"error": "the live server process ended"}
 
 
-def bench_state(br, t_ns: int) -> dict:
-    """The bench at ``t_ns``: running or safe, the watchdog, the counters, active faults."""
-    st = br.stats
-    return {"t": t_ns * 1e-9, "k": br.pacer.k - 1,
-            "state": "safe" if br.state else "active", "ever_active": bool(br.ever_active),
-            "cycles_without_command": int(br.since_valid),
-            "watchdog_cycles": int(br.cfg.watchdog_cycles),
-            "frames_in": int(st.frames_in), "frames_out": int(st.frames_out),
-            "rejected": int(sum(st.rejected.values())), "overruns": int(st.overruns),
-            "tx_failed": int(br.tx_failed),
-            "faults": {n: {k: (None if v is None else float(v)) for k, v in ch.faults.items()}
-                       for n, ch in br.channels.items() if ch.faults},
-            "parameters": tunable_values(br), "ecu": ecu_state(br)}
+def bench_state(snap, t_ns: int, ecu: dict | None = None) -> dict:
+    """The bench at ``t_ns`` from a snapshot of its bridge (hil.runtime.bridge.BridgeState):
+    running or safe, the watchdog, the counters, active faults, the tunable parameters,
+    and ``ecu`` (hil.live.params.ecu_state)."""
+    return {"t": t_ns * 1e-9, "k": snap.k - 1,
+            "state": "safe" if snap.state else "active", "ever_active": snap.ever_active,
+            "cycles_without_command": snap.cycles_without_command,
+            "watchdog_cycles": snap.watchdog_cycles,
+            "frames_in": snap.frames_in, "frames_out": snap.frames_out,
+            "rejected": snap.rejected, "overruns": snap.overruns,
+            "tx_failed": snap.tx_failed, "faults": snap.faults,
+            "parameters": snap.tunable, "ecu": ecu}
 
 
 class Tee:
     """The bridge's logger when the live view is on: the log file (or None) and the feed.
 
     The log file keeps its meaning for the bridge (``path``, ``failed``, ``on_failure``);
-    the live feed's own failure is only counted in its stats. ``bridge`` is set by
-    ``hil run`` once the Bridge exists, for ``/bench/state``."""
+    the live feed's own failure is only counted in its stats. ``port`` (the bridge's,
+    hil.runtime.bridge.BridgePort) and ``link`` (its ECU link or None) give
+    ``/bench/state``; without a port there is none."""
 
-    def __init__(self, log: McapLogger | None, live: LiveFeed):
+    def __init__(self, log: McapLogger | None, live: LiveFeed, port=None, link=None):
         self.log_file = log
         self.live = live
         if log is not None:
             log.mirror_to(live)
-        self.bridge = None
+        self.port = port
+        self.link = link
         self._next_state_ns = 0
         self._state_ns = int(round(STATE_PERIOD_S * 1e9))
 
@@ -275,9 +279,10 @@ class Tee:
 
     def log_plant(self, t_ns, inputs, channels, states=None, energy=None, force=False):
         done = self._primary().log_plant(t_ns, inputs, channels, states, energy, force)
-        if self.bridge is not None and t_ns >= self._next_state_ns:
+        if self.port is not None and t_ns >= self._next_state_ns:
             self._next_state_ns = t_ns + self._state_ns
-            self.live.log("/bench/state", t_ns, bench_state(self.bridge, t_ns))
+            self.live.log("/bench/state", t_ns,
+                          bench_state(self.port.snapshot(), t_ns, ecu_state(self.link)))
         return done
 
     def event(self, t_ns, kind, **fields):

@@ -43,18 +43,10 @@ def fault_value(ch, kind: str):
     return f"{ch.faults[kind]:g} {_unit(ch, kind)}"
 
 
-def tunable_values(bridge) -> dict[str, float]:
-    """The current values (SI) of the bench's tunable plant parameters."""
-    names = getattr(bridge, "tunable", ()) or ()
-    p = bridge.plant.p
-    idx = bridge.model.params.index
-    return {n: float(p[idx(n)]) for n in names}
-
-
-def ecu_state(bridge) -> dict | None:
-    """The reference controller as the bench's ECU link knows it (None without a link):
-    its targets (SI) and their units, the input faults it reported."""
-    link = getattr(bridge, "ecu_link", None)
+def ecu_state(link) -> dict | None:
+    """The reference controller as the bench's ECU link (hil.runtime.ecu_link.BenchLink)
+    knows it (None without a link): its targets (SI) and their units, the input faults it
+    reported."""
     if link is None:
         return None
     return {"connected": link.connected,
@@ -72,18 +64,19 @@ def ecu_parameters(ecu: dict | None) -> dict:
             for n, v in (ecu.get("targets") or {}).items()}
 
 
-def describe(channels: dict, bridge=None) -> dict:
+def describe(channels: dict, port=None, link=None) -> dict:
     """``{"parameters": {name: {"value", "type", "channel", "kind", "unit"}}, "faults":
     {CH: [kinds]}, "from_state": True}`` for the bench's transducer channels, and with
-    ``bridge`` its tunable plant parameters (``{"value", "type": "number", "param",
-    "unit", "description"}``)."""
+    the bridge's ``port`` (hil.runtime.bridge.BridgePort) its tunable plant parameters
+    (``{"value", "type": "number", "param", "unit", "description"}``) and the targets of
+    the ECU ``link`` (None: none)."""
     params = {}
-    if bridge is not None:
-        for n, v in tunable_values(bridge).items():
-            decl = bridge.model.params.get(n)
+    if port is not None:
+        for n, v in port.tunable_values().items():
+            decl = port.params.get(n)
             params[f"param.{n}"] = {"value": v, "type": "number", "param": n,
                                     "unit": decl.unit, "description": getattr(decl, "description", "")}
-        params.update(ecu_parameters(ecu_state(bridge)))
+        params.update(ecu_parameters(ecu_state(link)))
     for name, ch in channels.items():
         for kind in FAULT_KINDS:
             params[f"fault.{name}.{kind}"] = {

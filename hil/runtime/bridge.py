@@ -41,23 +41,26 @@ from __future__ import annotations
 
 import collections
 import json
+import logging
 import math
 import sys
 import threading
 import time
 from dataclasses import dataclass
+from io import StringIO
 
 import can
 import numpy as np
 
-from hil.config.schema import BridgeSection
 from hil.contract.dbc import Contract
 from hil.contract.endpoint import RESYNC, Endpoint
 from hil.errors import HilError
 from hil.runtime.bus import ManagedBus
+from hil.runtime.control import sensor_slots
 from hil.runtime.busio import BusIO, OwnFrames
 from hil.runtime.ecu_frames import EcuFrames, ecu_frame_schema
 from hil.runtime.report import print_summary
+from hil.runtime.spec import RunSpec
 from hil.runtime.loop import (GcGuard, LoopStats, Pacer, SpinBudget, find_interruptions,
                               realtime_setup, realtime_undo, rt_share_limit)
 
@@ -66,29 +69,7 @@ FOREIGN_LIMIT = 10          # sensor-id frames this bridge did not send: another
 LISTEN_MIN_S = 0.05         # before the start, listen at least this long for another bench
 SWITCH_INTERVAL_S = 20e-6   # GIL hand-over while the bus I/O threads run (CPython's default 5 ms)
 
-
-@dataclass
-class BridgeConfig:
-    period_ns: int = 1_000_000
-    watchdog_cycles: int = 50
-    resume_frames: int = 2
-    counter_max_delta: int = 1
-    lockstep_timeout_s: float = 0.2
-    lockstep_idle_s: float = 0.02      # after a missed cycle (a tenth of lockstep_timeout)
-    spin_ns: int = 500_000
-    bus_io: str = "thread"             # "thread": hil.runtime.busio between cycles; "cycle": in the cycle
-
-    @classmethod
-    def from_section(cls, bridge: BridgeSection | dict | None,
-                     source: str = "profile") -> "BridgeConfig":
-        """From the checked ``bridge:`` section (``Profile.bridge``); a raw mapping is
-        checked first (hil.config.schema), ``source`` naming it in errors."""
-        b = bridge if isinstance(bridge, BridgeSection) else BridgeSection.parse(bridge, source)
-        return cls(period_ns=int(round(b.period_s * 1e9)), watchdog_cycles=b.watchdog_cycles,
-                   resume_frames=b.resume_frames, counter_max_delta=b.counter_max_delta,
-                   lockstep_timeout_s=b.lockstep_timeout_s,
-                   lockstep_idle_s=b.lockstep_timeout_s / 10.0,
-                   spin_ns=int(round(b.spin_s * 1e9)), bus_io=b.bus_io)
+log = logging.getLogger(__name__)
 
 
 def _channel_conversion(ch, forms):
@@ -151,23 +132,23 @@ def all_rejected_lines(commands: list[dict]) -> list[str]:
 
 
 class Bridge:
-    """One bridge: contract + plant + channels + bus + pacing. ``run()`` is the loop."""
+    """One bridge: contract + plant + channels + bus + pacing, as ``spec`` (a
+    :class:`hil.runtime.spec.RunSpec`) says. ``run()`` is the loop; :attr:`port` is what the
+    control path and the live view may do to it (:class:`BridgePort`)."""
 
-    def __init__(self, contract: Contract, plant, cfg: BridgeConfig, bus: ManagedBus,
-                 channels: dict | None = None, mode: str = "realtime", scale: float = 1.0,
-                 logger=None, trace_every: int = 0, rt: bool = True, control=None,
-                 tunable: tuple[str, ...] = ()):
+    def __init__(self, contract: Contract, plant, spec: RunSpec, bus: ManagedBus,
+                 channels: dict | None = None, logger=None):
         self.contract = contract
         self.plant = plant
         self.model = plant.model
-        self.cfg = cfg
+        self.spec = spec
         self.bus = bus
         self.channels = channels or {}
-        self.mode = mode
+        self.mode = mode = spec.mode
         self.logger = logger
-        self.trace_every = int(trace_every)
-        self.rt = rt and mode != "fast"
-        self.period_s = cfg.period_ns * 1e-9
+        self.trace_every = int(spec.trace_every)
+        self.rt = spec.realtime
+        self.period_s = spec.period_ns * 1e-9
         try:                                  # the rig's checks of parameters and step
             plant.validate()
         except ValueError as e:
@@ -177,12 +158,12 @@ class Bridge:
         if self.n_sub < 1 or abs(n_sub - self.n_sub) > 1e-6 * n_sub:
             raise HilError(f"bridge.period: {self.period_s:g} s is not a whole number of "
                            f"plant steps of {plant.dt:g} s")
-        self.pacer = Pacer(cfg.period_ns, mode=mode, scale=scale, spin_ns=cfg.spin_ns)
-        self.stats = LoopStats(capacity=2_000_000, period_ns=cfg.period_ns)
+        self.pacer = Pacer(spec.period_ns, mode=mode, scale=spec.scale, spin_ns=spec.spin_ns)
+        self.stats = LoopStats(capacity=2_000_000, period_ns=spec.period_ns)
         # the receiving end of each command frame (hil.contract.endpoint): identity, DLC,
         # E2E, decode and clamp of its input signals; and where each value goes in u
         self.cmd_rx = {f.frame_id: Endpoint(f, [s.name for s in f.by_kind("input")],
-                                            cfg.counter_max_delta)
+                                            spec.counter_max_delta)
                        for f in contract.commands}
         self._cmd_idx = {f.frame_id: tuple((s.name, self.model.inputs.index(s.ref))
                                            for s in f.by_kind("input"))
@@ -196,7 +177,7 @@ class Bridge:
         self._cmd_every = {f.frame_id: max(1, int(round(f.cycle_ms / period_ms)))
                            for f in contract.commands}
         self._cmd_timeout = {
-            f.frame_id: (cfg.watchdog_cycles * self._cmd_every[f.frame_id]
+            f.frame_id: (spec.watchdog_cycles * self._cmd_every[f.frame_id]
                          if f.watchdog_s is None else
                          max(1, math.ceil(f.watchdog_s / self.period_s - 1e-9)))
             for f in contract.commands}
@@ -204,8 +185,8 @@ class Bridge:
                            for f in contract.commands}
         # every frame the ECU sends that the DBC describes, read in the DBC's units and
         # timed (hil.runtime.ecu_frames); decoded in the receive thread when there is one
-        self.ecu = EcuFrames(contract, self.period_s, mode=mode, scale=scale,
-                             history_s=getattr(control, "history_s", 0.0) or 0.0)
+        self.ecu = EcuFrames(contract, self.period_s, mode=mode, scale=spec.scale,
+                             history_s=spec.history_s)
         self._cmd_seen = {fid: 0 for fid in self._cmd_every}
         self.cmd_first_k: dict[int, int] = {}   # each command frame's first valid one (cycle)
         self.cmd_last_k: dict[int, int] = {}    # and its latest
@@ -242,23 +223,23 @@ class Bridge:
         self.after_last_cycle = 0       # frames booked after the last cycle (not applied)
         self.spin_budget: SpinBudget | None = None   # set by run()
         self.last_read_ns: int | None = None   # CLOCK_MONOTONIC of the bus's last read
-        self.events_path = None          # append each event as a JSON line (--events-file)
+        self.events_path = spec.events_path   # append each event as a JSON line
         self.io: BusIO | None = None     # the I/O threads, while run() runs in real time
         self._loop_thread = threading.get_ident()
         self._deferred_events = collections.deque()  # events raised in the I/O threads
-        # control of the running bridge (hil.runtime.control): its requests are applied at
-        # the start of a cycle; None (no --control) costs the cycle nothing
-        self.tunable = tuple(tunable)           # parameters `set` may change (bridge.tunable)
+        # control of the running bridge (hil.runtime.control, through self.port): its
+        # requests are applied at the start of a cycle; None costs the cycle nothing
+        self.control = None                     # the run's Control, while run() runs
+        self.tunable = tuple(spec.tunable)      # parameters `set` may change (bridge.tunable)
         self.forced: dict[int, float] = {}      # input index -> value held by `force`
         self.tx_paused_until = 0                # no sensor frames before this cycle (pause_link)
         self.j1939 = contract.j1939      # the bench's J1939 node, on a J1939 contract
         self.j1939_frames = 0            # requests and address claims answered
         self._asked: set[int] = set()    # own frames requested (J1939): sent next cycle
         self._build_tx()
-        self.control = control
-        self.ecu_link = None        # hil.runtime.ecu_link.BenchLink (hil run --ecu-link)
-        if control is not None:
-            control.attach(self)
+        self.port = BridgePort(self)
+        if bus is not None:         # the bus's own events (failed, reopened) are the run's
+            bus.report_events_to(self.event)
 
     @property
     def clamped(self) -> dict[str, int]:
@@ -279,7 +260,7 @@ class Bridge:
             f = rx.frame
             out.append({"frame": f.name, "id": f"0x{fid:X}", "received": self.frames_in_by_id.get(fid, 0),
                         "valid": rx.valid, "resync": rx.resyncs, "rejected": dict(rx.rejected),
-                        "causes": {why: reject_cause(f, why, self.cfg.counter_max_delta)
+                        "causes": {why: reject_cause(f, why, self.spec.counter_max_delta)
                                    for why in rx.rejected},
                         "first_valid_k": self.cmd_first_k.get(fid),
                         "last_valid_k": self.cmd_last_k.get(fid),
@@ -352,7 +333,7 @@ class Bridge:
         # per cycle: one conversion per channel, in slot order, into a reused list
         self._chan_plan = tuple((_channel_conversion(ch, forms[name]), idx, len(forms[name]))
                                 for name, (ch, idx, _i) in chan_used.items())
-        self._chan_vals = [0.0] * n
+        self.chan_values = [0.0] * n
         self.sensor_clamped = 0
         self.sensor_clamped_by: dict[str, int] = {}   # per signal: out of range or failed
         self.sensor_failing: set[str] = set()          # signals sending their fail value
@@ -379,8 +360,8 @@ class Bridge:
 
     def _log_failed(self, why: str) -> None:
         t = max(self.pacer.k - 1, 0) * self.period_s
-        print(f"hil: error: log {self.logger.path}: {why} at t={t:.3f} s; the run goes on "
-              f"without a log", file=sys.stderr, flush=True)
+        log.error("hil: error: log %s: %s at t=%.3f s; the run goes on without a log",
+                  self.logger.path, why, t)
         self.event("log_failed", error=why, path=str(self.logger.path))
 
     # ---- events ----------------------------------------------------------------------
@@ -403,7 +384,7 @@ class Bridge:
                 pass
         if self.logger is not None:
             try:
-                self.logger.event(max(k, 0) * self.cfg.period_ns, kind, **fields)
+                self.logger.event(max(k, 0) * self.spec.period_ns, kind, **fields)
             except Exception:
                 pass
 
@@ -496,9 +477,9 @@ class Bridge:
             self.event("second_bench", frames=self.foreign_frames,
                        ids=[f"0x{i:X}" for i in sorted(self.foreign_ids)])
             self.second_bench = self.events[-1]
-            print(f"hil: error: bus {self.bus.cfg.describe()}: another bench is sending this "
-                  f"bridge's sensor frames ({ids}: {self.foreign_frames} frames it did not send) "
-                  f"at t={self.second_bench['t']:.3f} s; stopping", file=sys.stderr, flush=True)
+            log.error("hil: error: bus %s: another bench is sending this bridge's sensor frames "
+                      "(%s: %d frames it did not send) at t=%.3f s; stopping",
+                      self.bus.cfg.describe(), ids, self.foreign_frames, self.second_bench["t"])
             self.stop_requested = True
 
     def _drain(self, k: int, t_ns: int) -> int:
@@ -572,7 +553,7 @@ class Bridge:
                            safe_inputs=list(map(float, self.safe_u)), frame=expired.name,
                            watchdog_s=round(self.watchdog_s[expired.name], 9))
         else:
-            if valid and all(rx.streak >= self.cfg.resume_frames for rx in self.cmd_rx.values()):
+            if valid and all(rx.streak >= self.spec.resume_frames for rx in self.cmd_rx.values()):
                 self.state = STATE_ACTIVE
                 self.event("resume" if self.ever_active else "ecu_connected")
                 self.ever_active = True
@@ -587,7 +568,7 @@ class Bridge:
     # ---- transmit --------------------------------------------------------------------
     def _send_sensors(self, k: int, y, t_ns: int, dt: float) -> None:
         yl = y.tolist()                 # python floats, one call (not float(y[i]) per signal)
-        cv = self._chan_vals
+        cv = self.chan_values
         i = 0
         for conv, idx, nf in self._chan_plan:
             if nf == 1:
@@ -707,10 +688,10 @@ class Bridge:
 
     def _cycle(self, k: int, lockstep: bool) -> None:
         """One cycle's work (everything but the pacing)."""
-        period_ns = self.cfg.period_ns
+        period_ns = self.spec.period_ns
         t_ns = k * period_ns
         ctl = self.control
-        if ctl is not None and (ctl.queue or ctl._waiting):
+        if ctl is not None and ctl.pending:
             ctl.service(k)              # requests apply at the cycle boundary, before cycle k
         self.bus.poll()
         self._collect_io()
@@ -719,8 +700,8 @@ class Bridge:
         # the link is paused) and when one of its command frames is due
         if lockstep and k > 0 and self._tx_last and ((k - 1) & self._tick_mask) % self._lock_every == 0:
             valid = self._lockstep_wait(
-                k, t_ns, self.cfg.lockstep_timeout_s if (self._got_last and self.state == STATE_ACTIVE)
-                else self.cfg.lockstep_idle_s)
+                k, t_ns, self.spec.lockstep_timeout_s if (self._got_last and self.state == STATE_ACTIVE)
+                else self.spec.lockstep_idle_s)
             self._got_last = valid > 0
         else:
             valid = self._drain(k, t_ns)
@@ -738,7 +719,7 @@ class Bridge:
         if self._tx_last:
             self._send_sensors(k, y, t_ns + period_ns, self.period_s)
         if ctl is not None:
-            ctl.record(k, y, self.u, self.cmd_u, self._chan_vals, self.state)
+            ctl.record(k, y, self.u, self.cmd_u, self.chan_values, self.state)
         if self.trace_every and k % self.trace_every == 0:
             self.trace.append([k, self.state] + [float(v) for v in self.u]
                               + [float(y[i]) for i in self._trace_idx])
@@ -784,19 +765,24 @@ class Bridge:
                            f"this bridge's sensor frames ({ids}: {self.foreign_frames} frames "
                            f"before the start); not starting")
 
-    def step_cycle(self) -> None:
-        """Run one cycle now, unpaced and without waiting (tests, single stepping)."""
+    def step_cycle(self, control=None) -> None:
+        """Run one cycle now, unpaced and without waiting (tests, single stepping);
+        ``control`` (hil.runtime.control.Control) serves its requests at its boundary."""
         k = self.pacer.k
         self.pacer.k = k + 1
+        self.control = control
         self._cycle(k, lockstep=False)
 
-    def run(self, duration_s: float | None = None, progress=None) -> dict:
-        """The paced loop until ``duration_s`` simulated seconds or a stop request."""
+    def run(self, duration_s: float | None = None, progress=None, control=None) -> dict:
+        """The paced loop until ``duration_s`` simulated seconds or a stop request;
+        ``control`` (hil.runtime.control.Control, bound to :attr:`port`) is served at each
+        cycle boundary and closed at the end. ``progress(bridge, k)`` every 1000 cycles."""
+        self.control = control
         n_cycles = None if duration_s is None else int(round(duration_s / self.period_s))
         if n_cycles is not None and n_cycles + 1 > self.stats.capacity and self.stats.n == 0:
             # the ring holds the whole run (3 int64 a cycle: 86 MB an hour at 1 kHz),
             # allocated before the loop, so the summary can give the lateness by window
-            self.stats = LoopStats(capacity=n_cycles + 1, period_ns=self.cfg.period_ns)
+            self.stats = LoopStats(capacity=n_cycles + 1, period_ns=self.spec.period_ns)
         self._listen_before_start()
         if self.j1939 is not None:           # J1939-81: claim the address before sending
             fid, data = self.j1939.claim()
@@ -820,7 +806,7 @@ class Bridge:
         pacer = self.pacer
         self._loop_thread = threading.get_ident()
         switch_interval = sys.getswitchinterval()
-        if not fast and self.cfg.bus_io == "thread":
+        if not fast and self.spec.bus_io == "thread":
             # after realtime_setup: the threads inherit its class and CPU (hil.runtime.busio). On one
             # CPU under SCHED_FIFO they run only while this thread sleeps, so it must sleep
             # every cycle: the spin window is at most half the period. The receive thread,
@@ -853,7 +839,7 @@ class Bridge:
         otherwise drop them without a word. Each is handled as in a cycle (checked, counted,
         logged); none is applied, as no cycle follows (``frames.after_last_cycle``)."""
         k = max(0, self.pacer.k - 1)
-        t_ns = self.pacer.k * self.cfg.period_ns
+        t_ns = self.pacer.k * self.spec.period_ns
         n = 0
         for msg in rx_left:
             self._handle(msg, k, t_ns)
@@ -927,13 +913,20 @@ class Bridge:
                     if self.report_requested:
                         self.report_requested = False
                         self.wall_s = time.monotonic() - wall0
-                        print_summary(self.summary())
+                        self._report()
             except KeyboardInterrupt:
                 self.stop_requested = True
             finally:
                 if ctl is not None:
                     ctl.close()
             st.gc_collections = gcg.collections
+
+    def _report(self) -> None:
+        """SIGUSR1: the summary so far, in the console's lines (hil.runtime.report), as one
+        record of this module's logger."""
+        buf = StringIO()
+        print_summary(self.summary(), file=buf)
+        log.info("%s", buf.getvalue().rstrip("\n"))
 
     def _stop_io(self, switch_interval: float) -> list:
         """End the I/O threads (after sending what is queued) and book what they did; the
@@ -1013,3 +1006,163 @@ class Bridge:
         if self.trace_every:
             out["trace"] = {"columns": self.trace_cols, "rows": self.trace}
         return out
+
+
+@dataclass(frozen=True)
+class BridgeState:
+    """A bridge after its last cycle (:meth:`BridgePort.snapshot`): what the control path's
+    ``read`` and the live view's ``/bench/state`` show. Values in SI."""
+    k: int                          # cycles run: the index of the next cycle
+    period_s: float                 # the cycle [s]
+    state: int                      # STATE_ACTIVE (0) or STATE_SAFE (1)
+    ever_active: bool               # the ECU has connected once
+    cycles_without_command: int     # bench cycles since the last valid command frame
+    watchdog_cycles: int            # the spec's watchdog_cycles
+    frames_in: int
+    frames_out: int
+    rejected: int                   # command frames rejected, every reason
+    overruns: int
+    tx_failed: int
+    outputs: dict[str, float]       # the plant's outputs (the true values)
+    inputs: dict[str, float]        # the inputs applied to the plant
+    commands: dict[str, float]      # the ECU's latest valid command values
+    sensors: dict[str, float]       # ``sensor.CH[.FORM]``: what the channels send
+    forced: dict[str, float]        # inputs held by ``force``
+    paused_until_k: int             # no sensor frames before this cycle (``pause``)
+    tunable: dict[str, float]       # the tunable plant parameters' values
+    faults: dict[str, dict[str, float | None]]   # channel -> fault kind -> value (SI)
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time [s] after the last cycle."""
+        return self.k * self.period_s
+
+
+class BridgePort:
+    """What the control path (hil.runtime.control) and the live view (hil.live) may do to a
+    bridge, and all they may read of it: force and release a plant input, fault and clear a
+    transducer channel, pause the sensor frames, set a tunable parameter, stop, book an
+    event, and take a :meth:`snapshot`. Each write is meant for a cycle boundary (the
+    control path applies its requests there); none checks bounds (the control path does).
+
+    The names it offers: ``outputs``, ``inputs``, ``params`` (the rig's parameter table),
+    ``tunable``, ``channels`` (the transducer channels, by name), ``sensor_slots``
+    (``sensor.CH[.FORM]`` -> place in the cycle's list), ``input_range`` and ``input_unit``
+    (each input's command signals' DBC range and unit), ``period_s`` and ``ecu`` (every
+    frame the ECU sends, read: hil.runtime.ecu_frames)."""
+
+    def __init__(self, bridge: Bridge):
+        self._bridge = bridge
+        m = bridge.model
+        self.outputs: tuple[str, ...] = tuple(m.outputs)
+        self.inputs: tuple[str, ...] = tuple(m.inputs)
+        self.params = m.params
+        self.tunable: tuple[str, ...] = bridge.tunable
+        self.channels: dict = bridge.channels
+        self.period_s: float = bridge.period_s
+        self.ecu: EcuFrames = bridge.ecu
+        self.sensor_slots: dict[str, int] = sensor_slots(bridge.chan_slots)
+        self.n_sensor_values: int = len(bridge.chan_slots)
+        self.watchdog_cycles: int = int(bridge.spec.watchdog_cycles)
+        # each input's declared range: its command signals' DBC range (the ECU's own limits,
+        # what the bridge clamps a command to); a force is held within it
+        self.input_range: dict[str, tuple[float, float]] = {}
+        self.input_unit: dict[str, str] = {}
+        for f in getattr(bridge.contract, "commands", ()):
+            for s in f.by_kind("input"):
+                lo, hi = self.input_range.get(s.ref, (s.minimum, s.maximum))
+                self.input_range[s.ref] = (min(lo, s.minimum), max(hi, s.maximum))
+                self.input_unit.setdefault(s.ref, s.unit)
+        self._in = {n: i for i, n in enumerate(self.inputs)}
+
+    # ---- reads -----------------------------------------------------------------------
+    @property
+    def k(self) -> int:
+        """Cycles run: the index of the next cycle."""
+        return self._bridge.pacer.k
+
+    @property
+    def stopping(self) -> bool:
+        """A stop was asked for (a request, a signal, another bench)."""
+        return self._bridge.stop_requested
+
+    def paused(self, k: int) -> bool:
+        """Whether cycle ``k`` sends no sensor frames (``pause``)."""
+        return self._bridge.tx_paused_until > k
+
+    def commands_report(self) -> list[dict]:
+        """Each command frame as the bridge heard it (:meth:`Bridge.commands_report`)."""
+        return self._bridge.commands_report()
+
+    def tunable_values(self) -> dict[str, float]:
+        """The tunable plant parameters' current values (SI)."""
+        p, idx = self._bridge.plant.p, self.params.index
+        return {n: float(p[idx(n)]) for n in self.tunable}
+
+    def snapshot(self) -> BridgeState:
+        """The bridge after its last cycle (cycle ``k - 1``)."""
+        br = self._bridge
+        y, st, cv = br.plant.y, br.stats, br.chan_values
+        return BridgeState(
+            k=br.pacer.k, period_s=br.period_s, state=int(br.state),
+            ever_active=bool(br.ever_active), cycles_without_command=int(br.since_valid),
+            watchdog_cycles=self.watchdog_cycles, frames_in=int(st.frames_in),
+            frames_out=int(st.frames_out), rejected=int(sum(st.rejected.values())),
+            overruns=int(st.overruns), tx_failed=int(br.tx_failed),
+            outputs={n: float(y[i]) for i, n in enumerate(self.outputs)},
+            inputs={n: float(br.u[i]) for i, n in enumerate(self.inputs)},
+            commands={n: float(br.cmd_u[i]) for i, n in enumerate(self.inputs)},
+            sensors={n: float(cv[i]) for n, i in self.sensor_slots.items()},
+            forced={n: float(br.forced[i]) for n, i in self._in.items() if i in br.forced},
+            paused_until_k=int(br.tx_paused_until), tunable=self.tunable_values(),
+            faults={n: {kind: (None if v is None else float(v)) for kind, v in ch.faults.items()}
+                    for n, ch in self.channels.items() if getattr(ch, "faults", None)})
+
+    # ---- writes (at a cycle boundary) ------------------------------------------------
+    def force(self, name: str, value: float) -> None:
+        """Hold input ``name`` at ``value`` (SI), over the ECU's command and the safe state."""
+        self._bridge.forced[self._in[name]] = float(value)
+
+    def release(self, name: str | None = None) -> list[str]:
+        """End the force of ``name`` (None: every force); the inputs released."""
+        forced = self._bridge.forced
+        if name is None:
+            names = [n for n, i in self._in.items() if i in forced]
+            forced.clear()
+            return names
+        forced.pop(self._in[name], None)
+        return [name]
+
+    def fault(self, channel: str, kind: str, value: float | None = None) -> dict:
+        """Insert a transducer fault (drivers.FAULT_KINDS) on ``channel``; its event."""
+        return self.channels[channel].insert_fault(kind, value)
+
+    def clear(self, channel: str, kind: str | None = None):
+        """Remove fault ``kind`` (None: every fault) of ``channel``; the channel's event."""
+        ch = self.channels[channel]
+        return ch.clear_faults() if kind is None else ch.clear_fault(kind)
+
+    def pause(self, until_k: int) -> None:
+        """Send no sensor frames before cycle ``until_k`` (the current cycle or before: none
+        paused)."""
+        self._bridge.tx_paused_until = int(until_k)
+
+    def set_param(self, name: str, value: float, reinit: bool = False) -> float:
+        """Set plant parameter ``name`` to ``value`` (SI); with ``reinit`` (before the first
+        cycle) the plant's initial state follows it. Returns the old value."""
+        br = self._bridge
+        i = self.params.index(name)
+        old = float(br.plant.p[i])
+        br.plant.p[i] = value
+        if reinit:
+            br.plant.reset()
+        return old
+
+    def stop(self) -> None:
+        """End the run after the current cycle."""
+        self._bridge.request_stop()
+
+    def event(self, kind: str, at_k: int | None = None, **fields) -> None:
+        """Book an event of the run (:meth:`Bridge.event`)."""
+        self._bridge.event(kind, at_k=at_k, **fields)
+

@@ -223,6 +223,11 @@ class ManagedBus:
         self._drops_at_open = 0       # the current socket's counter when it was opened
         self._lock = threading.Lock() # _fail may be called from the bridge's I/O threads
 
+    def report_events_to(self, fn) -> None:
+        """Where the bus's events (``bus_failed``, ``bus_reopened``, ...) go: the bridge
+        that drives the bus names itself when it is built (``fn(kind, **fields)``)."""
+        self.on_event = fn
+
     def open(self) -> dict:
         self.bus, self.report = open_bus(self.cfg)
         self.sock = underlying_socket(self.bus)

@@ -130,13 +130,20 @@ class Request:
 class Control:
     """The request queue of one bridge and the per-cycle record for ``history``.
 
-    ``history_s``: simulated seconds of values kept (0: no history). ``hold`` (lockstep):
-    the bridge starts held before cycle 0 and runs only as far as ``advance`` requests say.
-    ``hold_start`` (real time): the loop starts at the first ``advance``, so that a test's
-    time 0 is when it begins, then runs on its own clock."""
+    ``port`` is the bridge's (hil.runtime.bridge.BridgePort): every request acts through
+    it and nothing else. ``history_s``: simulated seconds of values kept (0: no history).
+    ``hold`` (lockstep): the bridge starts held before cycle 0 and runs only as far as
+    ``advance`` requests say. ``hold_start`` (real time): the loop starts at the first
+    ``advance``, so that a test's time 0 is when it begins, then runs on its own clock.
+    ``run_s``: the run's duration in simulated seconds (None: until stopped), the bound of
+    a ``pause_link``. ``link``: the reference controller's side channel
+    (hil.runtime.ecu_link.BenchLink) for ``set ecu.NAME`` and ``read``'s ``ecu``, or None.
 
-    def __init__(self, history_s: float = DEFAULT_HISTORY_S, hold: bool = False,
-                 hold_start: bool = False):
+    The bridge serves it at each cycle boundary: :attr:`pending`, then :meth:`service`;
+    :meth:`record` after each cycle's step."""
+
+    def __init__(self, port, history_s: float = DEFAULT_HISTORY_S, hold: bool = False,
+                 hold_start: bool = False, run_s: float | None = None, link=None):
         self.queue: collections.deque[Request] = collections.deque()
         self.history_s = float(history_s)
         self.hold = bool(hold)
@@ -144,9 +151,21 @@ class Control:
         self.closed = False
         self._wake = threading.Condition()
         self._waiting: list[tuple[int, Request]] = []   # advance requests not reached yet
-        self.bridge = None
-        self.hist = None
-        self.run_s: float | None = None   # the run's duration (simulated s), None: until stopped
+        self.port = port
+        self.link = link
+        self.run_s = run_s
+        self.outputs = {n: i for i, n in enumerate(port.outputs)}
+        self.inputs = {n: i for i, n in enumerate(port.inputs)}
+        self.sensor_slots = dict(port.sensor_slots)
+        n_out, n_in, n_ch = len(port.outputs), len(port.inputs), port.n_sensor_values
+        # columns: outputs | u | cmd | sensor | state
+        self._c_u = n_out
+        self._c_cmd = n_out + n_in
+        self._c_sens = n_out + 2 * n_in
+        self._c_state = n_out + 2 * n_in + n_ch
+        cap = int(round(self.history_s / port.period_s)) if self.history_s > 0 else 0
+        self.hist = np.zeros((cap, self._c_state + 1)) if cap > 0 else None
+        self.hist_n = 0                  # cycles recorded (cycle k is row k % cap)
 
     # ---- the caller's side (any thread) ----------------------------------------------
     def submit(self, msg: dict) -> Request:
@@ -162,34 +181,22 @@ class Control:
         return req
 
     def request(self, msg: dict, timeout: float | None = 30.0) -> dict:
+        """Submit ``msg`` and wait (``timeout`` wall seconds) for its acknowledgement."""
         return self.submit(msg).wait(timeout)
 
+    def call(self, op: str, timeout: float | None = 30.0, **args) -> dict:
+        """One request ``op`` with ``args``; its acknowledgement, a refusal raised as a
+        HilError (as :meth:`ControlClient.call` does over the socket)."""
+        ack = self.request({"op": op, **args}, timeout)
+        if not ack.get("ok"):
+            raise HilError(f"{op}: {ack.get('error')}")
+        return ack
+
     # ---- the bridge's side (the loop thread) -----------------------------------------
-    def attach(self, bridge) -> None:
-        """Bind to ``bridge`` (its names, its period) and allocate the history."""
-        self.bridge = bridge
-        m = bridge.model
-        self.outputs = {n: i for i, n in enumerate(m.outputs)}
-        self.inputs = {n: i for i, n in enumerate(m.inputs)}
-        self.sensor_slots = sensor_slots(bridge.chan_slots)
-        # each input's declared range: its command signals' DBC range (the ECU's own limits,
-        # what the bridge clamps a command to); a force is held within it
-        self.input_range: dict[str, tuple[float, float]] = {}
-        self.input_unit: dict[str, str] = {}
-        for f in getattr(getattr(bridge, "contract", None), "commands", ()):
-            for s in f.by_kind("input"):
-                lo, hi = self.input_range.get(s.ref, (s.minimum, s.maximum))
-                self.input_range[s.ref] = (min(lo, s.minimum), max(hi, s.maximum))
-                self.input_unit.setdefault(s.ref, s.unit)
-        n_out, n_in, n_ch = len(m.outputs), len(m.inputs), len(bridge._chan_vals)
-        # columns: outputs | u | cmd | sensor | state
-        self._c_u = n_out
-        self._c_cmd = n_out + n_in
-        self._c_sens = n_out + 2 * n_in
-        self._c_state = n_out + 2 * n_in + n_ch
-        cap = int(round(self.history_s / bridge.period_s)) if self.history_s > 0 else 0
-        self.hist = np.zeros((cap, self._c_state + 1)) if cap > 0 else None
-        self.hist_n = 0                  # cycles recorded (cycle k is row k % cap)
+    @property
+    def pending(self) -> bool:
+        """Requests queued or ``advance`` requests waiting: :meth:`service` has work."""
+        return bool(self.queue or self._waiting)
 
     def record(self, k: int, y, u, cmd_u, sensor_vals, state: int) -> None:
         """Book cycle k's values (after its step); called by the bridge every cycle."""
@@ -223,18 +230,18 @@ class Control:
     def wait_held(self, k: int) -> bool:
         """Lockstep ``--hold``: before cycle k, serve requests until an ``advance`` moves
         the hold past k or a stop comes; True to run cycle k, False to stop."""
-        br = self.bridge
-        while self.hold_k is not None and k >= self.hold_k and not br.stop_requested:
+        port = self.port
+        while self.hold_k is not None and k >= self.hold_k and not port.stopping:
             with self._wake:
                 if not self.queue:
                     self._wake.wait(0.5)
             self.service(k)
-        return not br.stop_requested
+        return not port.stopping
 
     def close(self) -> None:
         """The run ended: refuse what is queued and what comes."""
         self.closed = True
-        k = self.bridge.pacer.k if self.bridge is not None else None
+        k = self.port.k
         while self.queue:
             self.queue.popleft().finish({"ok": False, "op": None, "k": k,
                                          "error": "the run has ended"})
@@ -245,7 +252,7 @@ class Control:
 
     # ---- the operations ---------------------------------------------------------------
     def _ok(self, op: str, k: int, **res) -> dict:
-        return {"ok": True, "op": op, "k": k, "t": round(k * self.bridge.period_s, 9), **res}
+        return {"ok": True, "op": op, "k": k, "t": round(k * self.port.period_s, 9), **res}
 
     def _apply(self, req: Request, k: int) -> None:
         msg = req.msg
@@ -268,7 +275,7 @@ class Control:
         req.finish(self._ok(op, k, **res))
 
     def _event(self, op: str, k: int, **fields) -> None:
-        self.bridge.event("control", at_k=k, op=op, **fields)
+        self.port.event("control", at_k=k, op=op, **fields)
 
     def _arg(self, msg: dict, key: str):
         if key not in msg or msg[key] is None:
@@ -276,13 +283,13 @@ class Control:
         return msg[key]
 
     def _op_fault(self, msg, k):
+        port = self.port
         ch, kind = str(self._arg(msg, "channel")), str(self._arg(msg, "kind"))
         val = msg.get("value")
         text = f"{ch}:{kind}" + ("" if val is None else f"={val}")
-        name, kind, value, remove = parse_fault(text, self.bridge.channels, where="fault")
-        chan = self.bridge.channels[name]
+        name, kind, value, remove = parse_fault(text, port.channels, where="fault")
         try:
-            ev = chan.clear_fault(kind) if remove else chan.insert_fault(kind, value)
+            ev = port.clear(name, kind) if remove else port.fault(name, kind, value)
         except ValueError as e:
             raise HilError(f"fault: {text}: {e}") from None
         self._event("fault", k, channel=name, fault=kind, value=value, removed=remove)
@@ -290,38 +297,31 @@ class Control:
 
     def _op_clear(self, msg, k):
         ch = str(self._arg(msg, "channel"))
-        chans = self.bridge.channels
+        chans = self.port.channels
         if ch not in chans:
             raise HilError(f"clear: unknown channel '{ch}' (channels: {', '.join(chans)})")
         kind = msg.get("kind")
         try:
-            if kind is None:
-                chans[ch].clear_faults()
-            else:
-                chans[ch].clear_fault(str(kind))
+            self.port.clear(ch, None if kind is None else str(kind))
         except ValueError as e:
             raise HilError(f"clear: {ch}:{kind}: {e}") from None
         self._event("clear", k, channel=ch, fault=kind)
         return {"channel": ch, "kind": kind}
 
     def _op_set(self, msg, k):
-        br = self.bridge
+        port = self.port
         name = str(self._arg(msg, "name"))
         if name.startswith(ECU_PREFIX):
             return self._set_ecu(name, msg, k)
-        tun = br.tunable
+        tun = port.tunable
         if name not in tun:
             raise HilError(f"set: {name}: not tunable (the profile's bridge.tunable: "
                            f"{', '.join(tun) or 'none'})")
-        decl = br.model.params.get(name)
+        decl = port.params.get(name)
         value = si_value(self._arg(msg, "value"), decl.unit, f"set: {name}")
         check_bounds(f"set: {name}", value, decl.unit, decl.min, decl.max, decl.positive)
-        i = br.model.params.index(name)
-        old = float(br.plant.p[i])
-        br.plant.p[i] = value
-        reinit = k == 0
-        if reinit:                      # nothing has run yet: the initial state follows
-            br.plant.reset()
+        reinit = k == 0                 # nothing has run yet: the initial state follows
+        old = port.set_param(name, value, reinit=reinit)
         self._event("set", k, name=name, value=value, old=old, reinit=reinit)
         return {"name": name, "value": value, "old": old, "unit": decl.unit}
 
@@ -329,10 +329,10 @@ class Control:
         """``set ecu.NAME``: checked against the target the controller declared (unit,
         bounds), sent without waiting for the controller to apply before tick k; the
         controller's report of it is the event ``ecu_param``."""
-        link = getattr(self.bridge, "ecu_link", None)
+        link = self.link
         if link is None:
-            raise HilError(f"set: {name}: no ECU link (hil run --ecu-link PATH, and the "
-                           f"reference controller with --ecu-link PATH)")
+            raise HilError(f"set: {name}: no ECU link (the run's ECU link path, and the "
+                           f"reference controller's, the same)")
         target = name[len(ECU_PREFIX):]
         spec = link.targets.get(target)
         if spec is None:
@@ -358,78 +358,61 @@ class Control:
     def _op_force(self, msg, k):
         name = self._input(msg, "force")
         value = si_value(self._arg(msg, "value"), None, f"force: {name}")
-        lo, hi = self.input_range.get(name, (-math.inf, math.inf))
-        check_bounds(f"force: {name}", value, self.input_unit.get(name, "(SI)"), lo, hi)
-        self.bridge.forced[self.inputs[name]] = value
+        lo, hi = self.port.input_range.get(name, (-math.inf, math.inf))
+        check_bounds(f"force: {name}", value, self.port.input_unit.get(name, "(SI)"), lo, hi)
+        self.port.force(name, value)
         self._event("force", k, input=name, value=value)
         return {"input": name, "value": value}
 
     def _op_release(self, msg, k):
-        forced = self.bridge.forced
-        if msg.get("input") is None:
-            names = [n for n, i in self.inputs.items() if i in forced]
-            forced.clear()
-        else:
-            name = self._input(msg, "release")
-            forced.pop(self.inputs[name], None)
-            names = [name]
+        name = None if msg.get("input") is None else self._input(msg, "release")
+        names = self.port.release(name)
         self._event("release", k, inputs=names)
         return {"inputs": names}
 
     def _op_pause_link(self, msg, k):
-        br = self.bridge
         s = si_value(self._arg(msg, "seconds"), "s", "pause_link")
         run_s = self.run_s
         check_bounds("pause_link", s, "s", 0.0, MAX_PAUSE_S if run_s is None else run_s,
                      why=("the stated maximum for a run without a duration" if run_s is None
                           else "the run's duration"))
-        n = int(round(s / br.period_s))
-        br.tx_paused_until = k + n
+        n = int(round(s / self.port.period_s))
+        self.port.pause(k + n)
         self._event("pause_link", k, seconds=s, until_k=k + n)
         return {"seconds": s, "until_k": k + n}
 
     def _op_read(self, msg, k):
-        br = self.bridge
+        port = self.port
+        snap = port.snapshot()
         names = msg.get("names")
-        vals = self._current()
-        vals.update(self._ecu_current())
+        vals = self._current(snap)
+        vals.update(port.ecu.current())
         if names:
             missing = [n for n in names if n not in vals]
             if missing:
                 raise HilError(f"read: unknown name '{missing[0]}' (names: {', '.join(vals)})")
             vals = {n: vals[n] for n in names}
-        faults = {n: sorted(ch.faults) for n, ch in br.channels.items()
-                  if getattr(ch, "faults", None)}
-        forced = {n: br.forced[i] for n, i in self.inputs.items() if i in br.forced}
-        link = getattr(br, "ecu_link", None)
+        faults = {n: sorted(f) for n, f in snap.faults.items()}
+        link = self.link
         ecu = None if link is None else {"connected": link.connected, "cycle": link.cycle,
                                          "targets": {n: t.get("value") for n, t in link.targets.items()},
                                          "faults": list(link.faults)}
         if msg.get("timing"):           # each ECU frame's timing (hil.runtime.ecu_frames)
-            ecu = {**(ecu or {}), "frames": br.ecu.timing()}
-        return {"values": vals, "faults": faults, "forced": forced, "ecu": ecu,
-                "commands": br.commands_report(),
-                "period_s": br.period_s, "held": self.hold_k is not None and k >= self.hold_k,
-                "link_paused": br.tx_paused_until > k,
-                "tunable": {n: float(br.plant.p[br.model.params.index(n)]) for n in br.tunable}}
+            ecu = {**(ecu or {}), "frames": port.ecu.timing()}
+        return {"values": vals, "faults": faults, "forced": snap.forced, "ecu": ecu,
+                "commands": port.commands_report(),
+                "period_s": port.period_s, "held": self.hold_k is not None and k >= self.hold_k,
+                "link_paused": snap.paused_until_k > k, "tunable": snap.tunable}
 
-    def _current(self) -> dict:
-        """Every name with its value after the last cycle (cycle k-1)."""
-        br = self.bridge
-        y = br.plant.y
-        out = {"k": br.pacer.k, "t": br.pacer.k * br.period_s, "state": int(br.state)}
-        out.update({n: float(y[i]) for n, i in self.outputs.items()})
-        out.update({f"u.{n}": float(br.u[i]) for n, i in self.inputs.items()})
-        out.update({f"cmd.{n}": float(br.cmd_u[i]) for n, i in self.inputs.items()})
-        cv = br._chan_vals
-        out.update({n: float(cv[i]) for n, i in self.sensor_slots.items()})
+    def _current(self, snap) -> dict:
+        """Every name with its value after the last cycle (cycle k-1), from a snapshot
+        (hil.runtime.bridge.BridgeState)."""
+        out = {"k": snap.k, "t": snap.k * snap.period_s, "state": snap.state}
+        out.update(snap.outputs)
+        out.update({f"u.{n}": v for n, v in snap.inputs.items()})
+        out.update({f"cmd.{n}": v for n, v in snap.commands.items()})
+        out.update(snap.sensors)
         return out
-
-    def _ecu_current(self) -> dict:
-        """``ecu.FRAME.SIGNAL``: every signal of every frame the ECU sends, in the DBC's
-        units, as the last accepted frame had it (hil.runtime.ecu_frames; NaN before)."""
-        ecu = getattr(self.bridge, "ecu", None)
-        return ecu.current() if ecu is not None else {}
 
     def columns(self) -> dict[str, int]:
         cols = dict(self.outputs)
@@ -445,7 +428,7 @@ class Control:
             raise HilError("history: this run keeps none (--control-history 0)")
         cols = self.columns()
         names = msg.get("names") or list(cols)
-        ecu = getattr(self.bridge, "ecu", None)
+        ecu = self.port.ecu
         for n in names:
             if n not in cols and n not in ("k", "t") and not (ecu is not None and ecu.knows(n)):
                 more = ", ".join(ecu.names()) if ecu is not None else ""
@@ -461,7 +444,7 @@ class Control:
             if n == "k":
                 out[n] = ks.tolist()
             elif n == "t":
-                out[n] = (ks * self.bridge.period_s).tolist()
+                out[n] = (ks * self.port.period_s).tolist()
             elif n not in cols:         # ecu.FRAME.SIGNAL: the frame's value at each cycle
                 out[n] = ecu.history(n, ks)
             else:
@@ -473,7 +456,7 @@ class Control:
             target = int(msg["until_k"])
         elif msg.get("seconds") is not None:
             s = si_value(msg["seconds"], "s", "advance")
-            target = k + int(round(s / self.bridge.period_s))
+            target = k + int(round(s / self.port.period_s))
         else:
             target = k + int(self._arg(msg, "cycles"))
         if self.hold:
@@ -486,7 +469,7 @@ class Control:
         return None
 
     def _op_stop(self, msg, k):
-        self.bridge.stop_requested = True
+        self.port.stop()
         self.hold_k = None
         self._event("stop", k)
         return {}

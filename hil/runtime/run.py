@@ -30,9 +30,12 @@ likely causes, and exits 3 (:data:`EXIT_ALL_REJECTED`).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import sys
+import threading
+from contextlib import ExitStack
 from pathlib import Path
 
 from hil.config.channels import apply_faults
@@ -43,14 +46,17 @@ from hil.io.mcap_log import McapLogger
 from hil.live.feed import LiveFeed, Tee, parse_live
 from hil.live.guard import TOKEN_ENV, check_origin_text
 from hil.live.params import describe as describe_params, to_request
-from hil.runtime.bridge import Bridge, BridgeConfig, all_rejected_lines
+from hil.runtime.bridge import Bridge, BridgePort, all_rejected_lines
 from hil.runtime.bus import ManagedBus, bus_config, with_fd
-from hil.runtime.control import DEFAULT_HISTORY_S, Control, ControlServer
+from hil.runtime.control import Control, ControlServer
 from hil.runtime.ecu_link import BenchLink
 from hil.runtime.report import SIMULATED_TIME_NOTE, print_summary
+from hil.runtime.spec import RunSpec
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 EXIT_ALL_REJECTED = 3       # the ECU sent a command frame of which the bridge accepted none
+
+log = logging.getLogger(__name__)
 
 
 def open_logger(path: str | None, profile, contract) -> McapLogger | None:
@@ -62,11 +68,13 @@ def open_logger(path: str | None, profile, contract) -> McapLogger | None:
     return lg
 
 
-def open_live(text: str | None, profile, contract, channels, br, write: bool = False,
-              allow_origins=()) -> LiveFeed | None:
-    """The live server (``--live [HOST:PORT]``), started, or None without ``--live``.
+def open_live(text: str | None, profile, contract, params: dict, write: bool = False,
+              allow_origins=(), on_request=None, on_event=None) -> LiveFeed | None:
+    """The live server (``HOST:PORT``), started, or None without one (``text`` None).
     Steering needs the run's token (made here, or handed over by ``hil demo`` in the
-    environment's HIL_LIVE_TOKEN); beyond loopback also ``--live-write``."""
+    environment's HIL_LIVE_TOKEN); beyond loopback also ``write``. ``params``: what it
+    offers (hil.live.params.describe); ``on_request`` and ``on_event`` as
+    :class:`hil.live.feed.LiveFeed` takes them."""
     if text is None:
         return None
     try:
@@ -75,8 +83,9 @@ def open_live(text: str | None, profile, contract, channels, br, write: bool = F
     except ValueError as e:
         raise HilError(f"--live: {e}") from None
     live = LiveFeed(host, port, profile=profile, dbc_text=contract.dbc_text(),
-                    params=describe_params(channels or {}, br), name=f"hil {profile.name}",
-                    token=os.environ.get(TOKEN_ENV) or None, write=write, allow_origins=origins)
+                    params=params, name=f"hil {profile.name}",
+                    token=os.environ.get(TOKEN_ENV) or None, write=write, allow_origins=origins,
+                    on_request=on_request, on_event=on_event)
     try:
         live.start()
     except (HilError, OSError) as e:
@@ -84,7 +93,7 @@ def open_live(text: str | None, profile, contract, channels, br, write: bool = F
     return live
 
 
-def live_requests(br: Bridge, control: Control, params: dict):
+def live_requests(port: BridgePort, control: Control, params: dict):
     """What the live view's clients ask (a parameter set, a fault button): a request of
     the control path (hil.runtime.control), applied at the next cycle boundary and booked
     there as an event. Called in the live feed's reader thread, which waits for the
@@ -95,12 +104,192 @@ def live_requests(br: Bridge, control: Control, params: dict):
         try:
             msg = to_request(params, name, value)
         except ValueError as e:
-            br.event("live_refused", name=name, value=str(value), error=str(e))
+            port.event("live_refused", name=name, value=str(value), error=str(e))
             return
         ack = control.request(msg, timeout=5.0)
         if not ack.get("ok"):
-            br.event("live_refused", name=name, value=str(value), error=ack.get("error"))
+            port.event("live_refused", name=name, value=str(value), error=ack.get("error"))
     return handle
+
+
+class Run:
+    """One run of the bench, built from a :class:`RunSpec` in one order and closed in the
+    reverse (a :class:`contextlib.ExitStack`): the contract and the transducer channels
+    (their faults of the spec inserted), the plant, the bus (opened), the bridge, the ECU
+    link, the control path, the log, the live view, the control socket::
+
+        with Run(spec) as run:
+            run.start()                              # the loop, in a thread of its own
+            run.control.call("fault", channel="p_cyl", kind="open_wire")
+            run.control.call("advance", seconds=0.5)  # with spec.hold: lockstep to t=0.5 s
+        run.result()                                 # the summary (log, live, ecu too)
+
+    or ``run.run()`` (the loop in the calling thread, as ``hil run`` does). Each part gets
+    what it needs when it is built and nothing is wired afterwards; leaving the ``with``
+    stops the loop (after its current cycle) and closes every part, a failure included.
+    Attributes: ``spec``, ``profile``, ``contract``, ``channels``, ``plant``,
+    ``bus_config``, ``bus``, ``bridge``, ``port`` (the bridge's, what the control path and
+    the live view use), ``link`` (or None), ``control`` (always: the in-process client,
+    :meth:`Control.call`), ``logger`` (or None), ``live`` (or None), ``server`` (or None),
+    ``log_stats`` (after the close)."""
+
+    def __init__(self, spec: RunSpec):
+        if spec.profile is None:
+            raise HilError("run spec: profile: a run needs a profile (RunSpec.from_profile)")
+        self.spec = spec
+        self.profile = spec.profile
+        self.link: BenchLink | None = None
+        self.logger: McapLogger | None = None
+        self.live: LiveFeed | None = None
+        self.server: ControlServer | None = None
+        self.log_stats: dict = {}
+        self._sink = None                   # what the bridge logs to: the log, the live view
+        self.summary: dict | None = None
+        self._stack: ExitStack | None = None
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    # ---- building and closing --------------------------------------------------------
+    def __enter__(self) -> "Run":
+        stack = ExitStack()
+        try:
+            self._build(stack)
+        except BaseException:
+            stack.close()
+            raise
+        self._stack = stack
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        try:
+            self._join()
+        finally:
+            stack, self._stack = self._stack, None
+            if stack is not None:
+                stack.close()
+        return False
+
+    def _build(self, stack: ExitStack) -> None:
+        spec, prof = self.spec, self.profile
+        self.channels = profile_channels(prof)
+        self.contract = contract_for(prof, channels=self.channels, warn=log.warning)
+        self.bus_config = with_fd(bus_config(prof.bridge, spec.bus, spec.channel,
+                                             list(spec.bus_options) or None, str(prof.path)),
+                                  self.contract.has_fd)
+        fault_events = apply_faults(self.channels or {}, spec.faults)
+        self.plant = prof.make_plant()
+        # from here on every exit, a HilError included, closes the bus (an open python-can
+        # bus left to the garbage collector says it "was not properly shut down")
+        self.bus = ManagedBus(self.bus_config)
+        stack.callback(self.bus.close)
+        self.bus.open()
+        self.bridge = br = Bridge(self.contract, self.plant, spec, self.bus,
+                                  channels=self.channels)
+        self.port = br.port
+        if spec.ecu_link_path:
+            # the reference controller's targets and fault reports (hil.runtime.ecu_link)
+            self.link = BenchLink(spec.ecu_link_path, on_event=br.event).start()
+            stack.callback(self.link.close)
+        self.control = Control(self.port, history_s=spec.history_s,
+                               hold=spec.hold and spec.mode == "fast",
+                               hold_start=spec.hold and spec.mode != "fast",
+                               run_s=spec.duration_s, link=self.link)
+        # the log and the live view: finished at the close, the end of the run booked
+        stack.callback(self._close_log)
+        self.logger = self._sink = open_logger(spec.log_path, prof, self.contract)
+        if spec.live is not None:
+            params = describe_params(self.channels or {}, self.port, self.link)
+            self.live = open_live(spec.live, prof, self.contract, params,
+                                  write=spec.live_write, allow_origins=spec.live_allow_origins,
+                                  on_request=live_requests(self.port, self.control, params),
+                                  # a refused connection (foreign Origin or Host) or change
+                                  # (no token): an event
+                                  on_event=lambda ev: br.event("live_refused", **ev))
+        if self.live is not None:
+            self._sink = Tee(self.logger, self.live, self.port, self.link)
+        if self._sink is not None:
+            br.attach_logger(self._sink)
+        for ev in fault_events:
+            br.event("fault", **{k: v for k, v in ev.items() if k != "kind"}, fault=ev.get("kind"))
+        if spec.control_path:
+            # its threads start here, before the loop's real-time set-up, which raises them to
+            # the lowest real-time priority (hil.runtime.loop.raise_other_threads)
+            self.server = ControlServer(self.control, spec.control_path).start()
+            stack.callback(self.server.close)
+
+    def _close_log(self) -> None:
+        self.log_stats = _close_log(self._sink, getattr(self, "bridge", None),
+                                    self.spec.period_ns)
+
+    # ---- the loop --------------------------------------------------------------------
+    def run(self, progress=None) -> dict:
+        """The loop in the calling thread until the spec's duration or a stop; the
+        bridge's summary. ``progress(bridge, k)`` every 1000 cycles."""
+        self.summary = self.bridge.run(self.spec.duration_s, progress=progress,
+                                       control=self.control)
+        return self.summary
+
+    def start(self) -> "Run":
+        """The loop in a thread of its own (a script, a test): steer it with
+        :attr:`control`, end it with :meth:`stop` or :meth:`wait`. (No real-time set-up
+        and no signal handlers there: those are the main thread's, ``hil run``'s.)"""
+        if self._thread is not None:
+            raise HilError("run: already started")
+
+        def loop():
+            try:
+                self.run()
+            except BaseException as e:      # handed to wait() / the with's end
+                self._error = e
+        self._thread = threading.Thread(target=loop, name="hil-run", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, *_signal) -> None:
+        """End the loop after its current cycle (also a signal handler)."""
+        self.bridge.request_stop()
+
+    def wait(self, timeout_s: float | None = None) -> dict | None:
+        """Wait (wall seconds) for the loop started by :meth:`start` to end; its summary
+        (None while it still runs). An error of the loop is raised here."""
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                return None
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise err
+        return self.summary
+
+    def _join(self) -> None:
+        if self._thread is not None and self._thread.is_alive():
+            self.stop()
+            self._thread.join()
+
+    def result(self) -> dict:
+        """The run's summary after the close: the bridge's, with ``log`` (path and the
+        log's stats, or None), ``live`` (with a live view) and ``ecu`` (with an ECU link)."""
+        if self.summary is None:
+            raise HilError("run: the loop has not run")
+        out = dict(self.summary)
+        stats = dict(self.log_stats)
+        live_stats = stats.pop("live", None)
+        out["log"] = {"path": self.spec.log_path, **stats} if self.logger is not None else None
+        if self.live is not None:
+            out["live"] = {"url": self.live.url, "page": self.live.page_url,
+                           "steering": self.live.steering, **(live_stats or {})}
+        if self.link is not None:
+            # what the reference controller reported: its targets, the changes it applied,
+            # the input fault its detection latched (also events ecu_param / ecu_fault)
+            out["ecu"] = self.link.summary()
+        return out
+
+
+def open_bench(spec: RunSpec) -> Run:
+    """A bench in this process, for a test or a script: the :class:`Run` of ``spec``, to
+    be used as a context manager (``with open_bench(spec) as run:``), its loop stepped by
+    hand (``run.bridge.step_cycle(run.control)``) or started (``run.start()``)."""
+    return Run(spec)
 
 
 def mode_of(args) -> tuple[str, float]:
@@ -111,130 +300,79 @@ def mode_of(args) -> tuple[str, float]:
     return "realtime", 1.0
 
 
-def cmd_run(args) -> int:
-    if getattr(args, "live", None) is None and (getattr(args, "live_write", False)
-                                                or getattr(args, "live_allow_origin", None)):
+def spec_from_args(args) -> RunSpec:
+    """``hil run``'s flags as a :class:`RunSpec` over the profile's ``bridge:`` section;
+    each flag checked here, named in its error."""
+    a = vars(args)
+    if a.get("live") is None and (a.get("live_write") or a.get("live_allow_origin")):
         raise HilError("--live-write, --live-allow-origin: only with --live")
-    prof = load_profile(args.profile)
-    bridge_sec = prof.bridge
-    channels = profile_channels(prof)
-    contract = contract_for(prof, channels=channels, warn=lambda m: print(m, file=sys.stderr))
-    cfg = BridgeConfig.from_section(bridge_sec)
-    if getattr(args, "period", None):
-        cfg.period_ns = int(round(float(args.period) * 1e6))
-    if getattr(args, "bus_io", None):
-        cfg.bus_io = args.bus_io
-    if getattr(args, "watchdog_cycles", None):
-        if args.watchdog_cycles < 1:
-            raise HilError(f"--watchdog-cycles: {args.watchdog_cycles}: must be >= 1")
-        cfg.watchdog_cycles = int(args.watchdog_cycles)
-    bcfg = with_fd(bus_config(bridge_sec, args.bus, args.channel, getattr(args, "bus_opt", None),
-                              str(prof.path)), contract.has_fd)
-    fault_events = apply_faults(channels or {}, args.fault)
-    plant = prof.make_plant()
-    mode, scale = mode_of(args)
-    control_path = getattr(args, "control", None)
-    hold = bool(getattr(args, "hold", False))
-    if hold and not control_path:
+    if a.get("hold") and not a.get("control"):
         raise HilError("--hold: needs --control (the loop waits for advance requests)")
-    hist_s = getattr(args, "control_history", None)
-    live_wanted = getattr(args, "live", None) is not None
-    ecu_link_path = getattr(args, "ecu_link", None)
-    # the live view's parameters go through the same control path (without --control: no
-    # socket and no history, only the request queue)
-    control = (Control(history_s=(DEFAULT_HISTORY_S if hist_s is None else hist_s) if control_path
-                       else 0.0, hold=hold and mode == "fast", hold_start=hold and mode != "fast")
-               if control_path or live_wanted or ecu_link_path else None)
-    if control is not None:
-        control.run_s = args.duration       # a pause of the link is bounded by the run's
-    server = None
-    link = None
-    bridge_ref = {}
-    bus = ManagedBus(bcfg, on_event=lambda kind, **kw: bridge_ref["b"].event(kind, **kw))
-    logger = None
-    live = None
-    # from here on every exit, a HilError included, closes the bus and the log (an open
-    # python-can bus left to the garbage collector says it "was not properly shut down")
-    try:
-        bus.open()
-        br = Bridge(contract, plant, cfg, bus, channels=channels, mode=mode, scale=scale,
-                    trace_every=getattr(args, "trace_every", 0) or 0,
-                    rt=not getattr(args, "no_rt", False), control=control,
-                    tunable=bridge_sec.tunable)
-        bridge_ref["b"] = br
-        if ecu_link_path:
-            # the reference controller's targets and fault reports (hil.runtime.ecu_link)
-            link = br.ecu_link = BenchLink(ecu_link_path, on_event=br.event).start()
-        logger = open_logger(args.log, prof, contract)
-        live = open_live(getattr(args, "live", None), prof, contract, channels, br,
-                         write=bool(getattr(args, "live_write", False)),
-                         allow_origins=getattr(args, "live_allow_origin", None) or ())
-        sink = logger
-        if live is not None:
-            sink = Tee(logger, live)
-            sink.bridge = br
-            live.on_request(live_requests(br, control, live.params))
-            # a refused connection (foreign Origin or Host) or change (no token): an event
-            live.on_event(lambda ev: br.event("live_refused", **ev))
-            print(f"hil run: {live.start_line()}", file=sys.stderr, flush=True)
-            if mode == "fast" or getattr(args, "no_rt", False):
-                print(f"hil run: live view: {SIMULATED_TIME_NOTE}", file=sys.stderr, flush=True)
-        if sink is not None:
-            br.attach_logger(sink)
-        br.events_path = getattr(args, "events_file", None)
-        for ev in fault_events:
-            br.event("fault", **{k: v for k, v in ev.items() if k != "kind"}, fault=ev.get("kind"))
-        for sig in STOP_SIGNALS:
-            signal.signal(sig, br.request_stop)
-        signal.signal(signal.SIGUSR1, br.request_report)
-        print(f"hil run: {prof.name} on {bcfg.describe()}, {mode}"
-              f"{f' x{scale:g}' if mode == 'scaled' else ''}, period {cfg.period_ns / 1e6:g} ms, "
-              f"{br.n_sub} plant steps per cycle; {contract.bus_load().summary()}", file=sys.stderr, flush=True)
-        ready = getattr(args, "ready_file", None)
-        if control_path:
-            # its threads start here, before the loop's real-time set-up, which raises them to
-            # the lowest real-time priority (hil.runtime.loop.raise_other_threads)
-            server = ControlServer(control, control_path).start()
+    if a.get("watchdog_cycles") and a["watchdog_cycles"] < 1:
+        raise HilError(f"--watchdog-cycles: {a['watchdog_cycles']}: must be >= 1")
+    mode, scale = mode_of(args)
+    over = dict(bus=a.get("bus"), channel=a.get("channel"),
+                bus_options=tuple(a.get("bus_opt") or ()), mode=mode, scale=scale,
+                duration_s=a.get("duration"), realtime_setup=not a.get("no_rt", False),
+                faults=tuple(a.get("fault") or ()), trace_every=a.get("trace_every") or 0,
+                log_path=a.get("log"), events_path=a.get("events_file"),
+                control_path=a.get("control"), control_history_s=a.get("control_history"),
+                hold=bool(a.get("hold")), live=a.get("live"),
+                live_write=bool(a.get("live_write")),
+                live_allow_origins=tuple(a.get("live_allow_origin") or ()),
+                ecu_link_path=a.get("ecu_link"))
+    if a.get("period"):
+        over["period_s"] = float(a["period"]) * 1e-3       # --period is in ms
+    if a.get("bus_io"):
+        over["bus_io"] = a["bus_io"]
+    if a.get("watchdog_cycles"):
+        over["watchdog_cycles"] = int(a["watchdog_cycles"])
+    return RunSpec.from_profile(load_profile(a["profile"]), **over)
 
-        def progress(_br, k):
-            # --ready-file: written when the loop has run its first cycle (not before its
-            # set-up: the step compiled and run once, the bus read once; a peer started on
-            # it finds the bridge taking its frames), whole at once: it appears with its text
-            if k == 0 and ready:
-                tmp = Path(f"{ready}.tmp")
-                tmp.write_text(json.dumps({"pid": os.getpid()}))
-                os.replace(tmp, ready)
-        summary = br.run(args.duration, progress=progress)
-    finally:
-        if server is not None:
-            server.close()
-        if link is not None:
-            link.close()
-        bus.close()
-        sink = Tee(logger, live) if live is not None else logger
-        summary_log = _close_log(sink, bridge_ref.get("b"), cfg.period_ns)
-    live_stats = summary_log.pop("live", None)
-    summary["log"] = {"path": args.log, **summary_log} if logger is not None else None
-    if live is not None:
-        summary["live"] = {"url": live.url, "page": live.page_url, "steering": live.steering,
-                           **(live_stats or {})}
-    if link is not None:
-        # what the reference controller reported: its targets, the changes it applied, the
-        # input fault its detection latched (also events ecu_param / ecu_fault)
-        summary["ecu"] = link.summary()
+
+def cmd_run(args) -> int:
+    spec = spec_from_args(args)
+    ready = getattr(args, "ready_file", None)
+
+    def progress(_br, k):
+        # --ready-file: written when the loop has run its first cycle (not before its
+        # set-up: the step compiled and run once, the bus read once; a peer started on
+        # it finds the bridge taking its frames), whole at once: it appears with its text
+        if k == 0 and ready:
+            tmp = Path(f"{ready}.tmp")
+            tmp.write_text(json.dumps({"pid": os.getpid()}))
+            os.replace(tmp, ready)
+
+    run = Run(spec)
+    with run:
+        br, prof = run.bridge, run.profile
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, run.stop)
+        signal.signal(signal.SIGUSR1, br.request_report)
+        if run.live is not None:
+            _say(f"hil run: {run.live.start_line()}")
+            if spec.mode == "fast" or not spec.realtime_setup:
+                _say(f"hil run: live view: {SIMULATED_TIME_NOTE}")
+        _say(f"hil run: {prof.name} on {run.bus_config.describe()}, {spec.mode}"
+             f"{f' x{spec.scale:g}' if spec.mode == 'scaled' else ''}, period "
+             f"{spec.period_ns / 1e6:g} ms, {br.n_sub} plant steps per cycle; "
+             f"{run.contract.bus_load().summary()}")
+        run.run(progress=progress)
+    summary = run.result()
+    summary_log = run.log_stats
     _print(summary)
     if getattr(args, "summary", None):
         Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
         Path(args.summary).write_text(json.dumps(summary))
     if br.second_bench is not None:
         ev = br.second_bench
-        raise HilError(f"bus {bcfg.describe()}: another bench sends the sensor frames "
+        raise HilError(f"bus {run.bus_config.describe()}: another bench sends the sensor frames "
                        f"{', '.join(ev['ids'])}: the bridge stopped at t={ev['t']:.3f} s")
     if summary_log.get("error"):
-        raise HilError(f"{args.log}: -: the log failed ({summary_log['error']}); "
+        raise HilError(f"{spec.log_path}: -: the log failed ({summary_log['error']}); "
                        f"it holds {summary_log.get('written', 0)} messages up to "
                        f"t={summary_log.get('end_s', 0.0):.3f} s")
-    return ecu_verdict(summary, bcfg)
+    return ecu_verdict(summary, run.bus_config)
 
 
 def ecu_verdict(summary: dict, bcfg) -> int:
