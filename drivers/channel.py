@@ -194,6 +194,12 @@ class AnalogChannel:
             self._alpha = 1.0 if self.tau <= 0.0 else -math.expm1(-dt / self.tau)
         return self._alpha
 
+    @property
+    def last_volts(self) -> float:
+        """The output the last sample gave (volts or mA, faults included; NaN before the
+        first): what :meth:`to_counts` digitised."""
+        return self._last_v
+
     def to_volts(self, value_si: float, dt: float) -> float:
         """Sensor output [out_unit] for the engineering value ``value_si``; ``dt`` [s] is the
         time since the previous sample (first sample after reset: the lag starts settled)."""

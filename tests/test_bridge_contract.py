@@ -3,8 +3,6 @@ hand computation, and the DBC round trip of every signal of every profile."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import math
 
 import cantools
@@ -294,22 +292,14 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
     import can
     import numpy as np
 
-    from hil.runtime.bridge import Bridge
+    from hil.runtime.run import open_bench
     from hil.runtime.spec import RunSpec
-    from hil.runtime.bus import BusConfig, ManagedBus
-    from hil.contract.dbc import contract_for, profile_channels
-    from hil.config.profile import load_profile
 
-    prof = load_profile(name)
-    channels = profile_channels(prof)
-    c = contract_for(prof, channels=channels, warn=None)
-    ref_ch = copy.deepcopy(channels)           # same seeds, same state: the reference
     chan = uuid.uuid4().hex
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     peer = can.Bus(interface="virtual", channel=chan)
-    try:
-        br = Bridge(c, prof.make_plant(), dataclasses.replace(RunSpec.from_section(prof.bridge), mode="fast", realtime_setup=False), bus, channels=channels)
+    with open_bench(RunSpec.from_profile(name, bus="virtual", channel=chan, mode="fast")) as run, peer:
+        br, c, channels = run.bridge, run.contract, run.channels
+        ref_ch = copy.deepcopy(channels)       # same seeds, same state: the reference
         assert all(f.codec.fast for f in c.sensors), "every frame is packed by the codec itself"
         outs = br.model.outputs
         rng = random.Random(7)
@@ -345,6 +335,4 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
                 n_frames += 1
         assert n_frames == 400 * len(c.sensors)
         assert br.sensor_clamped == clamped
-    finally:
-        peer.shutdown()
-        bus.close()
+

@@ -512,15 +512,10 @@ def test_j1939_address_claim_request_and_nack():
     PGN it does not have, ignores a global one, and defends its address against a higher
     NAME but gives it up to a lower one."""
     from hil.contract import j1939
-    from hil.runtime.bridge import Bridge
+    from hil.runtime.run import open_bench
     from hil.runtime.spec import RunSpec
-    from hil.runtime.bus import BusConfig, ManagedBus
     prof = load_profile("wheel_loader_j1939")
-    channels = profile_channels(prof)
-    c = contract_for(prof, channels=channels, warn=None)
     chan = f"j-{uuid.uuid4().hex[:8]}"
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     peer = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     name = prof.contract.j1939[1]
 
@@ -535,46 +530,47 @@ def test_j1939_address_claim_request_and_nack():
                               data=pgn.to_bytes(3, "little"), is_extended_id=True))
     try:
         # lockstep_idle_s: a tenth of the timeout, 1 ms
-        br = Bridge(c, prof.make_plant(), RunSpec.from_section(
-            prof.bridge, mode="fast", lockstep_timeout_s=0.01), bus, channels=channels)
-        br.run(duration_s=0.003)
-        first = drain()[0]
-        assert first.arbitration_id == 0x18EEFF80 and first.is_extended_id   # prio 6, PGN 0xEE00
-        assert int.from_bytes(first.data, "little") == name
-        # cantools' own reading of the id
-        u = j1939.unpack(first.arbitration_id)
-        assert (u.priority, u.pdu_format, u.pdu_specific, u.source_address) == (6, 0xEE, 0xFF, 0x80)
-        k0 = br.pacer.k
-        while br.pacer.k % 10 != 5:               # between two of the 10 ms frames
+        spec = RunSpec.from_profile(prof, bus="virtual", channel=chan, mode="fast",
+                                    lockstep_timeout_s=0.01)
+        with open_bench(spec) as run:
+            br = run.bridge
+            br.run(duration_s=0.003)
+            first = drain()[0]
+            assert first.arbitration_id == 0x18EEFF80 and first.is_extended_id   # prio 6, PGN 0xEE00
+            assert int.from_bytes(first.data, "little") == name
+            # cantools' own reading of the id
+            u = j1939.unpack(first.arbitration_id)
+            assert (u.priority, u.pdu_format, u.pdu_specific, u.source_address) == (6, 0xEE, 0xFF, 0x80)
+            k0 = br.pacer.k
+            while br.pacer.k % 10 != 5:               # between two of the 10 ms frames
+                br.step_cycle()
+            drain()
+            request(j1939.PGN_ADDRESS_CLAIMED, 0xFF)
+            request(0xFF31, 0x80)                     # BOOM_POS, asked for out of its cycle
+            request(0xFE00, 0x80)                     # not the bench's: NACK
+            request(0xFE01, 0xFF)                     # global, not the bench's: ignored
             br.step_cycle()
-        drain()
-        request(j1939.PGN_ADDRESS_CLAIMED, 0xFF)
-        request(0xFF31, 0x80)                     # BOOM_POS, asked for out of its cycle
-        request(0xFE00, 0x80)                     # not the bench's: NACK
-        request(0xFE01, 0xFF)                     # global, not the bench's: ignored
-        br.step_cycle()
-        got = drain()
-        ids = [m.arbitration_id for m in got]
-        assert ids.count(0x18EEFF80) == 1
-        assert 0x0CFF3180 in ids and 0x0CFF3080 not in ids   # only the asked-for frame
-        nack = [m for m in got if j1939.pgn_of(m.arbitration_id) == j1939.PGN_ACK]
-        assert len(nack) == 1 and list(nack[0].data) == [1, 0xFF, 0xFF, 0xFF, 0x27, 0x00, 0xFE, 0x00]
-        assert br.unknown_ids == 0 and br.j1939_frames == 4
-        # contention for 0x80: a higher NAME is answered with a claim, a lower one wins
-        claim = j1939.frame_id(j1939.PGN_ADDRESS_CLAIMED, 0x80)
-        peer.send(can.Message(arbitration_id=claim, data=(name + 1).to_bytes(8, "little"),
-                              is_extended_id=True))
-        br.step_cycle()
-        assert 0x18EEFF80 in [m.arbitration_id for m in drain()]
-        peer.send(can.Message(arbitration_id=claim, data=(name - 1).to_bytes(8, "little"),
-                              is_extended_id=True))
-        br.step_cycle()
-        kinds = [e["kind"] for e in br.events]
-        assert "j1939_address_defended" in kinds and "j1939_address_lost" in kinds
-        assert br.j1939.address_lost and br.pacer.k > k0
+            got = drain()
+            ids = [m.arbitration_id for m in got]
+            assert ids.count(0x18EEFF80) == 1
+            assert 0x0CFF3180 in ids and 0x0CFF3080 not in ids   # only the asked-for frame
+            nack = [m for m in got if j1939.pgn_of(m.arbitration_id) == j1939.PGN_ACK]
+            assert len(nack) == 1 and list(nack[0].data) == [1, 0xFF, 0xFF, 0xFF, 0x27, 0x00, 0xFE, 0x00]
+            assert br.unknown_ids == 0 and br.j1939_frames == 4
+            # contention for 0x80: a higher NAME is answered with a claim, a lower one wins
+            claim = j1939.frame_id(j1939.PGN_ADDRESS_CLAIMED, 0x80)
+            peer.send(can.Message(arbitration_id=claim, data=(name + 1).to_bytes(8, "little"),
+                                  is_extended_id=True))
+            br.step_cycle()
+            assert 0x18EEFF80 in [m.arbitration_id for m in drain()]
+            peer.send(can.Message(arbitration_id=claim, data=(name - 1).to_bytes(8, "little"),
+                                  is_extended_id=True))
+            br.step_cycle()
+            kinds = [e["kind"] for e in br.events]
+            assert "j1939_address_defended" in kinds and "j1939_address_lost" in kinds
+            assert br.j1939.address_lost and br.pacer.k > k0
     finally:
         peer.shutdown()
-        bus.close()
 
 
 def test_a_j1939_contract_checks_source_addresses(tmp_path):
@@ -604,28 +600,20 @@ def test_a_protected_sensor_frame_goes_out_with_its_e2e(tmp_path):
         fr["e2e"] = "ours"
         fr["signals"].update({"Diag_Crc": {"role": "crc"}, "Diag_Ctr": {"role": "counter"}})
     prof = load_profile(_profile(tmp_path, edit=edit, dbc_edit=(old, new)))
-    channels = profile_channels(prof)
-    c = contract_for(prof, channels=channels, warn=None)
-    f = c.frame("HIL_PUMP_DIAG")
-    assert f.e2e and f.e2e_scheme.name == "ours"
     chan = f"p-{uuid.uuid4().hex[:8]}"
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     peer = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
-    try:
-        br = Bridge(c, prof.make_plant(), dataclasses.replace(RunSpec.from_section(prof.bridge), mode="fast", realtime_setup=False), bus, channels=channels)
+    with open_bench(RunSpec.from_profile(prof, bus="virtual", channel=chan, mode="fast")) as run, peer:
+        f = run.contract.frame("HIL_PUMP_DIAG")
+        assert f.e2e and f.e2e_scheme.name == "ours"
         rx = Endpoint(f)
         verdicts = []
         for _k in range(501):
-            br.step_cycle()
+            run.bridge.step_cycle()
             while (m := peer.recv(0)) is not None:
                 if m.arbitration_id == f.frame_id:
                     verdicts.append(rx.receive(bytes(m.data), m.is_extended_id, m.is_fd))
         assert verdicts == ["resync"] + [None] * 5          # k = 0, 100, ..., 500
         assert rx.values["PumpPress_cnt"] > 0 and rx.rejected == {}
-    finally:
-        peer.shutdown()
-        bus.close()
 
 
 def test_the_same_contract_from_a_kcd_file(tmp_path, ecu):

@@ -128,7 +128,8 @@ def test_control_socket_is_the_owners_only_and_its_folder_checked(tmp_path):
     open_dir = tmp_path / "shared"
     open_dir.mkdir()
     open_dir.chmod(0o777)             # any user could swap the socket for their own
-    with pytest.raises(HilError, match=r"^--control: .*shared/c\.sock: its folder .* is writable by every user"):
+    # the library names the socket, not a flag (hil run words it --control, tested below)
+    with pytest.raises(HilError, match=r"^control socket .*shared/c\.sock: its folder .* is writable by every user"):
         ControlServer(Control(_Port()), open_dir / "c.sock")
     assert not (open_dir / "c.sock").exists()
 

@@ -5,7 +5,6 @@ scenario names before a bench starts; the profile is found relative to the scena
 
 from __future__ import annotations
 
-
 import re
 import shutil
 import subprocess

@@ -76,7 +76,7 @@ def _channel_conversion(ch, forms):
     """What a channel's signals carry, as ``fn(value_si, dt)``: the channel's ADC counts,
     its output volts, or (``value``) the value the DAQ measured, in SI. One form: that
     value; several: a list, from one sample of the channel (one call of its to_counts, whose
-    output volts before the ADC it keeps in ``_last_v``)."""
+    output volts before the ADC it keeps as ``last_volts``)."""
     if len(forms) == 1:
         form = forms[0]
         if form == "counts":
@@ -90,7 +90,7 @@ def _channel_conversion(ch, forms):
 
     def several(x, dt, _forms=tuple(forms)):
         c = ch.to_counts(x, dt)
-        v = ch._last_v
+        v = ch.last_volts
         return [c if fm == "counts" else v if fm == "volts" else ch.from_counts(c)
                 for fm in _forms]
     return several

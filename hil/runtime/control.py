@@ -102,6 +102,16 @@ ECU_PREFIX = "ecu."         # ``set ecu.NAME``: a target of the reference contro
 MAX_PAUSE_S = 3600.0
 
 
+class ControlSocketError(HilError):
+    """A control socket that cannot be served or reached: ``path``, and ``problem`` (one
+    line). Its message is ``control socket PATH: PROBLEM``; the command line words it with
+    its own flag (``--control``, ``--socket``)."""
+
+    def __init__(self, path, problem: str):
+        self.path, self.problem = str(path), problem
+        super().__init__(f"control socket {path}: {problem}")
+
+
 class Request:
     """One request on its way: the loop fills :attr:`ack` and sets the event."""
 
@@ -575,9 +585,9 @@ def _check_folder(path: Path) -> None:
     try:
         st = folder.stat()
     except OSError as e:
-        raise HilError(f"--control: {path}: {folder}: {e.strerror or e}") from None
+        raise ControlSocketError(path, f"{folder}: {e.strerror or e}") from None
     if st.st_mode & stat.S_IWOTH and not st.st_mode & stat.S_ISVTX:
-        raise HilError(f"--control: {path}: its folder {folder} is writable by every user "
+        raise ControlSocketError(path, f"its folder {folder} is writable by every user "
                        f"(another could replace the socket): use a folder of your own")
 
 
@@ -593,7 +603,7 @@ class ControlServer:
         self.path = Path(path)
         if self.path.exists() or self.path.is_symlink():
             if not self.path.is_socket():
-                raise HilError(f"--control: {path}: exists and is not a socket")
+                raise ControlSocketError(path, "exists and is not a socket")
             self.path.unlink()          # a socket left by a run that died
         # bound and listening under a private name, then renamed: the path appears only
         # once it accepts, so a client that sees it is never refused (bind and listen are
@@ -614,14 +624,14 @@ class ControlServer:
                 os.umask(old_mask)
             os.chmod(tmp, 0o600)
         except OSError as e:
-            raise HilError(f"--control: {path}: {e.strerror or e}") from None
+            raise ControlSocketError(path, str(e.strerror or e)) from None
         try:
             if tmp != self.path:
                 os.replace(tmp, self.path)
         except OSError as e:
             self.server.server_close()
             tmp.unlink(missing_ok=True)
-            raise HilError(f"--control: {path}: {e.strerror or e}") from None
+            raise ControlSocketError(path, str(e.strerror or e)) from None
         self.server.control = control
         self.thread = threading.Thread(target=self.server.serve_forever, name="hil-control",
                                        kwargs={"poll_interval": 0.1}, daemon=True)
@@ -653,8 +663,8 @@ class ControlClient:
             self.sock.connect(self.path)
         except OSError as e:
             self.sock.close()
-            raise HilError(f"--socket: {path}: {e.strerror or e} (is `hil run --control "
-                           f"{path}` running?)") from None
+            raise ControlSocketError(path, f"{e.strerror or e} (is a run serving this "
+                                           f"control socket?)") from None
         self.rfile = self.sock.makefile("rb")
         self._id = 0
 
@@ -669,9 +679,9 @@ class ControlClient:
             self.sock.sendall((json.dumps(msg) + "\n").encode())
             line = self.rfile.readline()
         except OSError as e:
-            raise HilError(f"--socket: {self.path}: {e.strerror or e}") from None
+            raise ControlSocketError(self.path, str(e.strerror or e)) from None
         if not line:
-            raise HilError(f"--socket: {self.path}: the bridge closed the connection")
+            raise ControlSocketError(self.path, "the bridge closed the connection")
         return json.loads(line)
 
     def call(self, op: str, timeout: float | None = None, **args) -> dict:
@@ -717,8 +727,13 @@ def cmd_ctl(args) -> int:
         msg["names"] = args.names or None
     elif op == "advance":
         msg["seconds"] = args.seconds
-    with ControlClient(args.socket, timeout=args.timeout) as c:
-        ack = c.request(msg)
+    try:
+        with ControlClient(args.socket, timeout=args.timeout) as c:
+            ack = c.request(msg)
+    except ControlSocketError as e:     # worded with the flag that named the socket
+        hint = " (is a run serving this control socket?)"
+        why = e.problem.replace(hint, f" (is `hil run --control {e.path}` running?)")
+        raise HilError(f"--socket: {e.path}: {why}") from None
     if not ack.get("ok"):
         raise HilError(f"ctl: {ack.get('error')}")
     print(json.dumps(ack))

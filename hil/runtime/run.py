@@ -48,7 +48,7 @@ from hil.live.guard import TOKEN_ENV, check_origin_text
 from hil.live.params import describe as describe_params, to_request
 from hil.runtime.bridge import Bridge, BridgePort, all_rejected_lines
 from hil.runtime.bus import ManagedBus, bus_config, with_fd
-from hil.runtime.control import Control, ControlServer
+from hil.runtime.control import Control, ControlServer, ControlSocketError
 from hil.runtime.ecu_link import BenchLink
 from hil.runtime.report import SIMULATED_TIME_NOTE, print_summary
 from hil.runtime.spec import RunSpec
@@ -308,7 +308,7 @@ def spec_from_args(args) -> RunSpec:
         raise HilError("--live-write, --live-allow-origin: only with --live")
     if a.get("hold") and not a.get("control"):
         raise HilError("--hold: needs --control (the loop waits for advance requests)")
-    if a.get("watchdog_cycles") and a["watchdog_cycles"] < 1:
+    if a.get("watchdog_cycles") is not None and a["watchdog_cycles"] < 1:
         raise HilError(f"--watchdog-cycles: {a['watchdog_cycles']}: must be >= 1")
     mode, scale = mode_of(args)
     over = dict(bus=a.get("bus"), channel=a.get("channel"),
@@ -325,7 +325,7 @@ def spec_from_args(args) -> RunSpec:
         over["period_s"] = float(a["period"]) * 1e-3       # --period is in ms
     if a.get("bus_io"):
         over["bus_io"] = a["bus_io"]
-    if a.get("watchdog_cycles"):
+    if a.get("watchdog_cycles") is not None:
         over["watchdog_cycles"] = int(a["watchdog_cycles"])
     return RunSpec.from_profile(load_profile(a["profile"]), **over)
 
@@ -344,20 +344,23 @@ def cmd_run(args) -> int:
             os.replace(tmp, ready)
 
     run = Run(spec)
-    with run:
-        br, prof = run.bridge, run.profile
-        for sig in STOP_SIGNALS:
-            signal.signal(sig, run.stop)
-        signal.signal(signal.SIGUSR1, br.request_report)
-        if run.live is not None:
-            _say(f"hil run: {run.live.start_line()}")
-            if spec.mode == "fast" or not spec.realtime_setup:
-                _say(f"hil run: live view: {SIMULATED_TIME_NOTE}")
-        _say(f"hil run: {prof.name} on {run.bus_config.describe()}, {spec.mode}"
-             f"{f' x{spec.scale:g}' if spec.mode == 'scaled' else ''}, period "
-             f"{spec.period_ns / 1e6:g} ms, {br.n_sub} plant steps per cycle; "
-             f"{run.contract.bus_load().summary()}")
-        run.run(progress=progress)
+    try:
+        with run:
+            br, prof = run.bridge, run.profile
+            for sig in STOP_SIGNALS:
+                signal.signal(sig, run.stop)
+            signal.signal(signal.SIGUSR1, br.request_report)
+            if run.live is not None:
+                _say(f"hil run: {run.live.start_line()}")
+                if spec.mode == "fast" or not spec.realtime_setup:
+                    _say(f"hil run: live view: {SIMULATED_TIME_NOTE}")
+            _say(f"hil run: {prof.name} on {run.bus_config.describe()}, {spec.mode}"
+                 f"{f' x{spec.scale:g}' if spec.mode == 'scaled' else ''}, period "
+                 f"{spec.period_ns / 1e6:g} ms, {br.n_sub} plant steps per cycle; "
+                 f"{run.contract.bus_load().summary()}")
+            run.run(progress=progress)
+    except ControlSocketError as e:     # the socket the flag named (hil ctl's is --socket)
+        raise HilError(f"--control: {e.path}: {e.problem}") from None
     summary = run.result()
     summary_log = run.log_stats
     _print(summary)
