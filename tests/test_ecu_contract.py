@@ -588,9 +588,8 @@ def test_a_j1939_contract_checks_source_addresses(tmp_path):
 def test_a_protected_sensor_frame_goes_out_with_its_e2e(tmp_path):
     """E2E on a bench -> ECU frame: the bridge writes the counter and the CRC, and the
     ECU's endpoint accepts every frame in sequence."""
-    from hil.runtime.bridge import Bridge
+    from hil.runtime.run import open_bench
     from hil.runtime.spec import RunSpec
-    from hil.runtime.bus import BusConfig, ManagedBus
     old = (' SG_ PumpPress_cnt : 0|16@1+ (1,0) [0|65535] "" VCU\n')
     new = (' SG_ Diag_Crc : 0|8@1+ (1,0) [0|255] "" VCU\n SG_ Diag_Ctr : 8|4@1+ (1,0) [0|15] "" VCU\n'
            ' SG_ PumpPress_cnt : 16|16@1+ (1,0) [0|65535] "" VCU\n')
@@ -702,9 +701,8 @@ def test_a_failed_channel_sends_what_its_mapping_chooses_and_is_logged_by_signal
 
     import can
 
-    from hil.runtime.bridge import Bridge
-    from hil.runtime.spec import RunSpec
     from hil.runtime.run import open_bench
+    from hil.runtime.spec import RunSpec
     p = _j1939_with_fail(tmp_path, {"PressA1": "error", "PressB1": "NotAvailable",
                                     "PressA2": {"raw": 0xFB00}},
                          'VAL_ 2365534336 PressB1 65024 "Error" 65535 "NotAvailable" ;\n')
