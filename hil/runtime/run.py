@@ -125,7 +125,8 @@ class Run:
         run.result()                                 # the summary (log, live, ecu too)
 
     or ``run.run()`` (the loop in the calling thread, as ``hil run`` does). Each part gets
-    what it needs when it is built and nothing is wired afterwards; leaving the ``with``
+    what it needs when it is built; the one thing handed over later is the bridge's logger
+    (``attach_logger``: the log is made after the bridge); leaving the ``with``
     stops the loop (after its current cycle) and closes every part, a failure included.
     Attributes: ``spec``, ``profile``, ``contract``, ``channels``, ``plant``,
     ``bus_config``, ``bus``, ``bridge``, ``port`` (the bridge's, what the control path and
@@ -138,6 +139,8 @@ class Run:
             raise HilError("run spec: profile: a run needs a profile (RunSpec.from_profile)")
         self.spec = spec
         self.profile = spec.profile
+        self.bridge: Bridge | None = None
+        self.control: Control | None = None
         self.link: BenchLink | None = None
         self.logger: McapLogger | None = None
         self.live: LiveFeed | None = None
@@ -218,8 +221,7 @@ class Run:
             stack.callback(self.server.close)
 
     def _close_log(self) -> None:
-        self.log_stats = _close_log(self._sink, getattr(self, "bridge", None),
-                                    self.spec.period_ns)
+        self.log_stats = _close_log(self._sink, self.bridge, self.spec.period_ns)
 
     # ---- the loop --------------------------------------------------------------------
     def run(self, progress=None) -> dict:
