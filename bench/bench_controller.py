@@ -38,7 +38,7 @@ from hil.contract.dbc import contract_for, profile_channels  # noqa: E402
 from hil.contract.diagnostics import description_of  # noqa: E402
 from hil.contract.endpoint import Endpoint  # noqa: E402
 from hil.ecu.controller import _SCHEMA, Controller, make_cycle  # noqa: E402
-from hil.runtime.bridge import BridgeConfig  # noqa: E402
+from hil.runtime.spec import RunSpec  # noqa: E402
 
 PROFILES = ("forklift", "wheel_loader_j1939")
 SECONDS = float(os.environ.get("HIL_BENCH_CONTROLLER_S", "20"))
@@ -116,7 +116,7 @@ def one(name: str) -> dict:
     prof = load_profile(name)
     channels = profile_channels(prof)
     contract = contract_for(prof, channels=channels, warn=None)
-    cfg = BridgeConfig.from_section(prof.bridge)
+    cfg = RunSpec.from_profile(prof)
     period = cfg.period_ns * 1e-9
     frames, ticks = sensor_frames(contract, channels, period, SECONDS)
     desc = description_of(prof, channels=tuple(channels or ()), targets=tuple(_SCHEMA))

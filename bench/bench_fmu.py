@@ -36,8 +36,9 @@ import numpy as np
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.fmu.export import export_rig
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge
 from hil.runtime.bus import BusConfig, ManagedBus
+from hil.runtime.spec import RunSpec
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests"))      # the lab's lift FMU and its builder
@@ -82,8 +83,8 @@ def loop_tet(prof, seconds: float, mode: str, scale: float) -> float:
     bus.open()
     plant = prof.make_plant()
     try:
-        br = Bridge(c, plant, BridgeConfig.from_section(prof.bridge), bus, channels=chans,
-                    mode=mode, scale=scale, rt=False)
+        br = Bridge(c, plant, RunSpec.from_profile(prof, mode=mode, scale=scale,
+                                                   realtime_setup=False), bus, channels=chans)
         s = br.run(seconds)
     finally:
         bus.close()

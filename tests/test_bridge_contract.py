@@ -293,22 +293,14 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
     import can
     import numpy as np
 
-    from hil.runtime.bridge import Bridge, BridgeConfig
-    from hil.runtime.bus import BusConfig, ManagedBus
-    from hil.contract.dbc import contract_for, profile_channels
-    from hil.config.profile import load_profile
+    from hil.runtime.run import open_bench
+    from hil.runtime.spec import RunSpec
 
-    prof = load_profile(name)
-    channels = profile_channels(prof)
-    c = contract_for(prof, channels=channels, warn=None)
-    ref_ch = copy.deepcopy(channels)           # same seeds, same state: the reference
     chan = uuid.uuid4().hex
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     peer = can.Bus(interface="virtual", channel=chan)
-    try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge),
-                    bus, channels=channels, mode="fast", rt=False)
+    with open_bench(RunSpec.from_profile(name, bus="virtual", channel=chan, mode="fast")) as run, peer:
+        br, c, channels = run.bridge, run.contract, run.channels
+        ref_ch = copy.deepcopy(channels)       # same seeds, same state: the reference
         assert all(f.codec.fast for f in c.sensors), "every frame is packed by the codec itself"
         outs = br.model.outputs
         rng = random.Random(7)
@@ -344,6 +336,4 @@ def test_bridge_sensor_frames_equal_cantools_of_the_channels(name):
                 n_frames += 1
         assert n_frames == 400 * len(c.sensors)
         assert br.sensor_clamped == clamped
-    finally:
-        peer.shutdown()
-        bus.close()
+

@@ -14,6 +14,8 @@ CI's guest run). Without vcan0 those skip; HIL_REQUIRE_VCAN=1 makes that a failu
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import os
@@ -353,17 +355,17 @@ def test_each_command_frame_s_cycle_time_sets_its_watchdog(ecu):
     """LIFT_CTRL_REQ is a 10 ms frame at a 1 ms bench period: its watchdog is
     watchdog_cycles of 10 ms, and the safe state comes that many bench cycles after the
     last frame, not watchdog_cycles."""
-    from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge, BridgeConfig
+    from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge
+    from hil.runtime.spec import RunSpec
     from hil.runtime.bus import BusConfig, ManagedBus
     prof, channels, c = ecu
     chan = f"e-{uuid.uuid4().hex[:8]}"
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
     bus.open()
     peer = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
-    cfg = BridgeConfig.from_section(prof.bridge)
-    cfg.watchdog_cycles = 5
+    cfg = RunSpec.from_section(prof.bridge, watchdog_cycles=5)
     try:
-        br = Bridge(c, prof.make_plant(), cfg, bus, channels=channels, mode="fast", rt=False)
+        br = Bridge(c, prof.make_plant(), dataclasses.replace(cfg, mode="fast", realtime_setup=False), bus, channels=channels)
         tx = Endpoint(c.frame("LIFT_CTRL_REQ"))
         last = None
         for k in range(200):
@@ -537,14 +539,10 @@ def test_j1939_address_claim_request_and_nack():
     PGN it does not have, ignores a global one, and defends its address against a higher
     NAME but gives it up to a lower one."""
     from hil.contract import j1939
-    from hil.runtime.bridge import Bridge, BridgeConfig
-    from hil.runtime.bus import BusConfig, ManagedBus
+    from hil.runtime.run import open_bench
+    from hil.runtime.spec import RunSpec
     prof = load_profile("wheel_loader_j1939")
-    channels = profile_channels(prof)
-    c = contract_for(prof, channels=channels, warn=None)
     chan = f"j-{uuid.uuid4().hex[:8]}"
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     peer = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     name = prof.contract.j1939[1]
 
@@ -558,47 +556,48 @@ def test_j1939_address_claim_request_and_nack():
         peer.send(can.Message(arbitration_id=j1939.frame_id(j1939.PGN_REQUEST, 0x27, 6, da),
                               data=pgn.to_bytes(3, "little"), is_extended_id=True))
     try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=channels, mode="fast", rt=False)
-        br.cfg.lockstep_idle_s = 0.001
-        br.run(duration_s=0.003)
-        first = drain()[0]
-        assert first.arbitration_id == 0x18EEFF80 and first.is_extended_id   # prio 6, PGN 0xEE00
-        assert int.from_bytes(first.data, "little") == name
-        # cantools' own reading of the id
-        u = j1939.unpack(first.arbitration_id)
-        assert (u.priority, u.pdu_format, u.pdu_specific, u.source_address) == (6, 0xEE, 0xFF, 0x80)
-        k0 = br.pacer.k
-        while br.pacer.k % 10 != 5:               # between two of the 10 ms frames
+        # lockstep_idle_s: a tenth of the timeout, 1 ms
+        spec = RunSpec.from_profile(prof, bus="virtual", channel=chan, mode="fast",
+                                    lockstep_timeout_s=0.01)
+        with open_bench(spec) as run:
+            br = run.bridge
+            br.run(duration_s=0.003)
+            first = drain()[0]
+            assert first.arbitration_id == 0x18EEFF80 and first.is_extended_id   # prio 6, PGN 0xEE00
+            assert int.from_bytes(first.data, "little") == name
+            # cantools' own reading of the id
+            u = j1939.unpack(first.arbitration_id)
+            assert (u.priority, u.pdu_format, u.pdu_specific, u.source_address) == (6, 0xEE, 0xFF, 0x80)
+            k0 = br.pacer.k
+            while br.pacer.k % 10 != 5:               # between two of the 10 ms frames
+                br.step_cycle()
+            drain()
+            request(j1939.PGN_ADDRESS_CLAIMED, 0xFF)
+            request(0xFF31, 0x80)                     # BOOM_POS, asked for out of its cycle
+            request(0xFE00, 0x80)                     # not the bench's: NACK
+            request(0xFE01, 0xFF)                     # global, not the bench's: ignored
             br.step_cycle()
-        drain()
-        request(j1939.PGN_ADDRESS_CLAIMED, 0xFF)
-        request(0xFF31, 0x80)                     # BOOM_POS, asked for out of its cycle
-        request(0xFE00, 0x80)                     # not the bench's: NACK
-        request(0xFE01, 0xFF)                     # global, not the bench's: ignored
-        br.step_cycle()
-        got = drain()
-        ids = [m.arbitration_id for m in got]
-        assert ids.count(0x18EEFF80) == 1
-        assert 0x0CFF3180 in ids and 0x0CFF3080 not in ids   # only the asked-for frame
-        nack = [m for m in got if j1939.pgn_of(m.arbitration_id) == j1939.PGN_ACK]
-        assert len(nack) == 1 and list(nack[0].data) == [1, 0xFF, 0xFF, 0xFF, 0x27, 0x00, 0xFE, 0x00]
-        assert br.unknown_ids == 0 and br.j1939_frames == 4
-        # contention for 0x80: a higher NAME is answered with a claim, a lower one wins
-        claim = j1939.frame_id(j1939.PGN_ADDRESS_CLAIMED, 0x80)
-        peer.send(can.Message(arbitration_id=claim, data=(name + 1).to_bytes(8, "little"),
-                              is_extended_id=True))
-        br.step_cycle()
-        assert 0x18EEFF80 in [m.arbitration_id for m in drain()]
-        peer.send(can.Message(arbitration_id=claim, data=(name - 1).to_bytes(8, "little"),
-                              is_extended_id=True))
-        br.step_cycle()
-        kinds = [e["kind"] for e in br.events]
-        assert "j1939_address_defended" in kinds and "j1939_address_lost" in kinds
-        assert br.j1939.address_lost and br.pacer.k > k0
+            got = drain()
+            ids = [m.arbitration_id for m in got]
+            assert ids.count(0x18EEFF80) == 1
+            assert 0x0CFF3180 in ids and 0x0CFF3080 not in ids   # only the asked-for frame
+            nack = [m for m in got if j1939.pgn_of(m.arbitration_id) == j1939.PGN_ACK]
+            assert len(nack) == 1 and list(nack[0].data) == [1, 0xFF, 0xFF, 0xFF, 0x27, 0x00, 0xFE, 0x00]
+            assert br.unknown_ids == 0 and br.j1939_frames == 4
+            # contention for 0x80: a higher NAME is answered with a claim, a lower one wins
+            claim = j1939.frame_id(j1939.PGN_ADDRESS_CLAIMED, 0x80)
+            peer.send(can.Message(arbitration_id=claim, data=(name + 1).to_bytes(8, "little"),
+                                  is_extended_id=True))
+            br.step_cycle()
+            assert 0x18EEFF80 in [m.arbitration_id for m in drain()]
+            peer.send(can.Message(arbitration_id=claim, data=(name - 1).to_bytes(8, "little"),
+                                  is_extended_id=True))
+            br.step_cycle()
+            kinds = [e["kind"] for e in br.events]
+            assert "j1939_address_defended" in kinds and "j1939_address_lost" in kinds
+            assert br.j1939.address_lost and br.pacer.k > k0
     finally:
         peer.shutdown()
-        bus.close()
 
 
 def test_a_j1939_contract_checks_source_addresses(tmp_path):
@@ -616,8 +615,8 @@ def test_a_j1939_contract_checks_source_addresses(tmp_path):
 def test_a_protected_sensor_frame_goes_out_with_its_e2e(tmp_path):
     """E2E on a bench -> ECU frame: the bridge writes the counter and the CRC, and the
     ECU's endpoint accepts every frame in sequence."""
-    from hil.runtime.bridge import Bridge, BridgeConfig
-    from hil.runtime.bus import BusConfig, ManagedBus
+    from hil.runtime.run import open_bench
+    from hil.runtime.spec import RunSpec
     old = (' SG_ PumpPress_cnt : 0|16@1+ (1,0) [0|65535] "" VCU\n')
     new = (' SG_ Diag_Crc : 0|8@1+ (1,0) [0|255] "" VCU\n SG_ Diag_Ctr : 8|4@1+ (1,0) [0|15] "" VCU\n'
            ' SG_ PumpPress_cnt : 16|16@1+ (1,0) [0|65535] "" VCU\n')
@@ -627,29 +626,20 @@ def test_a_protected_sensor_frame_goes_out_with_its_e2e(tmp_path):
         fr["e2e"] = "ours"
         fr["signals"].update({"Diag_Crc": {"role": "crc"}, "Diag_Ctr": {"role": "counter"}})
     prof = load_profile(_profile(tmp_path, edit=edit, dbc_edit=(old, new)))
-    channels = profile_channels(prof)
-    c = contract_for(prof, channels=channels, warn=None)
-    f = c.frame("HIL_PUMP_DIAG")
-    assert f.e2e and f.e2e_scheme.name == "ours"
     chan = f"p-{uuid.uuid4().hex[:8]}"
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     peer = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
-    try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=channels, mode="fast", rt=False)
+    with open_bench(RunSpec.from_profile(prof, bus="virtual", channel=chan, mode="fast")) as run, peer:
+        f = run.contract.frame("HIL_PUMP_DIAG")
+        assert f.e2e and f.e2e_scheme.name == "ours"
         rx = Endpoint(f)
         verdicts = []
         for _k in range(501):
-            br.step_cycle()
+            run.bridge.step_cycle()
             while (m := peer.recv(0)) is not None:
                 if m.arbitration_id == f.frame_id:
                     verdicts.append(rx.receive(bytes(m.data), m.is_extended_id, m.is_fd))
         assert verdicts == ["resync"] + [None] * 5          # k = 0, 100, ..., 500
         assert rx.values["PumpPress_cnt"] > 0 and rx.rejected == {}
-    finally:
-        peer.shutdown()
-        bus.close()
 
 
 def test_the_same_contract_from_a_kcd_file(tmp_path, ecu):
@@ -739,28 +729,20 @@ def test_a_failed_channel_sends_what_its_mapping_chooses_and_is_logged_by_signal
 
     import can
 
-    from hil.runtime.bridge import Bridge, BridgeConfig
-    from hil.runtime.bus import BusConfig, ManagedBus
-    from hil.runtime.control import Control
+    from hil.runtime.run import open_bench
+    from hil.runtime.spec import RunSpec
     p = _j1939_with_fail(tmp_path, {"PressA1": "error", "PressB1": "NotAvailable",
                                     "PressA2": {"raw": 0xFB00}},
                          'VAL_ 2365534336 PressB1 65024 "Error" 65535 "NotAvailable" ;\n')
-    prof = load_profile(p)
-    chans = profile_channels(prof)
-    c = contract_for(prof, channels=chans, warn=None)
     chan = f"t-{uuid.uuid4().hex[:8]}"
-    bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}, 0))
-    bus.open()
     ecu = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
-    ctl = Control(history_s=0.0)
-    msg = c.frame("BOOM_PRESS").source_message
-    try:
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=chans, mode="fast", rt=False, control=ctl)
+    with open_bench(RunSpec.from_profile(p, bus="virtual", channel=chan, mode="fast")) as run:
+        br, ctl = run.bridge, run.control
+        msg = run.contract.frame("BOOM_PRESS").source_message
 
         def press_frames(n):
             for _ in range(n):
-                br.step_cycle()
+                br.step_cycle(ctl)
             out = []
             while (m := ecu.recv(0)) is not None:
                 if m.arbitration_id == msg.frame_id:
@@ -772,9 +754,7 @@ def test_a_failed_channel_sends_what_its_mapping_chooses_and_is_logged_by_signal
         failed = press_frames(30)
         ctl.submit({"op": "clear", "channel": "p1"})
         after = press_frames(20)
-    finally:
-        ecu.shutdown()
-        bus.close()
+    ecu.shutdown()
     assert healthy and all(f["PressA1"] < 0xFB00 for f in healthy)
     assert failed and all(f == {"PressA1": 0xFE00, "PressB1": 0xFFFF, "PressA2": 0xFB00,
                                 "PressB2": 64255} for f in failed), failed[:2]

@@ -21,8 +21,9 @@ from hil.contract import e2e
 from hil.contract.dbc import contract_for, profile_channels
 from hil.io.mcap_log import McapLogger
 from hil.io.mcap_read import read_mcap
-from hil.runtime.bridge import STATE_ACTIVE, Bridge, BridgeConfig
+from hil.runtime.bridge import STATE_ACTIVE, Bridge
 from hil.runtime.bus import BusConfig, ManagedBus
+from hil.runtime.spec import RunSpec
 
 LUFF = -0.1            # rad/s: raises the boom (its angle from the vertical shrinks)
 
@@ -41,8 +42,8 @@ def test_crane_boom_follows_the_commands_onto_can_and_into_the_log(tmp_path):
     log = tmp_path / "crane.mcap"
     lg = McapLogger(log, profile=prof, dbc_text=c.dbc_text())
     lg.start()
-    br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                channels=chans, mode="fast", rt=False, trace_every=1)
+    br = Bridge(c, prof.make_plant(), RunSpec.from_profile(prof, mode="fast", realtime_setup=False,
+                                                           trace_every=1), bus, channels=chans)
     br.attach_logger(lg)
     fmu = br.plant.slave
     vr_angle = prof.model.fmu.variables["boom.boom[1]"].vr

@@ -17,9 +17,10 @@ from hil.commands.demo import hil_command
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.fmu.plant import preflight_line
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.control import Control
+from hil.runtime.spec import RunSpec
 
 VR_PAYLOAD = 49          # lift.c's value reference of load.payload
 
@@ -32,10 +33,9 @@ def bench(lift_fmu):
     bus = ManagedBus(BusConfig("virtual", f"f-{uuid.uuid4().hex[:8]}",
                                {"receive_own_messages": False}, 0))
     bus.open()
-    ctl = Control(history_s=1.0)
-    br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                channels=chans, mode="fast", rt=False, control=ctl,
-                tunable=prof.bridge.tunable)
+    br = Bridge(c, prof.make_plant(), RunSpec.from_profile(prof, mode="fast", realtime_setup=False),
+                bus, channels=chans)
+    ctl = Control(br.port, history_s=1.0)
     yield br, ctl
     bus.close()
     br.plant.close()
@@ -49,17 +49,17 @@ def test_set_reaches_the_fmu_at_the_next_cycle_boundary(bench):
     ctl.submit({"op": "force", "input": "speed_ref", "value": 100 * math.pi})
     ctl.submit({"op": "force", "input": "valve_open", "value": 1.0})
     for _ in range(800):
-        br.step_cycle()
+        br.step_cycle(ctl)
     assert br.plant.y[i_x] > 0.05                # it lifts, forced over the safe state
     p_before = float(br.plant.y[i_pc])
     r = ctl.submit({"op": "set", "name": "load.payload", "value": "3000 kg"})
     assert fmu.getReal([VR_PAYLOAD]) == [920.0]  # nothing between cycles
-    br.step_cycle()
+    br.step_cycle(ctl)
     ack = r.wait(0)
     assert ack["ok"] and ack["k"] == 800 and ack["old"] == 920.0
     assert fmu.getReal([VR_PAYLOAD]) == [3000.0]
     for _ in range(300):
-        br.step_cycle()
+        br.step_cycle(ctl)
     # 2080 kg more on 0.0028 m^2: ~73 bar more in the cylinder (settling about it)
     dp = float(br.plant.y[i_pc]) - p_before
     assert dp == pytest.approx(2080 * 9.80665 / 0.0028, rel=0.25)
@@ -71,7 +71,7 @@ def test_set_reaches_the_fmu_at_the_next_cycle_boundary(bench):
 def test_set_at_cycle_0_reinitialises_the_fmu(bench):
     br, ctl = bench
     r = ctl.submit({"op": "set", "name": "load.payload", "value": 1500.0})
-    br.step_cycle()
+    br.step_cycle(ctl)
     assert r.wait(0)["ok"]
     assert br.plant.slave.getReal([VR_PAYLOAD]) == [1500.0]
     assert br.plant.t == pytest.approx(1e-3)

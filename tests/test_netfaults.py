@@ -22,10 +22,11 @@ from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.contract.endpoint import Endpoint
 from hil.errors import HilError
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.control import Control, ControlServer
 from hil.runtime.restbus import Restbus
+from hil.runtime.spec import RunSpec
 
 NET = Path(__file__).resolve().parent / "profiles" / "forklift_net.yaml"
 LIFT, DRIVE = 0x3A0, 0x3A1
@@ -39,11 +40,10 @@ class Bench:
         chan = f"nf-{uuid.uuid4().hex[:8]}"
         self.bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}))
         self.bus.open()
-        self.ctl = Control(history_s=0)
-        self.ctl.run_s = duration_s
         self.br = Bridge(self.contract, self.prof.make_plant(),
-                         BridgeConfig.from_section(self.prof.bridge), self.bus,
-                         channels=self.channels, mode="fast", rt=False, control=self.ctl)
+                         RunSpec.from_profile(self.prof, mode="fast", realtime_setup=False),
+                         self.bus, channels=self.channels)
+        self.ctl = Control(self.br.port, history_s=0, run_s=duration_s)
         self.rx = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
         self.ep = {f.frame_id: Endpoint(f) for f in self.contract.sensors}
 
@@ -56,7 +56,7 @@ class Bench:
         out = []
         for _ in range(n):
             k = self.br.pacer.k
-            self.br.step_cycle()
+            self.br.step_cycle(self.ctl)
             out += [(k, m) for m in iter(lambda: self.rx.recv(0), None)]
         return out
 
@@ -246,13 +246,13 @@ def test_e2e_faults_are_refused_on_a_frame_without_e2e():
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}))
     bus.open()
     try:
-        ctl = Control(history_s=0)
         br = Bridge(bridge_tiny.contract(), bridge_tiny.plant(),
-                    BridgeConfig.from_section(bridge_tiny.BRIDGE, "tiny"), bus, mode="fast",
-                    rt=False, control=ctl)
+                    RunSpec.from_section(bridge_tiny.BRIDGE, "tiny", mode="fast",
+                                         realtime_setup=False), bus)
+        ctl = Control(br.port, history_s=0)
         r = ctl.submit({"op": "net_fault", "frame": "T_Sens", "kind": "crc"})
         ok = ctl.submit({"op": "net_fault", "frame": "0x200", "kind": "stale", "count": 2})
-        br.step_cycle()
+        br.step_cycle(ctl)
         assert r.ack["error"] == ("net_fault: crc: frame T_Sens has no E2E protection (e2e: none "
                                   "in its contract): no CRC or alive counter to corrupt")
         assert ok.ack["ok"] and ok.ack["fault"]["frame"] == "T_Sens"
@@ -328,14 +328,15 @@ def test_faulted_frames_go_through_the_transmit_thread_in_scaled_time():
     bus.open()
     rx = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     try:
-        ctl = Control(history_s=0)
-        br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus,
-                    channels=ch, mode="scaled", scale=4.0, rt=False, control=ctl)
+        br = Bridge(c, prof.make_plant(), RunSpec.from_profile(prof, mode="scaled", scale=4.0,
+                                                               realtime_setup=False), bus,
+                    channels=ch)
+        ctl = Control(br.port, history_s=0)
         for msg in ({"frame": "HIL_LIFT", "kind": "dlc", "value": 6, "count": 3},
                     {"frame": "HIL_DRIVE", "kind": "id_type", "count": 2},
                     {"frame": "HIL_DRIVE", "kind": "burst", "value": 3, "count": 1}):
             ctl.submit({"op": "net_fault", **msg})
-        s = br.run(0.2)
+        s = br.run(0.2, control=ctl)
         assert s["bus_io"]["mode"] == "thread"
         got = list(iter(lambda: rx.recv(0), None))
         lift = [m for m in got if m.arbitration_id == LIFT]
@@ -369,7 +370,7 @@ def test_the_live_views_network_fault_buttons_are_requests_of_the_control_path(b
     kind as a button in its frame's row)."""
     from hil.live.feed import bench_state
     from hil.live.params import describe, to_request, values_from_state
-    d = describe(bench.channels, bench.br)
+    d = describe(bench.channels, bench.br.port)
     p = d["parameters"]
     assert {n for n in p if n.startswith("net.HIL_LIFT.")} == {
         "net.HIL_LIFT.drop", "net.HIL_LIFT.crc", "net.HIL_LIFT.counter_freeze",
@@ -379,10 +380,10 @@ def test_the_live_views_network_fault_buttons_are_requests_of_the_control_path(b
     r = bench.req(**req)
     bench.step(1)
     assert r.ack["ok"]
-    v = values_from_state(d, bench_state(bench.br, 0))
+    v = values_from_state(d, bench_state(bench.br.port.snapshot(), 0))
     assert v["net.HIL_LIFT.crc"] is True and v["net.HIL_LIFT.drop"] is False
     bench.req(**to_request(d, "net.HIL_LIFT.crc", False))
     bench.step(1)
-    assert values_from_state(d, bench_state(bench.br, 0))["net.HIL_LIFT.crc"] is False
+    assert values_from_state(d, bench_state(bench.br.port.snapshot(), 0))["net.HIL_LIFT.crc"] is False
     with pytest.raises(ValueError, match="expected true or false"):
         to_request(d, "net.HIL_LIFT.crc", "on")

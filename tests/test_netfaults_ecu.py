@@ -21,9 +21,10 @@ import pytest
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import Controller, make_cycle
-from hil.runtime.bridge import Bridge, BridgeConfig, STATE_SAFE
+from hil.runtime.bridge import Bridge, STATE_SAFE
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.control import Control
+from hil.runtime.spec import RunSpec
 
 NET = Path(__file__).resolve().parent / "profiles" / "forklift_net.yaml"
 T_FAULT = 1.0
@@ -37,15 +38,13 @@ def run_pair(fault: dict | None, duration: float = 2.2, frame_timeout: bool = Tr
     chan = f"nfe-{uuid.uuid4().hex[:8]}"
     bch = profile_channels(prof)
     contract = contract_for(prof, channels=bch, warn=None)
-    cfg = BridgeConfig.from_section(prof.bridge)
     bbus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}))
     cbus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}))
     bbus.open()
     cbus.open()
-    ctl = Control(history_s=duration + 1, hold=True)
-    ctl.run_s = duration
-    br = Bridge(contract, prof.make_plant(), cfg, bbus, channels=bch, mode="fast", rt=False,
-                control=ctl)
+    br = Bridge(contract, prof.make_plant(),
+                RunSpec.from_profile(prof, mode="fast", realtime_setup=False), bbus, channels=bch)
+    ctl = Control(br.port, history_s=duration + 1, hold=True, run_s=duration)
     cch = profile_channels(prof)
     ecu_contract = contract_for(prof, channels=cch, warn=None)
     ecu = Controller(ecu_contract, cch, make_cycle(prof, None, period=0.01), cbus, 1e-3)
@@ -53,7 +52,7 @@ def run_pair(fault: dict | None, duration: float = 2.2, frame_timeout: bool = Tr
     out = {}
     te = threading.Thread(target=lambda: out.setdefault("ecu", ecu.run(
         duration_s=duration, wait_first_s=20.0)), daemon=True)
-    tb = threading.Thread(target=lambda: out.setdefault("bench", br.run(duration)), daemon=True)
+    tb = threading.Thread(target=lambda: out.setdefault("bench", br.run(duration, control=ctl)), daemon=True)
     te.start()
     tb.start()
     try:

@@ -14,9 +14,10 @@ import pytest
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.errors import HilError
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.playbus import PlayBus
+from hil.runtime.spec import RunSpec
 from hil.testing.scenario import ScenarioError, load_scenario
 
 NET = Path(__file__).resolve().parent / "profiles" / "forklift_net.yaml"
@@ -39,8 +40,8 @@ def bench():
     chan = f"pb-{uuid.uuid4().hex[:8]}"
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}))
     bus.open()
-    br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus, channels=ch,
-                mode="fast", rt=False)
+    br = Bridge(c, prof.make_plant(), RunSpec.from_profile(prof, mode="fast", realtime_setup=False),
+                bus, channels=ch)
     rx = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     yield br, rx
     rx.shutdown()

@@ -17,10 +17,11 @@ from hil.config.profile import load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for, profile_channels
 from hil.errors import HilError
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.control import Control
 from hil.runtime.restbus import Restbus
+from hil.runtime.spec import RunSpec
 
 HERE = Path(__file__).resolve().parent
 NET = HERE / "profiles" / "forklift_net.yaml"
@@ -65,10 +66,10 @@ def bench():
     chan = f"rb-{uuid.uuid4().hex[:8]}"
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}))
     bus.open()
-    ctl = Control(history_s=0)
     ch = profile_channels(prof)
-    br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus, channels=ch,
-                mode="fast", rt=False, control=ctl)
+    br = Bridge(c, prof.make_plant(), RunSpec.from_profile(prof, mode="fast", realtime_setup=False),
+                bus, channels=ch)
+    ctl = Control(br.port, history_s=0)
     br.restbus = Restbus(br, c.restbus)
     rx = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     yield br, ctl, rx, Checker(c)
@@ -80,7 +81,7 @@ def _run(br, rx, chk, n):
     sent = []
     for _ in range(n):
         k = br.pacer.k
-        br.step_cycle()
+        br.step_cycle(ctl)
         for m in iter(lambda: rx.recv(0), None):
             if m.arbitration_id in chk.rf:
                 chk.take(k, m)

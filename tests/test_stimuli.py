@@ -13,10 +13,11 @@ import pytest
 
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
-from hil.runtime.bridge import Bridge, BridgeConfig
+from hil.runtime.bridge import Bridge
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.control import Control
 from hil.runtime.restbus import Restbus
+from hil.runtime.spec import RunSpec
 from hil.testing.scenario import ScenarioError, load_scenario
 
 NET = Path(__file__).resolve().parent / "profiles" / "forklift_net.yaml"
@@ -30,9 +31,9 @@ def bench():
     chan = f"st-{uuid.uuid4().hex[:8]}"
     bus = ManagedBus(BusConfig("virtual", chan, {"receive_own_messages": False}))
     bus.open()
-    ctl = Control(history_s=0)
-    br = Bridge(c, prof.make_plant(), BridgeConfig.from_section(prof.bridge), bus, channels=ch,
-                mode="fast", rt=False, control=ctl, tunable=prof.bridge.tunable)
+    br = Bridge(c, prof.make_plant(), RunSpec.from_profile(prof, mode="fast", realtime_setup=False),
+                bus, channels=ch)
+    ctl = Control(br.port, history_s=0)
     br.restbus = Restbus(br, c.restbus)
     rx = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     yield br, ctl, rx
@@ -43,7 +44,7 @@ def bench():
 def _steps(br, n, what):
     out = []
     for _ in range(n):
-        br.step_cycle()
+        br.step_cycle(ctl)
         out.append(what())
     return out
 
@@ -51,7 +52,7 @@ def _steps(br, n, what):
 def test_a_ramp_on_an_input_then_the_input_is_released(bench):
     br, ctl, _rx = bench
     i = list(br.model.inputs).index("speed_ref")
-    br.step_cycle()
+    br.step_cycle(ctl)
     r = ctl.submit({"op": "stimulus", "target": "u.speed_ref", "kind": "ramp", "from": 0,
                     "to": "100", "seconds": "100 ms"})
     u = _steps(br, 120, lambda: float(br.u[i]))
@@ -81,7 +82,7 @@ def test_a_step_train_on_a_restbus_signal_keeps_its_counter_and_crc(bench):
     got = []
     for _ in range(400):
         k = br.pacer.k
-        br.step_cycle()
+        br.step_cycle(ctl)
         got += [(k, m) for m in iter(lambda: rx.recv(0), None) if m.arbitration_id == 0x510]
     assert r.ack["ok"], r.ack
     bright = {k: rf.message.decode(m.data)["DspBright"] for k, m in got}
@@ -126,7 +127,7 @@ def test_a_table_from_a_csv(bench, tmp_path):
 def test_bad_stimuli_are_refused_in_one_line(bench, msg, error):
     br, ctl, _rx = bench
     r = ctl.submit({"op": "stimulus", **msg})
-    br.step_cycle()
+    br.step_cycle(ctl)
     assert not r.ack["ok"] and error in r.ack["error"], r.ack
     assert not br.stimuli.active and br.forced == {}
 

@@ -18,9 +18,9 @@ from hil.ecu.controller import (DIAG_MISSING, TARGET_KEYS, Controller, UdsServer
 from hil.ecu.cycles import PlaybackCycle, make_cycle
 from hil.errors import HilError
 from hil.io.sessions import load_session
-from hil.runtime.bridge import BridgeConfig
 from hil.runtime.bus import ManagedBus, bus_config, with_fd
 from hil.runtime.loop import realtime_setup
+from hil.runtime.spec import RunSpec
 
 
 def cmd_controller(args) -> int:
@@ -29,7 +29,7 @@ def cmd_controller(args) -> int:
     bridge_sec = prof.bridge
     channels = profile_channels(prof)
     contract = contract_for(prof, channels=channels, warn=None)
-    cfg = BridgeConfig.from_section(bridge_sec)
+    cfg = RunSpec.from_profile(prof)     # the bench's cycle and watchdog
     # the cycle steps once per tick frame, at that frame's cycle time
     ticks = [f.cycle_ms * 1e-3 for f in contract.sensors if f.by_kind(SignalKind.TICK)]
     step_s = max(ticks[0] if ticks else 0.0, cfg.period_ns * 1e-9)

@@ -7,7 +7,7 @@ import json
 
 from hil.errors import HilError
 from hil.io.stimulus_table import read_table
-from hil.runtime.control import ControlClient
+from hil.runtime.control import ControlClient, ControlSocketError
 
 
 def cmd_ctl(args) -> int:
@@ -53,8 +53,13 @@ def cmd_ctl(args) -> int:
         msg["names"] = args.names or None
     elif op == "advance":
         msg["seconds"] = args.seconds
-    with ControlClient(args.socket, timeout=args.timeout) as c:
-        ack = c.request(msg)
+    try:
+        with ControlClient(args.socket, timeout=args.timeout) as c:
+            ack = c.request(msg)
+    except ControlSocketError as e:     # worded with the flag that named the socket
+        hint = " (is a run serving this control socket?)"
+        why = e.problem.replace(hint, f" (is `hil run --control {e.path}` running?)")
+        raise HilError(f"--socket: {e.path}: {why}") from None
     if not ack.get("ok"):
         raise HilError(f"ctl: {ack.get('error')}")
     print(json.dumps(ack))

@@ -152,7 +152,7 @@ class Stimuli:
             i = inputs.index(name)
             lo, hi, unit = -math.inf, math.inf, "(SI)"
             for f in br.contract.commands:
-                for s in f.by_kind("input"):
+                for s in f.by_kind(SignalKind.INPUT):
                     if s.ref == name:
                         lo, hi, unit = s.minimum, s.maximum, s.unit
 

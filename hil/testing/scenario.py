@@ -689,7 +689,7 @@ def _check_stimulus(nm: Names, a: dict, w: str) -> None:
             raise ScenarioError(f"{w}.target: {target}: not an input of profile {prof.name} "
                                 f"(inputs: {', '.join(prof.model.inputs)})")
         for f in nm.contract.commands:
-            for s in f.by_kind("input"):
+            for s in f.by_kind(SignalKind.INPUT):
                 if s.ref == name and (wf.lo < s.minimum or wf.hi > s.maximum):
                     raise ScenarioError(f"{w}: {wf.lo:g}..{wf.hi:g} {s.unit} out of the input's "
                                         f"bounds ({s.minimum:g}..{s.maximum:g} {s.unit})")
