@@ -21,7 +21,7 @@ import pytest
 from hil.config.profile import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import Controller, make_cycle
-from hil.runtime.bridge import Bridge, STATE_SAFE
+from hil.runtime.bridge import Bridge
 from hil.runtime.bus import BusConfig, ManagedBus
 from hil.runtime.control import Control
 from hil.runtime.spec import RunSpec

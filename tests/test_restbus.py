@@ -77,7 +77,7 @@ def bench():
     bus.close()
 
 
-def _run(br, rx, chk, n):
+def _run(br, ctl, rx, chk, n):
     sent = []
     for _ in range(n):
         k = br.pacer.k
@@ -90,8 +90,8 @@ def _run(br, rx, chk, n):
 
 
 def test_the_other_nodes_frames_go_at_their_cycle_times_with_counters_crcs_and_values(bench):
-    br, _ctl, rx, chk = bench
-    sent = _run(br, rx, chk, 2000)
+    br, ctl, rx, chk = bench
+    sent = _run(br, ctl, rx, chk, 2000)
     assert [k for k, i in sent if i == DSP][:3] == [0, 10, 20]
     assert chk.frames == {DSP: 200, ENG: 40, TEMP: 20}
     assert chk.bad == []
@@ -107,28 +107,28 @@ def test_the_other_nodes_frames_go_at_their_cycle_times_with_counters_crcs_and_v
 def test_a_receiver_with_another_data_id_refuses_every_frame(bench):
     """The CRCs are the contract's: profile 2 over data id 0x42; a receiver that assumes
     another data id refuses them (so the check above can fail)."""
-    br, _ctl, rx, chk = bench
+    br, ctl, rx, chk = bench
     chk.rf[ENG].scheme = e2e.scheme("profile2", ENG, (0x43,) * 16)
-    _run(br, rx, chk, 100)
+    _run(br, ctl, rx, chk, 100)
     assert [b for b in chk.bad if b[1] == "ENG_DATA" and b[2] == "crc"] != []
 
 
 def test_a_node_switched_off_and_on_mid_run(bench):
     br, ctl, rx, chk = bench
-    _run(br, rx, chk, 500)
+    _run(br, ctl, rx, chk, 500)
     off = ctl.submit({"op": "restbus", "node": "ENG", "on": False})
-    sent = _run(br, rx, chk, 500)
+    sent = _run(br, ctl, rx, chk, 500)
     assert off.ack["ok"] and off.ack["was_on"] is True
     assert {i for _k, i in sent} == {DSP}
     on = ctl.submit({"op": "restbus", "node": "ENG", "on": True})
     chk.last.pop(ENG)                 # a node powering up: the receiver syncs again
-    sent = _run(br, rx, chk, 500)
+    sent = _run(br, ctl, rx, chk, 500)
     assert on.ack["ok"] and [k for k, i in sent if i == ENG][:2] == [1000, 1050]
     assert chk.last[ENG] == 9 and chk.bad == []     # restarted at 0: 10 frames
     evs = [(e["k"], e["node"], e["on"]) for e in br.events if e["kind"] == "restbus_node"]
     assert evs == [(500, "ENG", False), (1000, "ENG", True)]
     bad = ctl.submit({"op": "restbus", "node": "TV", "on": False})
-    _run(br, rx, chk, 1)
+    _run(br, ctl, rx, chk, 1)
     assert bad.ack["error"] == "restbus: node 'TV': not a restbus node (nodes: DSP, ENG)"
 
 
@@ -222,11 +222,11 @@ def test_without_e2e_entries_the_other_nodes_frames_go_unprotected(tmp_path):
 
 def test_the_restbus_goes_on_through_a_pause_link_and_stops_in_a_bus_off(bench):
     br, ctl, rx, chk = bench
-    _run(br, rx, chk, 10)
+    _run(br, ctl, rx, chk, 10)
     ctl.submit({"op": "pause_link", "seconds": 0.1})
-    sent = _run(br, rx, chk, 100)
+    sent = _run(br, ctl, rx, chk, 100)
     assert [k for k, i in sent if i == DSP] == list(range(10, 110, 10))
     ctl.submit({"op": "net_fault", "kind": "bus_off", "seconds": 0.1})
-    sent = _run(br, rx, chk, 120)
+    sent = _run(br, ctl, rx, chk, 120)
     assert [k for k, i in sent if i == DSP] == [210, 220]     # silent 110..209
     assert chk.bad == []

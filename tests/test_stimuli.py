@@ -41,7 +41,7 @@ def bench():
     bus.close()
 
 
-def _steps(br, n, what):
+def _steps(br, ctl, n, what):
     out = []
     for _ in range(n):
         br.step_cycle(ctl)
@@ -55,7 +55,7 @@ def test_a_ramp_on_an_input_then_the_input_is_released(bench):
     br.step_cycle(ctl)
     r = ctl.submit({"op": "stimulus", "target": "u.speed_ref", "kind": "ramp", "from": 0,
                     "to": "100", "seconds": "100 ms"})
-    u = _steps(br, 120, lambda: float(br.u[i]))
+    u = _steps(br, ctl, 120, lambda: float(br.u[i]))
     assert r.ack["ok"] and r.ack["k"] == 1
     assert u[0] == 0.0 and u[50] == pytest.approx(50.0) and u[99] == pytest.approx(99.0)
     assert u[100] == 0.0 and br.forced == {}       # ended: the safe state's 0 again
@@ -68,7 +68,7 @@ def test_a_sine_on_a_tunable_parameter(bench):
     j = br.model.params.index("load.payload")
     ctl.submit({"op": "stimulus", "target": "param.load.payload", "kind": "sine",
                 "offset": 500, "amplitude": 200, "period": 0.2, "seconds": 1})
-    p = _steps(br, 300, lambda: float(br.plant.p[j]))
+    p = _steps(br, ctl, 300, lambda: float(br.plant.p[j]))
     for k in (0, 25, 50, 133, 299):
         want = 500 + 200 * math.sin(2 * math.pi * k * 1e-3 / 0.2) if k < 1000 else None
         assert p[k] == pytest.approx(want, abs=1e-9), k
@@ -101,7 +101,7 @@ def test_a_table_from_a_csv(bench, tmp_path):
     t, v = read_table(str(p), "x")
     ctl.submit({"op": "stimulus", "target": "u.valve_open", "kind": "table", "t": t, "v": v})
     i = list(br.model.inputs).index("valve_open")
-    u = _steps(br, 80, lambda: float(br.u[i]))
+    u = _steps(br, ctl, 80, lambda: float(br.u[i]))
     assert u[5] == pytest.approx(0.5) and u[30] == 1.0 and u[55] == pytest.approx(0.5)
     assert u[61] == 0.0 and br.forced == {}
 

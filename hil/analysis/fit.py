@@ -468,7 +468,7 @@ def _from_x(fp: FitParam, x: float) -> float:
     return 10.0 ** min(max(x, -300.0), 300.0) if fp.log else x
 
 
-def _n_eff_factor(z: np.ndarray) -> float:
+def n_eff_factor(z: np.ndarray) -> float:
     """n / n_eff of a residual series from its autocorrelation (Bartlett sum up to the first
     negative lag), >= 1."""
     z = z[np.isfinite(z)]
@@ -545,7 +545,7 @@ def fit_candidate(prob: Problem, cand: Candidate, base: dict, base_val_cost: flo
     npar = len(fps)
     dof = max(r.size - npar, 1)
     s2 = float(np.dot(r, r)) / dof
-    infl = _n_eff_factor(r.reshape(-1, len(prob.channels))[:, int(np.argmax(np.std(r.reshape(-1, len(prob.channels)), axis=0)))])
+    infl = n_eff_factor(r.reshape(-1, len(prob.channels))[:, int(np.argmax(np.std(r.reshape(-1, len(prob.channels)), axis=0)))])
     corr = None
     try:
         JTJ = J.T @ J

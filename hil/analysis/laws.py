@@ -456,7 +456,7 @@ def fit_law(prob, current, cur_val, law, progress=None):
     s2 = float(np.dot(r, r)) / dof
     m = len(prob.channels)
     R = r.reshape(-1, m)
-    infl = ft._n_eff_factor(R[:, int(np.argmax(np.std(R, axis=0)))])
+    infl = ft.n_eff_factor(R[:, int(np.argmax(np.std(R, axis=0)))])
     try:
         cov = np.linalg.pinv(res.jac.T @ res.jac) * s2 * infl * (prob.train_rows.size / max(rows.size, 1))
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))

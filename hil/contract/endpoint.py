@@ -77,6 +77,12 @@ class Endpoint:
                                  for s in frame.signals if s.kind not in E2E_KINDS)
 
     @property
+    def sender(self):
+        """The frame's E2E sender (hil.contract.e2e.SchemeSender: its alive counter, its
+        CRC), None for a frame without E2E: what a network fault on the wire changes."""
+        return self._sender
+
+    @property
     def identity(self) -> tuple[int, bool, bool]:
         return self.frame_id, self.extended, self.is_fd
 

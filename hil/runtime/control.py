@@ -102,9 +102,7 @@ import numpy as np
 
 from hil.config import units
 from hil.config.channels import parse_fault
-from hil.contract.model import SignalKind
 from hil.errors import HilError
-from hil.io.stimulus_table import read_table
 
 MAX_PER_CYCLE = 16          # requests applied per cycle at most; the rest wait a cycle
 OPS = ("fault", "clear", "set", "force", "release", "pause_link", "net_fault", "net_clear",

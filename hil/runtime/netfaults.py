@@ -114,7 +114,7 @@ class NetFaults:
             self._end(self.faults.pop(key), k, "replaced")
         nf = NetFault(kind, f, value, count, until, k, int(seed))
         if kind == "counter_freeze":
-            nf.frozen = br.tx_ep[f.frame_id]._sender.counter
+            nf.frozen = br.tx_ep[f.frame_id].sender.counter
         if kind == "bus_off":
             self.bus_off_until = until
         self.faults[key] = nf
@@ -205,7 +205,7 @@ class NetFaults:
     def counter(self, f, k: int) -> None:
         """Before frame f is encoded: its sender's alive counter frozen or jumped."""
         faults = self.faults
-        sender = self.bridge.tx_ep[f.frame_id]._sender
+        sender = self.bridge.tx_ep[f.frame_id].sender
         nf = faults.get((f.name, "counter_freeze"))
         if nf is not None:
             sender.counter = nf.frozen

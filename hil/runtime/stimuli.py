@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 
+from hil.contract.model import SignalKind
 from hil.errors import HilError
 from hil.io.stimulus_table import read_table  # noqa: F401  (the table kind's CSV)
 from hil.runtime.control import check_bounds, si_value
