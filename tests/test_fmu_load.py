@@ -203,12 +203,13 @@ def test_a_variable_without_a_unit_takes_the_mappings(lift_fmu, tmp_path):
     assert bad.exists()
 
 
-def test_calibrate_refuses_an_fmu_plant_in_one_line(lift_fmu, tmp_path, capsys):
+def test_calibrate_of_an_fmu_plant_on_a_missing_session_is_one_line(lift_fmu, tmp_path, capsys):
+    """An FMU plant is calibrated (tests/test_fmu_calibrate.py); a session that is not
+    there is one line naming it, as for a rig."""
     rc, _, err = _hil(capsys, "calibrate", "nosuch.csv", "--profile", str(lift_fmu.parent / "lift.yaml"),
                       "--out", str(tmp_path / "out"))
     assert rc == 2
-    assert _one_line(err).startswith(f"hil: {lift_fmu.parent / 'lift.yaml'}: plant: hil calibrate fits "
-                                     f"the rigs' effects"), err
+    assert _one_line(err) == "hil: nosuch.csv: -: no such session file", err
 
 
 @pytest.mark.parametrize("old,new,expect", [

@@ -3,7 +3,10 @@ before and after (hil.analysis.calibrate). Prints the verdict, the verdict per c
 fitted parameters and what remains unexplained; the progress goes to stderr, the files to DIR.
 
 ``hil calibrate S1 S2 FOLDER ... --profile P --out DIR [--scheduler ADDR] [--workers N]``:
-many sessions on Dask (hil.analysis.fleet): DIR/<session>/ each, DIR/summary.{md,csv}."""
+many sessions on Dask (hil.analysis.fleet): DIR/<session>/ each, DIR/summary.{md,csv}.
+
+A profile whose plant is an FMU: its open parameters fitted (hil.analysis.calibrate_fmu;
+one session, no --adopt: the rigs' effects and laws do not apply, docs/fmu.md)."""
 
 from __future__ import annotations
 
@@ -11,6 +14,7 @@ import sys
 from pathlib import Path
 
 from hil.analysis.calibrate import calibrate, fmt_num
+from hil.analysis.calibrate_fmu import calibrate_fmu, is_fmu
 from hil.analysis.fleet import calibrate_many
 from hil.config.profile import load_profile
 from hil.errors import HilError
@@ -18,11 +22,9 @@ from hil.errors import HilError
 
 def cmd_calibrate(args) -> int:
     prof = load_profile(args.profile)
-    if getattr(prof.model, "fmu", None) is not None:
-        raise HilError(f"{prof.path}: plant: hil calibrate fits the rigs' effects "
-                       f"(plant.effects); an FMU plant ({prof.model.fmu.path.name}) has none "
-                       f"(docs/fmu.md)")
     sessions = list(args.session) if isinstance(args.session, (list, tuple)) else [args.session]
+    if is_fmu(prof):
+        return _calibrate_fmu(args, prof, sessions)
     if len(sessions) > 1 or Path(sessions[0]).is_dir():
         rows = calibrate_many(sessions, args.profile, args.out, scheduler=args.scheduler,
                               workers=args.workers, plots=not args.no_plots,
@@ -53,4 +55,29 @@ def cmd_calibrate(args) -> int:
             if d["before"] > d["tolerance"]:
                 print(f"    {c}: held-out {d['before']:.4g} -> {d['after']:.4g} {d['unit']} rms "
                       f"(tolerance {d['tolerance']:.4g})")
+    return 0
+
+
+def _calibrate_fmu(args, prof, sessions) -> int:
+    """An FMU plant: its open parameters fitted (hil.analysis.calibrate_fmu); the rigs'
+    effect catalogue, the fleet and --adopt's laws do not apply."""
+    if len(sessions) > 1 or Path(sessions[0]).is_dir():
+        raise HilError(f"{prof.path}: plant: an FMU plant ({prof.model.fmu.path.name}) is "
+                       f"calibrated on one session at a time")
+    if getattr(args, "adopt", False):
+        raise HilError(f"{prof.path}: plant: --adopt writes the rigs' proposed laws; an FMU "
+                       f"plant ({prof.model.fmu.path.name}) has none (docs/fmu.md)")
+    rep = calibrate_fmu(sessions[0], args.profile, args.out, plots=not args.no_plots)
+    print(rep["verdict"])
+    for k, v in rep["params"].items():
+        if v["identifiable"]:
+            ci = v["ci95"]
+            print(f"  {k} = {v['value']:.4g} {v['unit']} calibrated (profile {v['profile_value']:.4g}; "
+                  f"ci95 {fmt_num(ci[0])} .. {fmt_num(ci[1])})")
+        else:
+            print(f"  {k}: not identifiable ({v['not_identifiable']}): profile value kept")
+    for c, d in rep["channels"].items():
+        print(f"  {c}: {d['verdict']}, residual {d['residual_rms_before']:.4g} -> "
+              f"{d['residual_rms']:.4g} {d['unit']} rms (tolerance {d['tolerance']:.4g})")
+    print(f"  effects: {rep['effects']}")
     return 0
