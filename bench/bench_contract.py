@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from hil.config.profile import load_profile  # noqa: E402
+from hil.profiles import load_profile  # noqa: E402
 from hil.contract.dbc import contract_for, profile_channels  # noqa: E402
 from hil.contract.endpoint import Endpoint  # noqa: E402
 from hil.contract.model import E2E_KINDS, SignalKind  # noqa: E402

@@ -33,7 +33,7 @@ if str(ROOT) not in sys.path:
 
 import can  # noqa: E402  (after the path set-up)
 
-from hil.config.profile import load_profile  # noqa: E402
+from hil.profiles import load_profile  # noqa: E402
 from hil.contract.dbc import contract_for, profile_channels  # noqa: E402
 from hil.contract.diagnostics import description_of  # noqa: E402
 from hil.contract.endpoint import Endpoint  # noqa: E402

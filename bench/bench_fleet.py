@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.analysis.synthetic import forklift_commands, generate
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 
 ROOT = Path(__file__).resolve().parent.parent
 SECRETS = [

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.fmu.export import export_rig
 from hil.runtime.bridge import Bridge
@@ -98,7 +98,7 @@ def run() -> dict:
     with tempfile.TemporaryDirectory(prefix="bench_fmu_") as td:
         td = Path(td)
         lift = build_lift(td / "lift")
-        export_rig("forklift", td / "fk" / "forklift.fmu")
+        export_rig(load_profile("forklift"), td / "fk" / "forklift.fmu")
         (td / "fk" / "forklift_fmu.yaml").write_text(EXPORT_PROFILE)
         plants = [("rig", load_profile("forklift"), "realtime", 1.0),
                   ("lift", load_profile(lift.parent / "lift.yaml"), "realtime", 1.0),

@@ -37,7 +37,7 @@ def _one_core() -> None:
 
 def _import_time() -> float:
     code = ("import time; t0 = time.perf_counter(); import numpy as np; "
-            "from plant.rigs import forklift as F; from hil.config.profile import load_profile; "
+            "from plant.rigs import forklift as F; from hil.profiles import load_profile; "
             "pr = load_profile('forklift'); p = pr.param_vector(); x = F.init(p); "
             "U = np.zeros((1, 2)); Y = np.zeros((1, F.N_OUT)); F.simulate(x, U, p, pr.dt, 32, Y); "
             "print(time.perf_counter() - t0)")
@@ -52,7 +52,7 @@ def _import_time() -> float:
 
 def run() -> dict:
     from hil.analysis.cycles import forklift_lift_cycle
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     from plant.rigs import forklift as F
 
     aff = None

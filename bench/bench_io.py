@@ -29,7 +29,7 @@ import numpy as np
 
 def _forklift():
     try:
-        from hil.config.profile import load_profile
+        from hil.profiles import load_profile
         return load_profile("forklift")
     except Exception as e:      # plant not in this build
         print(f"  (forklift profile not loadable: {e})")

@@ -42,7 +42,7 @@ def convergence(dt: float | None = None) -> dict:
     from hil.analysis.cycles_wheel_loader import figure_11_cycle
     from hil.analysis.sweep import sweep_vector
     from hil.analysis.tables_wheel_loader import extract_oscillation, step_lowering
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     from plant.rigs import wheel_loader as wl
     prof = load_profile("wheel_loader")
     dt = dt or prof.dt
@@ -71,7 +71,7 @@ def convergence(dt: float | None = None) -> dict:
 def run() -> dict:
     from hil.analysis.cycles_wheel_loader import figure_11_cycle
     from hil.analysis.sweep import sweep_vector
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     prof = load_profile("wheel_loader")
     p = sweep_vector(prof)
     U, _ = figure_11_cycle(34 / 64, 1000.0)

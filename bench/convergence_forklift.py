@@ -15,7 +15,7 @@ import sys
 
 def main() -> int:
     from hil.analysis.convergence import forklift_convergence
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     pr = load_profile(sys.argv[1] if len(sys.argv) > 1 else "forklift")
     t_mod = pr.values["conv.T_mod"]
     chosen = None

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING
 from hil.errors import HilError
 
 if TYPE_CHECKING:               # for type checkers and editors; at run time: __getattr__
-    from hil.config.profile import Profile, load_profile
+    from hil.profiles import Profile, load_profile
     from hil.runtime.control import Control, ControlClient
     from hil.runtime.run import Run, open_bench
     from hil.runtime.spec import RunSpec
@@ -43,7 +43,7 @@ if TYPE_CHECKING:               # for type checkers and editors; at run time: __
 __all__ = ["Control", "ControlClient", "HilError", "Profile", "Run", "RunSpec", "load_profile",
            "open_bench"]
 
-_WHERE = {"load_profile": "hil.config.profile", "Profile": "hil.config.profile",
+_WHERE = {"load_profile": "hil.profiles", "Profile": "hil.profiles",
           "RunSpec": "hil.runtime.spec", "Run": "hil.runtime.run",
           "open_bench": "hil.runtime.run", "Control": "hil.runtime.control",
           "ControlClient": "hil.runtime.control"}

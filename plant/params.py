@@ -2,7 +2,7 @@
 
 The components declare *which* parameters they need (``plant.components``, with this
 module's :class:`Param`), a rig's spec assembles them into a :class:`ParamTable`; the profile
-gives their *values*, units and sources (``profiles/*.yaml``, read by ``hil.config.profile``). The plant step receives
+gives their *values*, units and sources (``profiles/*.yaml``, read by ``hil.profiles``). The plant step receives
 them as one flat float64 vector, in the order of the rig's :class:`ParamTable`, so that the
 compiled step has no dictionaries and no globals that change.
 """

@@ -144,7 +144,7 @@ def profile_without(rig: str, effect: str | None, tmp_dir, edit=None) -> "Path":
     a change of the snapshot's YAML (a test's coarser solver step)."""
     from pathlib import Path
     import yaml
-    from hil.config.profile import PROFILE_DIR
+    from hil.profiles import PROFILE_DIR
     raw = yaml.safe_load((PROFILE_DIR / f"{rig}.yaml").read_text())
     if effect and effect in (raw.get("effects") or {}):
         raw["effects"][effect] = "none"
@@ -164,7 +164,7 @@ def run_case(rig, tmp_path, cid, effect, overrides, *, disturb=None, seed=11, co
     ``hidden_start``: the session starts at rest at this ``init.x0`` [m], which its sidecar
     does not say (a secret too). ``edit_profile``: profile_without's ``edit``."""
     from hil.analysis.calibrate import calibrate
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     from hil.analysis.synthetic import generate
     pp = profile_without(rig, effect if effect and not effect.startswith("sensor_") else None,
                          tmp_path, edit=edit_profile)

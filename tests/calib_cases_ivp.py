@@ -40,7 +40,7 @@ def run_ivp_case(tmp_path, cid, effect, secret, *, seed=None, commands=None, fs=
     """Generate a session with the independent model (secret) and calibrate it against the
     forklift profile without ``effect``. Returns (report, generator result)."""
     from hil.analysis.calibrate import calibrate
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     from tests.calib_gen_ivp import generate
     plant_effect = effect if effect and not effect.startswith("sensor_") else None
     pp = cc.profile_without("forklift", plant_effect, tmp_path)

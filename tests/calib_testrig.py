@@ -146,6 +146,6 @@ channels:       # accuracy only (the test rig has no driver entries; the generat
 
 
 def register() -> None:
-    """Make ``rig: calib_testrig`` loadable by hil.config.profile (in memory only)."""
+    """Make ``rig: calib_testrig`` loadable by hil.profiles (in memory only)."""
     from plant.rigs import RIGS
     RIGS.setdefault("calib_testrig", "tests.calib_testrig")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.rigs import forklift as F
 
 O = {n: i for i, n in enumerate(F.OUTPUTS)}

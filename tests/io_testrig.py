@@ -103,8 +103,8 @@ BRIDGE = {
 
 
 def make_profile(tmp_dir=None, dt: float = 1e-4):
-    """A hil.config.profile.Profile for the test rig (in memory; no rig registry needed)."""
-    from hil.config.profile import Profile
+    """A hil.profiles.Profile for the test rig (in memory; no rig registry needed)."""
+    from hil.profiles import Profile
     values = {p.name: p.default for p in TABLE}
     values["solver.dt"] = dt
     raw = {"name": "io_testrig", "rig": "io_testrig", "bridge": BRIDGE,

@@ -10,7 +10,7 @@ import numpy as np
 from hil.analysis import fit as ft
 from hil.analysis import laws
 from hil.analysis import synthetic as sy
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.io.sessions import load_session
 from tests import calib_cases as cc
 

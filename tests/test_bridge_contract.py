@@ -14,7 +14,7 @@ from hil.contract.busload import bus_load, check_bus_load, frame_bits
 from hil.contract.dbc import build_contract
 from hil.contract.model import E2E_KINDS, SignalKind
 from hil.errors import HilError
-from hil.config.profile import PROFILE_DIR
+from hil.profiles import PROFILE_DIR
 
 import bridge_tiny
 

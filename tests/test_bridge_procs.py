@@ -18,7 +18,7 @@ import can
 import cantools
 import pytest
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for, profile_channels
 from hil.runtime.bridge import STATE_ACTIVE, STATE_SAFE, Bridge

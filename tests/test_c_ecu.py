@@ -44,7 +44,7 @@ import pytest
 from cantools.database.can import c_source
 
 from hil import cli
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.contract import e2e
 from hil.contract.busload import frame_bits
 from hil.contract.dbc import contract_for, profile_channels

@@ -21,7 +21,7 @@ import yaml
 from hil.analysis import drift as dr
 from hil.analysis import fit as ft
 from hil.analysis.replay import read_sensor_effects
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.io.sessions import load_session
 from tests import calib_cases as cc
 from tests.calib_cases import _on

@@ -64,7 +64,7 @@ def test_forklift_report_contract_and_profile(tmp_path):
     md = (out / "report.md").read_text()
     assert "mae before" in md and "fit % after" in md
     # the written profile is a profile hil reads, with the effect on and labelled
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     prof = load_profile(out / "profile.yaml")
     assert "pump_leakage" in prof.enabled_effects()
     assert prof.values["effects.pump_leakage.K"] == pytest.approx(p["value"])

@@ -16,7 +16,7 @@ tr.register()
 
 @pytest.fixture(scope="module")
 def rig_profile(tmp_path_factory):
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     d = tmp_path_factory.mktemp("rig")
     p = d / "calib_testrig.yaml"
     p.write_text(tr.PROFILE_YAML)
@@ -97,7 +97,7 @@ def test_sensor_offset_written_beside_a_rig_without_sensor_params(rig_profile, t
     """The test rig does not declare the per-channel sensor parameters: the calibrated
     profile carries them in its sensor_effects: section, and calibrate reads them back."""
     from hil.analysis.calibrate import calibrate
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     ov = {"effects.sensor_offset.on": 1.0, "effects.sensor_offset.p_cyl.offset": 15e5,
           "effects.sensor_offset.p_cyl.gain": 1.0}
     path = _session(rig_profile, tmp_path, "off", ov)

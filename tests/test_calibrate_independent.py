@@ -19,7 +19,7 @@ from tests.calib_gen_ivp import CHANNELS, ForkliftIVP
 def test_independent_model_is_the_same_machine_otherwise_written():
     """The generator is not a copy of the plant (its traces differ) but the same machine
     (they differ by less than the channels' tolerances): run both on a short lift."""
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     prof = load_profile("forklift")
     cmd = forklift_commands()
     n = 1800                                    # the first lift, 3.6 s

@@ -18,7 +18,7 @@ import yaml
 from hil.analysis import calibrate as cal
 from hil.analysis import fit as ft
 from hil.analysis import known as kn
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.io.session import Session
 from hil.profiles import shipped_profiles
 

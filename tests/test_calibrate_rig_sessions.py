@@ -15,7 +15,7 @@ import yaml
 
 from hil.analysis.calibrate import calibrate
 from hil.analysis.synthetic import generate
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from tests import calib_cases as cc
 
 

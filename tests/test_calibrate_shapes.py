@@ -20,7 +20,7 @@ import yaml
 from hil.analysis.calibrate import calibrate
 from hil.analysis.cycles import forklift_lift_cycle
 from hil.analysis.synthetic import generate
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from tests import calib_cases as cc
 from tests import calib_cases_ivp as ci
 

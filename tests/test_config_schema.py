@@ -8,7 +8,7 @@ import math
 import pytest
 import yaml
 
-from hil.config.profile import PROFILE_DIR, ProfileError, load_profile
+from hil.profiles import PROFILE_DIR, ProfileError, load_profile
 from hil.config.quantity import quantity
 from hil.config.schema import BridgeSection, LoggingSection
 from hil.config.yamlfile import parse_yaml, read_yaml

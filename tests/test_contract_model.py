@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for
 from hil.contract.model import E2E_KINDS, SENSOR_KINDS, SignalDef, SignalKind
 

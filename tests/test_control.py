@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import profile_channels
 from hil.procs import free_udp_port, hil_command
 from hil.io.mcap_read import read_mcap
@@ -238,7 +238,7 @@ def test_hil_run_control_with_hil_ctl_on_the_forklift(tmp_path):
 ])
 def test_bridge_tunable_is_checked_at_load(tmp_path, tunable, expected):
     import yaml
-    from hil.config.profile import PROFILE_DIR, ProfileError
+    from hil.profiles import PROFILE_DIR, ProfileError
     raw = yaml.safe_load((PROFILE_DIR / "forklift.yaml").read_text())
     raw["bridge"]["tunable"] = tunable
     p = tmp_path / "fl.yaml"

@@ -7,7 +7,7 @@ from __future__ import annotations
 import cantools
 import pytest
 
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.contract.dbc import contract_for
 from hil.profiles import shipped_profiles
 

@@ -13,7 +13,7 @@ import sys
 import pytest
 
 from hil.ecu.controller import ForkliftCycle
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 
 SAG = 0.010     # m: the fork's sag with speed 0 before the poppet closes, at most
 

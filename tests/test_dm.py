@@ -13,7 +13,7 @@ import textwrap
 import pytest
 from udsoncan.exceptions import NegativeResponseException
 
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.contract import dm
 from hil.contract.diag_trace import TOPIC_DM, TOPIC_UDS, DiagTrace, decode_uds
 from hil.contract.diagnostics import DescriptionError, load_description

@@ -7,7 +7,7 @@ import yaml
 
 from drivers import AnalogChannel, ChannelConfigError, build_channel
 from hil.config.channels import (SENSORS_FILE, build_channels, build_channels_from_raw, load_types)
-from hil.config.profile import PROFILE_DIR, ProfileError
+from hil.profiles import PROFILE_DIR, ProfileError
 
 FORKLIFT = ["speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el"]
 WHEEL_LOADER = ["p1", "p2", "p3", "p4", "dl", "p_acc"]
@@ -44,7 +44,7 @@ def test_forklift_stroke_fits_the_draw_wire_through_the_declared_ratio():
 @pytest.mark.parametrize("profile,names", [("forklift", FORKLIFT),
                                            ("wheel_loader", WHEEL_LOADER)])
 def test_build_channels_from_a_loaded_profile(profile, names):
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     prof = load_profile(profile)
     assert list(build_channels(prof)) == names
 

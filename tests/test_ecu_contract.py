@@ -35,7 +35,7 @@ import yaml
 from cantools.autosar import end_to_end as ae2e
 
 from hil.procs import free_udp_port, hil_command
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.config.units import UNITS
 from hil.contract import e2e
 from hil.contract.busload import bus_load, frame_bits

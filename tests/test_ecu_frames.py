@@ -23,7 +23,7 @@ import yaml
 from mcap.reader import make_reader
 
 from hil.procs import hil_command
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for
 from hil.errors import HilError

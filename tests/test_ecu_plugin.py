@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hil.config.profile import PROFILE_DIR
+from hil.profiles import PROFILE_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples" / "ecu_tests"

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from hil.commands.export import export, wall_start_s
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for
 from hil.io.mcap_log import McapLogger
 from hil.io.mcap_read import read_mcap

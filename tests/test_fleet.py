@@ -8,7 +8,7 @@ import pytest
 
 from hil.analysis.fleet import calibrate_many, session_files
 from hil.analysis.synthetic import generate
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.errors import HilError
 from tests import calib_cases as cc
 

@@ -16,7 +16,7 @@ import can
 import pytest
 
 from hil.commands.demo import hil_command
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for, profile_channels
 from hil.io.mcap_log import McapLogger

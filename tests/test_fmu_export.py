@@ -11,13 +11,15 @@ lost on the way). The build takes a few seconds (pythonfmu copies its files and 
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from hil.cli import main
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.fmu.description import read
+from hil.procs import hil_command
 
 PROFILE = """name: forklift_fmu
 base: forklift
@@ -35,8 +37,11 @@ def exported(tmp_path_factory, request):
     """The forklift exported as FMI 2.0 (pythonfmu) and as FMI 3.0 (pythonfmu3): the bench
     steps the one through FMPy's FMU2Slave, the other through FMU3Slave."""
     d = tmp_path_factory.mktemp(f"export{request.param}")
-    assert main(["fmu", "export", "--profile", "forklift", "-o", str(d / "forklift.fmu"),
-                 "--fmi", request.param]) == 0
+    # in a process of its own, as a user runs it: a PythonFMU FMU loaded in this process
+    # before (crane-fmu's, tests/test_fmu_crane.py) puts its own pythonfmu on sys.path
+    subprocess.run(hil_command("fmu", "export", "--profile", "forklift", "-o",
+                               str(d / "forklift.fmu"), "--fmi", request.param),
+                   check=True, capture_output=True, timeout=300)
     outs = ["speed", "torque", "p_pump", "p_cyl", "x_fork", "p_el", *LEDGER]
     (d / "forklift_fmu.yaml").write_text(PROFILE + "".join(f"    {n}: {n}\n" for n in outs))
     return d
@@ -84,3 +89,23 @@ def test_exported_fmu_refuses_a_step_that_is_not_a_multiple(exported):
     with pytest.raises(Exception, match="doStep: the FMU refused"):
         fpl.advance(np.zeros(2), 1)
     fpl.close()
+
+
+def test_an_export_after_a_pythonfmu_fmu_in_the_same_process_is_refused_in_one_line(tmp_path):
+    """crane-fmu's MobileCrane.fmu runs in the process's interpreter with its own copy of
+    pythonfmu (no binaries) on sys.path; an export built from that copy would be an FMU
+    without binaries, so it is refused in one line (run in a process of its own, so this
+    test's process keeps the installed pythonfmu)."""
+    code = ("import sys\n"
+            "from hil.profiles import load_profile\n"
+            "from hil.errors import HilError\n"
+            "load_profile('crane').make_plant()\n"
+            "from hil.fmu.export import export_rig\n"
+            "try:\n"
+            f"    export_rig(load_profile('forklift'), {str(tmp_path / 'f.fmu')!r})\n"
+            "except HilError as e:\n"
+            "    print(e); sys.exit(2)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stdout.startswith("hil fmu export: ") and "export in a process of its own" in r.stdout
+    assert r.stdout.count("\n") == 1 and not (tmp_path / "f.fmu").exists()

@@ -33,7 +33,7 @@ import pytest
 
 from hil.commands.demo import free_udp_port, hil_command
 from hil.analysis.replay import replay_to_plant
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.io.sessions import load_session
 
 T_END = 5.0

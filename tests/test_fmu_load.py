@@ -15,7 +15,7 @@ import pytest
 
 from fmu_helpers import variant
 from hil.cli import main
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.errors import HilError
 
 

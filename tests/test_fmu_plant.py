@@ -14,7 +14,7 @@ import pytest
 
 from fmu_helpers import variant
 from hil.commands.demo import hil_command
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.fmu.plant import preflight_line
 from hil.runtime.bridge import Bridge

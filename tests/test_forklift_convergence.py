@@ -1,7 +1,7 @@
 """The step size: the convergence test that chose solver.dt, run again."""
 
 from hil.analysis.convergence import forklift_convergence
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 
 
 def test_profile_step_passes_the_convergence_test():

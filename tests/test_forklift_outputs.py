@@ -4,7 +4,7 @@ converter reports them; the states (speed, pressures, position) are the period's
 import numpy as np
 
 from hil.analysis.cycles import forklift_lift_cycle
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.rigs import forklift as F
 
 

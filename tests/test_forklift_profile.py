@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from hil.config.profile import PROFILE_DIR, ProfileError, load_profile
+from hil.profiles import PROFILE_DIR, ProfileError, load_profile
 
 SRC = PROFILE_DIR / "forklift.yaml"
 

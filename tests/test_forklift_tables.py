@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from hil.analysis import tables_forklift as T
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from hil.cli import main
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.config.yamlfile import read_yaml
 from hil.contract.dbc import build_contract
 from hil.errors import HilError

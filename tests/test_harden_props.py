@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from hil.cli import build_parser
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.io.checks import check_session

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from selenium.webdriver.common.by import By
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.testing import html_report
 from hil.testing.bench import BenchSpec, Signal
 from hil.testing.display import Display

@@ -101,9 +101,13 @@ def test_no_import_loop_among_module_level_imports():
 FORBIDDEN = [
     ("plant", ("hil",)),
     ("drivers", ("hil",)),
-    # the shipped profiles are data: their package imports nothing of ours
+    # the shipped profiles are data (and where they are): their package imports nothing of ours
     ("profiles", ("hil", "plant", "drivers")),
-    ("hil.config", ("hil.runtime", "hil.analysis", "hil.commands", "hil.cli")),
+    # the schema, units and channels under a profile's loading (hil.profiles) and under an
+    # FMU plant's mapping (hil.fmu), which hil.profiles puts together
+    ("hil.config", ("hil.profiles", "hil.fmu", "hil.runtime", "hil.analysis", "hil.commands",
+                    "hil.cli")),
+    ("hil.fmu", ("hil.profiles", "hil.runtime", "hil.analysis", "hil.commands", "hil.cli")),
     ("hil.contract", ("hil.runtime", "hil.analysis", "hil.commands", "hil.cli")),
     ("hil.io", ("hil.analysis", "hil.commands", "hil.cli")),
     ("hil.analysis", ("hil.commands", "hil.cli")),

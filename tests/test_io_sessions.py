@@ -123,7 +123,7 @@ def test_write_csv_round_trip(tmp_path, prof, sess):
 
 
 def _forklift():
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     from hil.config.channels import build_channels
     p = load_profile("forklift")
     return p, build_channels(p)

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import websockets
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.io.mcap_read import read_mcap
 from hil.contract.dbc import contract_for, profile_channels
 from hil.live import layout as live_layout

@@ -18,7 +18,7 @@ import pytest
 
 from hil.cli import build_parser
 from hil.commands.ctl import cmd_ctl
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.contract.endpoint import Endpoint
 from hil.errors import HilError

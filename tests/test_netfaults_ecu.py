@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.ecu.controller import Controller, make_cycle
 from hil.runtime.bridge import Bridge

@@ -52,7 +52,7 @@ def test_installed_package_finds_its_profiles_from_any_directory(unpacked_wheel,
         "import hil, cantools\n"
         "from pathlib import Path\n"
         "assert Path(hil.__file__).is_relative_to(sys.argv[1]), hil.__file__\n"
-        "from hil.config.profile import PROFILE_DIR, load_profile\n"
+        "from hil.profiles import PROFILE_DIR, load_profile\n"
         "from hil.config.channels import build_channels\n"
         "from hil.contract.dbc import contract_for\n"
         "assert PROFILE_DIR.is_relative_to(sys.argv[1]), PROFILE_DIR\n"

@@ -22,7 +22,7 @@ import can
 import numpy as np
 import pytest
 
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.contract.model import SignalKind
 from hil.runtime.bridge import Bridge

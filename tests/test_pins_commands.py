@@ -70,7 +70,7 @@ def test_hil_bench_only_forklift_writes_finite_figures(tmp_path):
         assert isinstance(fig[k], (int, float)) and math.isfinite(fig[k]) and fig[k] > 0, (k, fig.get(k))
         assert f"{k} = " in r.stdout                  # printed as well as written
     # the figures that are not timings are the plant's own, and known
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     pr = load_profile("forklift")
     assert fig["forklift_dt_us"] == pytest.approx(pr.dt * 1e6)
     assert pr.values["conv.T_mod"] * 1e3 <= fig["forklift_torque_rise_ms"] < 3.0

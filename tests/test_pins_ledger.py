@@ -24,7 +24,7 @@ import pytest
 
 from hil.analysis.cycles import forklift_lift_cycle
 from hil.analysis.cycles_wheel_loader import figure_11_cycle
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.ledger import closure
 from plant.rigs import forklift as F
 from plant.rigs import wheel_loader as wl

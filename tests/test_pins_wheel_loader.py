@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.rigs import wheel_loader as wl
 
 O = {n: i for i, n in enumerate(wl.OUTPUTS)}

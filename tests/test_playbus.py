@@ -11,7 +11,7 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.errors import HilError
 from hil.runtime.bridge import Bridge

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 import hil
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import profile_channels
 from hil.errors import HilError
 from hil.io.mcap_read import read_mcap

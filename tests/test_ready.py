@@ -15,7 +15,7 @@ import sys
 
 import can
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for, profile_channels
 from hil.io.mcap_read import read_mcap

@@ -154,7 +154,7 @@ def test_session_csv_cannot_go_to_the_bus(tmp_path):
 def test_cli_to_bus_from_an_mcap_log(tmp_path):
     """`hil replay LOG.mcap --to-bus` runs end to end (a virtual bus: nobody listens, so no
     other test on this machine can see the frames) and reports what it sent."""
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     load_profile("forklift")
     from hil.io.mcap_log import McapLogger
     path = tmp_path / "run.mcap"

@@ -99,7 +99,7 @@ def test_fault_samples_are_left_out(tmp_path, prof):
 
 
 def _forklift():
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     return load_profile("forklift")
 
 
@@ -200,7 +200,7 @@ def test_volt_csv_with_an_open_wire_replays_with_the_fault_listed(tmp_path):
 
 
 def test_wheel_loader_session_reproduces(tmp_path):
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     prof = load_profile("wheel_loader")
     T, n = 1e-3, 3000
     t = np.arange(n) * T
@@ -247,7 +247,7 @@ def test_session_starting_off_the_stop_starts_the_plant_there():
     """A recording that starts with the fork held at 0.8 m (no init.x0 in its sidecar)
     replays from 0.8 m, not from the profile's init.x0 at the bottom stop."""
     from hil.analysis.replay import effective_conditions
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     prof = load_profile("forklift")
     held = prof.with_conditions({"init.x0": {"value": 0.8, "unit": "m"}})
     T, n = 1e-3, 1500

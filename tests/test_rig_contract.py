@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.config.profile import ProfileError, load_profile
+from hil.profiles import ProfileError, load_profile
 from plant.effects import CATALOGUE
 from plant.rig import indices
 from hil.profiles import PROFILE_DIR
@@ -33,7 +33,7 @@ def test_spec_and_profile_load_without_numba():
     out = _run_python("""
         import sys
         from plant.rigs import get_spec
-        from hil.config.profile import load_profile
+        from hil.profiles import load_profile
         for name in ("forklift", "wheel_loader"):
             s = get_spec(name)
             pr = load_profile(name)

@@ -280,7 +280,7 @@ def test_a_run_whose_every_command_is_rejected_fails_with_the_frame_the_reason_a
     frames fails its CRC. The run used to exit 0 with ``rejected {'crc': 250}`` in its
     summary; it ends with one line naming the frame, the reason and the likely cause, and
     exit 3. Real time for 1.5 s on the virtual bus, in this process."""
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     from hil.contract import e2e
     from hil.contract.dbc import contract_for, profile_channels
     from hil.contract.endpoint import Endpoint

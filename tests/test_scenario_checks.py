@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.config.profile import PROFILE_DIR
+from hil.profiles import PROFILE_DIR
 from hil.runtime.run import open_bench
 from hil.runtime.spec import RunSpec
 from hil.testing.scenario import EVENTS, ScenarioError, bench_names, load_scenario

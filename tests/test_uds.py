@@ -18,7 +18,7 @@ import pytest
 from udsoncan.exceptions import NegativeResponseException
 
 from hil.procs import free_udp_port
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.diagnostics import DescriptionError, description_of, load_description
 from hil.contract.uds import UdsTester
 from hil.ecu.dtc_memory import CDTC, PDTC, TF, TFSLC, TFTOC, TNCSLC, TNCTOC, DtcMemory, channel_results

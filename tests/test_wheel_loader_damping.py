@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from hil.analysis import tables_wheel_loader as t5
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.hydraulics import cylinder_double
 from plant.rigs import wheel_loader as wl
 

@@ -11,7 +11,7 @@ takes the rotated pump command as the valve and fails."""
 import numpy as np
 import pytest
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.rig import indices
 from plant.rigs import wheel_loader as wl
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from hil.analysis.cycles_wheel_loader import figure_11_cycle
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.effects import CATALOGUE
 from plant.ledger import closure
 from plant.rigs import wheel_loader as wl

@@ -11,7 +11,7 @@ import yaml
 from hil.errors import HilError
 from hil.io.sessions import load_session
 from hil.io.session_csv import command_defaults, load_csv
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 
 
 @pytest.fixture(scope="module")

@@ -57,7 +57,7 @@ def test_criteria_on_a_case_computed_by_hand():
 
 
 def test_one_sweep_case_respects_the_bounds():
-    from hil.config.profile import load_profile
+    from hil.profiles import load_profile
     prof = load_profile("wheel_loader")
     p = sweep.sweep_vector(prof)
     E_base = sweep._baseline_supply(p, prof.dt)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.xcp import read_a2l
 from hil.ecu.cycles import make_cycle
 from hil.ecu.xcp_memory import CHAR_BASE, MEAS_BASE, XcpMemory, a2l_text, variables_for

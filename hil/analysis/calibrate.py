@@ -67,7 +67,7 @@ from hil.analysis import start as sa
 from hil.analysis import fit as ft
 from hil.analysis.metrics import indices
 from hil.analysis.replay import read_sensor_effects
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.config.units import from_si
 from hil.io.sessions import load_session
 from hil.io.checks import check_session
@@ -1107,7 +1107,7 @@ def _clean(o):
 
 def complete_raw(profile_path: Path) -> dict:
     """The profile as the loader read it, standing on its own: a ``base:``'s sections merged
-    in (hil.config.profile: each section of the file replaces the base's whole), ``base``
+    in (hil.profiles: each section of the file replaces the base's whole), ``base``
     dropped, and a relative ``contract.file`` made absolute as the loader resolved it (from
     the profile's folder), so that the written profile is complete and loads from any
     folder."""

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.analysis import calibrate as cal
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.errors import HilError
 
 SESSION_SUFFIXES = (".csv", ".mcap", ".asc", ".blf", ".log", ".trc")

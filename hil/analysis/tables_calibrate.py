@@ -37,7 +37,7 @@ from scipy.optimize import least_squares
 
 from hil.analysis import tables_forklift as tf
 from hil.analysis import tables_wheel_loader as tw
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.rigs import wheel_loader as wl
 
 

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from hil.analysis.cycles import RPM, forklift_lift_cycle
-from hil.config.profile import Profile, load_profile
+from hil.profiles import Profile, load_profile
 from plant.rigs import forklift as F
 
 ROW_DT = 1e-3

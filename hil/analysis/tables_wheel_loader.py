@@ -50,7 +50,7 @@ import numpy as np
 from scipy.optimize import brentq, curve_fit, least_squares, minimize, minimize_scalar
 
 from hil.analysis.metrics import indices
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from plant.rigs import wheel_loader as wl
 
 CASES = ("1A", "1B", "1C", "1D", "2A", "2B", "2C", "2D", "3A", "3B", "3C", "3D")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from hil.analysis.calibrate import calibrate, fmt_num
 from hil.analysis.fleet import calibrate_many
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.errors import HilError
 
 

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for, contract_warnings, ecu_frames_lines, profile_channels
 from hil.contract.external import describe as external_describe
 from hil.errors import HilError

@@ -9,7 +9,7 @@ import signal
 import sys
 from pathlib import Path
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.contract.diagnostics import description_of
 from hil.contract.model import SignalKind

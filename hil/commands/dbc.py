@@ -8,7 +8,7 @@ from pathlib import Path
 
 import cantools
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for
 from hil.errors import HilError
 

@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.errors import HilError
 from hil.live.feed import parse_live
 from hil.live.guard import TOKEN_ENV, check_origin_text, is_loopback

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.errors import HilError
 from hil.fmu.description import info_lines, read
 from hil.fmu.export import export_rig
@@ -37,6 +37,6 @@ def cmd_info(args) -> int:
 
 def cmd_export(args) -> int:
     """The profile's rig as an FMI 2.0 co-simulation FMU (hil.fmu.export)."""
-    out = export_rig(args.profile, args.output, fmi=getattr(args, "fmi", "2"))
+    out = export_rig(load_profile(args.profile), args.output, fmi=getattr(args, "fmi", "2"))
     print(f"hil fmu export: {out}")
     return 0

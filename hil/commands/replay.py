@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from hil.analysis.replay import replay_to_plant
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.io.sessions import load_session
 from hil.runtime.bus import bus_config, open_bus
 from hil.runtime.player import play, recorded_frames

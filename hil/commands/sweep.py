@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from hil.analysis.sweep import accumulator_study, write_study
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 
 
 def cmd_sweep(args) -> int:

@@ -10,7 +10,7 @@ import logging
 import math
 import sys
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.diagnostics import description_of
 from hil.errors import HilError
 

@@ -1,2 +1,3 @@
-"""Configuration: a rig profile read, unit-checked and validated once (``load_profile``), the
-transducer channels built from it, and the one YAML reader."""
+"""Configuration: a rig profile's sections checked and unit-converted (the schema), the
+transducer channels built from it, and the one YAML reader; hil.profiles loads a profile
+with them."""

@@ -1,11 +1,11 @@
 """The profile's transducer channels: ``profiles/sensors.yaml`` + the profile's ``channels:``.
 
-:func:`build_channels` (from a loaded :class:`~hil.config.profile.Profile`) and
+:func:`build_channels` (from a loaded :class:`~hil.profiles.Profile`) and
 :func:`build_channels_from_raw` (from the raw YAML dict, usable before the plant parameters
 of a profile are complete) return ``{channel_name: drivers.AnalogChannel}`` in the profile's
 order. Sensor and ADC types come from ``profiles/sensors.yaml``; a profile's own ``sensors:``
 and ``adcs:`` sections add to or replace them. A broken entry is one
-:class:`~hil.config.profile.ProfileError` line ``FILE: KEY: PROBLEM``, FILE being the file the key
+:class:`~hil.profiles.ProfileError` line ``FILE: KEY: PROBLEM``, FILE being the file the key
 is in.
 
 Fault strings (``hil run --fault``, later the bridge): ``CH:KIND[=VALUE]``, see
@@ -24,7 +24,7 @@ from drivers import AnalogChannel, ChannelConfigError, FAULT_KINDS, build_channe
 from hil.errors import HilError
 from hil.config.schema import ProfileError
 from hil.config.yamlfile import read_yaml
-from hil.profiles import PROFILE_DIR
+from profiles import PROFILE_DIR
 
 SENSORS_FILE = PROFILE_DIR / "sensors.yaml"
 

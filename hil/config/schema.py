@@ -1,5 +1,5 @@
 """The checked sections of a profile: one frozen dataclass each, read and validated when the
-profile loads (hil.config.profile.load_profile), so a bad value fails there with one line
+profile loads (hil.profiles.load_profile), so a bad value fails there with one line
 ``FILE: dotted.place: problem`` and the users read typed SI values, never the raw YAML.
 
 The sections that need only the YAML (``bridge:`` with its ``controller:``, ``logging:``)

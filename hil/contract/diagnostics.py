@@ -25,7 +25,7 @@ from typing import Any
 from hil.config.quantity import bounds, quantity
 from hil.config.yamlfile import read_yaml
 from hil.errors import HilError
-from hil.profiles import PROFILE_DIR
+from profiles import PROFILE_DIR
 
 # the fault classes a transducer channel's DTC watches (hil.ecu.dtc_memory); signal_error:
 # a channel the contract carries as a value, at the value the contract gives a failed channel

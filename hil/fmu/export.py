@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from hil.config.profile import load_profile
 from hil.config.units import UNITS
 from hil.errors import HilError
 from hil.fmu.description import BASE, si_dim_unit
@@ -250,17 +250,24 @@ def _add_units(fmu: Path, spec: dict) -> None:
     tmp.replace(fmu)
 
 
-def export_rig(profile: str, out: str | Path, fmi: str = "2") -> Path:
-    """Build the FMU (FMI ``fmi``: "2" with pythonfmu, "3" with pythonfmu3) of
-    ``profile``'s rig at ``out``; its path."""
+def export_rig(prof, out: str | Path, fmi: str = "2") -> Path:
+    """Build the FMU (FMI ``fmi``: "2" with pythonfmu, "3" with pythonfmu3) of the rig of
+    ``prof`` (a loaded hil.profiles.Profile) at ``out``; its path."""
     builder = FmuBuilder if fmi == "2" else FmuBuilder3
     if builder is None:
         raise HilError(f"hil fmu export: {'pythonfmu' if fmi == '2' else 'pythonfmu3'} is not "
                        f"installed (the extra 'fmu': pip install 'hil-bench-bridge[fmu]')")
-    prof = load_profile(profile)
     if getattr(prof.model, "fmu", None) is not None:
         raise HilError(f"{prof.path}: plant: the profile's plant is an FMU already "
                        f"({prof.model.fmu.path})")
+    # a PythonFMU FMU (crane-fmu's) runs in this process's interpreter with its own copy of
+    # pythonfmu on sys.path, without the binaries an export copies: an FMU built from that
+    # copy would have none, so it is refused, not written
+    here = Path(sys.modules[builder.__module__].__file__).parent
+    if not any((here / "resources" / "binaries").glob("*/*")):
+        raise HilError(f"hil fmu export: {here}: this pythonfmu has no binaries (an FMU's own "
+                       f"copy, loaded in this process by a PythonFMU FMU): export in a "
+                       f"process of its own")
     spec = _spec(prof)
     cls = "".join(c if c.isalnum() else "_" for c in prof.model.name)
     out = Path(out)

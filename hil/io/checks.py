@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.errors import HilError
 from hil.io.session import Session
 

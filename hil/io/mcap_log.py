@@ -101,7 +101,7 @@ class McapLogger:
     ``McapLogger(path, profile=None, dbc_text=None, chunk_seconds=None, state_rate=None,
     conditions=None, batch=64, batch_ms=2.0, max_pending_bytes=64 MiB, fsync=True)``; ``start()``, then ``log``,
     ``log_frame``, ``log_plant``, ``event``; ``close()`` returns the stats. ``profile`` is a
-    :class:`hil.config.profile.Profile` (its YAML becomes an attachment, its ``logging:`` section sets
+    :class:`hil.profiles.Profile` (its YAML becomes an attachment, its ``logging:`` section sets
     the rates) or None. Times are ns of the caller's clock (the loop's monotonic clock).
     """
 

@@ -36,7 +36,7 @@ import yaml
 
 from drivers.faults import moving
 from hil.config.channels import build_channels
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.config.units import SESSION_UNITS, UNITS, dimension, from_si, to_si
 from hil.config.yamlfile import read_yaml
 from hil.errors import HilError
@@ -97,7 +97,7 @@ def read_sidecar(csv_path: Path) -> dict:
 def load_csv(path, profile=None, channels=None) -> Session:
     """Load ``NAME.csv`` (+ ``NAME.yaml``) into a :class:`Session` (SI).
 
-    ``profile``: a :class:`hil.config.profile.Profile`, or None to load the sidecar's. ``channels``:
+    ``profile``: a :class:`hil.profiles.Profile`, or None to load the sidecar's. ``channels``:
     the transducer drivers (default ``hil.config.channels.build_channels(profile)``, needed only for
     ``V`` columns)."""
     path = Path(path)

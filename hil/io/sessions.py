@@ -6,7 +6,7 @@
 - ``.mcap`` -> hil.io.session_mcap (our own logs);
 - ``.asc .blf .log .trc .mf4`` -> hil.io.cantrace (decoded with the profile's DBC).
 
-``profile`` is a :class:`hil.config.profile.Profile`, a profile name/path, or None (then the CSV
+``profile`` is a :class:`hil.profiles.Profile`, a profile name/path, or None (then the CSV
 sidecar's or the MCAP's profile is loaded).
 """
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.config.textfile import decode_text
 from hil.errors import HilError
 from hil.io.cantrace import TRACE_SUFFIXES, load_trace_session

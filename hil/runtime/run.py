@@ -39,7 +39,7 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from hil.config.channels import apply_faults
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract.dbc import contract_for, profile_channels
 from hil.contract.diag_trace import diag_trace_for
 from hil.errors import HilError

@@ -19,7 +19,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from hil.config.profile import Profile, load_profile
+from hil.profiles import Profile, load_profile
 from hil.config.schema import BridgeSection
 from hil.errors import HilError
 from hil.runtime.loop import MODES

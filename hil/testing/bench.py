@@ -45,7 +45,7 @@ import can
 import numpy as np
 from mcap.writer import Writer as McapWriter
 
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract import dm as j1939_dm
 from hil.contract.diagnostics import description_of
 try:        # the diag extra (udsoncan, can-isotp): hil_bench.uds

@@ -94,7 +94,7 @@ import pytest
 
 from drivers.faults import FAULT_KINDS
 from hil.config.channels import parse_fault
-from hil.config.profile import PROFILE_DIR, load_profile
+from hil.profiles import PROFILE_DIR, load_profile
 from hil.config.yamlfile import read_yaml
 from hil.contract.diagnostics import description_of
 from hil.contract.dbc import contract_for, profile_channels
