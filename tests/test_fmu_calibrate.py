@@ -29,7 +29,7 @@ import yaml
 from hil.analysis.calibrate_fmu import run_fmu_calibration
 from hil.analysis.replay import replay_to_plant
 from hil.cli import main
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.contract import e2e
 from hil.contract.dbc import contract_for, profile_channels
 from hil.io.mcap_log import McapLogger

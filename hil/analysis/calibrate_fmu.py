@@ -46,7 +46,7 @@ from scipy.optimize import least_squares
 from hil.analysis import calibrate as cal
 from hil.analysis import fit as ft
 from hil.analysis.replay import fault_mask, simulate_session
-from hil.config.profile import load_profile
+from hil.profiles import load_profile
 from hil.errors import HilError
 from hil.io.checks import check_session
 from hil.io.session import Session
