@@ -121,7 +121,7 @@ def _fit_job(prob, c, current, cur_val, x0, max_nfev, extra):
     return res, n, t
 
 
-def _progress(msg: str) -> None:
+def print_progress(msg: str) -> None:
     print(f"calibrate: {msg}", file=sys.stderr, flush=True)
 
 
@@ -344,7 +344,7 @@ def _start_mismatch(prob, Y) -> dict:
     return out
 
 
-def initial_state(prob, progress=_progress, explained: dict | None = None) -> tuple[str, str | None]:
+def initial_state(prob, progress=print_progress, explained: dict | None = None) -> tuple[str, str | None]:
     """How the replay starts, and a warning when the session does not start there.
 
     The replay starts from the rig's initial state; a rig with ``init.x0`` starts at rest at
@@ -500,7 +500,7 @@ def _part_kept(effect, part, fit, gain) -> bool:
     return gain >= PART_GAIN_MIN and math.isfinite(lo) and lo > 0.0
 
 
-def fit_shape(prob, res, base: dict, base_val: float, Y_base, extra, progress=_progress):
+def fit_shape(prob, res, base: dict, base_val: float, Y_base, extra, progress=print_progress):
     """The effect of ``res`` (one with a shape, fit.SHAPES) fitted as its parts.
 
     All parts are fitted together from ``res``'s values (fit.shape_start), then parts are
@@ -691,7 +691,7 @@ def _effect_part(prob, joint, r, extra, with_tunables):
     return out
 
 
-def joint_refit(prob, selected, base: dict, base_val: float, Y0, extra, progress=_progress):
+def joint_refit(prob, selected, base: dict, base_val: float, Y0, extra, progress=print_progress):
     """JOINT_RULE on the effects the rounds selected (two or more). Returns (kept effects as
     FitResults with their joint values, ``validation_gain`` and ``sys_before`` / ``sys_after``
     against the model without them; the joint model's channel series; its held-out cost; the
@@ -771,7 +771,7 @@ def tied_with(best, ok) -> list:
             and r.val_cost <= best.val_cost * (1.0 + TIE_FRAC)]
 
 
-def run_calibration(session, profile, progress=_progress) -> dict:
+def run_calibration(session, profile, progress=print_progress) -> dict:
     t_start = time.perf_counter()
     profile = read_sensor_effects(profile)
     prob = ft.Problem(profile, session, progress)
@@ -966,8 +966,8 @@ def run_calibration(session, profile, progress=_progress) -> dict:
     for j, c in enumerate(prob.channels):
         s = prob.specs[j]
         v = prob.val_rows
-        before[c] = _ind(prob.meas[v, j], Y0[v, j], s)
-        after[c] = _ind(prob.meas[v, j], Ycur[v, j], s)
+        before[c] = indicator(prob.meas[v, j], Y0[v, j], s)
+        after[c] = indicator(prob.meas[v, j], Ycur[v, j], s)
     params = {}
     for r in selected:
         if getattr(r, "shape", None):
@@ -1055,7 +1055,7 @@ def _refit_change(profile, name, val) -> dict:
     return {"profile_value": old, "change": (val / old - 1.0) if old != 0.0 else None}
 
 
-def _ind(y, m, spec):
+def indicator(y, m, spec):
     d = indices(y, m, rel_floor=max(spec.accuracy, 0.02 * spec.full_scale))
     d.pop("n", None)
     d = {k: (None if (isinstance(v, float) and not math.isfinite(v)) else v) for k, v in d.items()}
@@ -1092,11 +1092,11 @@ def _cand_json(prob, r, rnd):
 # --------------------------------------------------------------------------------------------
 # output
 
-def _clean(o):
+def clean_json(o):
     if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
+        return {k: clean_json(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
+        return [clean_json(v) for v in o]
     if isinstance(o, (np.floating, float)):
         f = float(o)
         return f if math.isfinite(f) else None
@@ -1190,7 +1190,7 @@ def write_profile(profile_path: Path, report: dict, session_name: str, out: Path
                                   "source": f"{src}, ci95 [{lo:.4g}, {hi:.4g}] (fitted with {e})"}
             sec[other] = oe
         for fp in tunables_in(r, prob):
-            _set_leaf(raw, fp.name, float(r.values[fp.name]), src, fp.unit)
+            set_leaf(raw, fp.name, float(r.values[fp.name]), src, fp.unit)
     if adopt and internal.get("proposed"):      # --adopt: the proposed laws as learned terms
         laws.adopt_into(raw, internal["proposed"], model, session_name)
     path = out / "profile.yaml"
@@ -1212,7 +1212,7 @@ def tunables_in(r, prob):
     return [fp for fp in tunables(prob.profile) if fp.name in r.values]
 
 
-def _set_leaf(raw, dotted, value, src, si_unit):
+def set_leaf(raw, dotted, value, src, si_unit):
     """A parameter leaf under ``params:`` set to ``value`` (SI): in the leaf's own unit when
     it has one, else in SI with ``si_unit`` written beside it (a value without its unit does
     not load)."""
@@ -1436,7 +1436,7 @@ def write_outputs(report: dict, profile_path: Path, out: Path, plots: bool = Tru
                   adopt: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     public = {k: v for k, v in report.items() if k != "_internal"}
-    (out / "report.json").write_text(json.dumps(_clean(public), indent=2))
+    (out / "report.json").write_text(json.dumps(clean_json(public), indent=2))
     write_markdown(public, out)
     if plots:
         write_plots(report, out)
@@ -1444,7 +1444,7 @@ def write_outputs(report: dict, profile_path: Path, out: Path, plots: bool = Tru
     return public
 
 
-def calibrate(session_path, profile_name, out_dir, progress=_progress, plots: bool = True,
+def calibrate(session_path, profile_name, out_dir, progress=print_progress, plots: bool = True,
               adopt: bool = False) -> dict:
     """Load the profile and the session, run the calibration, write DIR's files; returns
     the public report (report.json's content). ``plots`` False (``--no-plots``): no fit.png

@@ -98,7 +98,7 @@ def _part(session: Session, n: int) -> Session:
                                faults=[])
 
 
-def run_fmu_calibration(session: Session, profile, progress=cal._progress) -> dict:
+def run_fmu_calibration(session: Session, profile, progress=cal.print_progress) -> dict:
     """Fit the FMU plant's open parameters to ``session``; the report (report.json's
     content, plus ``_internal`` for the plots and the written profile)."""
     t_start = time.perf_counter()
@@ -204,8 +204,8 @@ def run_fmu_calibration(session: Session, profile, progress=cal._progress) -> di
     before, after, chans = {}, {}, {}
     for j, c in enumerate(channels):
         s = specs[j]
-        before[c] = cal._ind(meas[val, j], Y0[val, j], s)
-        after[c] = cal._ind(meas[val, j], Y1[val, j], s)
+        before[c] = cal.indicator(meas[val, j], Y0[val, j], s)
+        after[c] = cal.indicator(meas[val, j], Y1[val, j], s)
         chans[c] = {"verdict": "within_tolerance" if sys1[j] <= tol[j] else "beyond_tolerance",
                     "effects": [], "unit": s.unit,
                     "residual_rms_before": float(sys0[j]), "residual_rms": float(sys1[j]),
@@ -311,7 +311,7 @@ def write_profile(profile_path, report: dict, out: Path) -> Path:
     for name, d in report["params"].items():
         if d["identifiable"]:
             ci = d["ci95"]
-            cal._set_leaf(raw, name, float(d["value"]),
+            cal.set_leaf(raw, name, float(d["value"]),
                           f"{src}, ci95 [{ci[0]:.4g}, {ci[1]:.4g}] {d['unit']} (the profile "
                           f"had {d['profile_value']:.4g})", d["unit"])
     path = out / "profile.yaml"
@@ -321,7 +321,7 @@ def write_profile(profile_path, report: dict, out: Path) -> Path:
     return path
 
 
-def calibrate_fmu(session_path, profile_name, out_dir, progress=cal._progress,
+def calibrate_fmu(session_path, profile_name, out_dir, progress=cal.print_progress,
                   plots: bool = True) -> dict:
     """Load, calibrate, write DIR's files; the public report (report.json's content)."""
     profile = load_profile(profile_name)
@@ -331,7 +331,7 @@ def calibrate_fmu(session_path, profile_name, out_dir, progress=cal._progress,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     public = {k: v for k, v in report.items() if k != "_internal"}
-    (out / "report.json").write_text(json.dumps(cal._clean(public), indent=2))
+    (out / "report.json").write_text(json.dumps(cal.clean_json(public), indent=2))
     write_markdown(public, out)
     if plots:
         cal.write_plots(report, out)
