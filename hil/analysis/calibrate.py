@@ -1238,12 +1238,10 @@ def fmt_num(v, f=1.0):
     return f"{v * f:.4g}"
 
 
-def write_markdown(report: dict, out: Path) -> Path:
-    lines = [f"# Calibration of {report['profile']} on {report['session']}", "",
-             f"**Verdict: {report['verdict']}**" + (f" — selected: {', '.join(report['selected'])}"
-                                                     if report["selected"] else ""), "",
-             report["method"]["split"] + ".", "",
-             "## Error before and after (held-out part)", "",
+def error_table(report: dict) -> list[str]:
+    """The report's "Error before and after (held-out part)" section, as markdown lines: per
+    channel its mae (in the channel's display unit), mean_rel, k_ps and fit %."""
+    lines = ["## Error before and after (held-out part)", "",
              "| channel | unit | mae before | mae after | mean_rel before | mean_rel after | "
              "k_ps before | k_ps after | fit % before | fit % after |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -1253,6 +1251,14 @@ def write_markdown(report: dict, out: Path) -> Path:
         lines.append(f"| {c} | {u} | {fmt_num(b['mae'], f)} | {fmt_num(a['mae'], f)} | {fmt_num(b['mean_rel'])} | "
                      f"{fmt_num(a['mean_rel'])} | {fmt_num(b['k_ps'])} | {fmt_num(a['k_ps'])} | "
                      f"{fmt_num(b['fit_pct'])} | {fmt_num(a['fit_pct'])} |")
+    return lines
+
+
+def write_markdown(report: dict, out: Path) -> Path:
+    lines = [f"# Calibration of {report['profile']} on {report['session']}", "",
+             f"**Verdict: {report['verdict']}**" + (f" — selected: {', '.join(report['selected'])}"
+                                                     if report["selected"] else ""), "",
+             report["method"]["split"] + ".", "", *error_table(report)]
     lines += ["", "## Fitted parameters", ""]
     if report["params"]:
         lines += ["| parameter | value | unit | ci95 |", "|---|---|---|---|"]

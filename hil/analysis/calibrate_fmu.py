@@ -245,17 +245,7 @@ def write_markdown(report: dict, out: Path) -> Path:
     D, fmt = cal.DISPLAY, cal.fmt_num
     lines = [f"# Calibration of {report['profile']} ({report['plant']}) on {report['session']}", "",
              f"**Verdict: {report['verdict']}**", "", report["method"]["split"] + ".", "",
-             f"Effects: {report['effects']}.", "",
-             "## Error before and after (held-out part)", "",
-             "| channel | unit | mae before | mae after | mean_rel before | mean_rel after | "
-             "k_ps before | k_ps after | fit % before | fit % after |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for c, b in report["before"].items():
-        a = report["after"][c]
-        u, f = D.get(b["unit"], (b["unit"], 1.0))
-        lines.append(f"| {c} | {u} | {fmt(b['mae'], f)} | {fmt(a['mae'], f)} | {fmt(b['mean_rel'])} | "
-                     f"{fmt(a['mean_rel'])} | {fmt(b['k_ps'])} | {fmt(a['k_ps'])} | "
-                     f"{fmt(b['fit_pct'])} | {fmt(a['fit_pct'])} |")
+             f"Effects: {report['effects']}.", "", *cal.error_table(report)]
     lines += ["", "## Fitted parameters (calibrated)", ""]
     if report["params"]:
         lines += ["| parameter | value | unit | profile value | change | ci95 |",
