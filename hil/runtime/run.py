@@ -185,6 +185,8 @@ class Run:
                                   self.contract.has_fd)
         fault_events = apply_faults(self.channels or {}, spec.faults)
         self.plant = prof.make_plant()
+        if hasattr(self.plant, "close"):    # an FMU's instance (hil.fmu.plant), freed last
+            stack.callback(self.plant.close)
         slow = preflight_line(self.plant, spec.period_s, spec.mode, spec.scale)
         if slow:                            # an FMU too slow for the period: said before
             log.warning(f"hil run: {slow}")
