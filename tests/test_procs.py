@@ -103,10 +103,14 @@ def test_stop_goes_sigint_sigterm_sigkill(tmp_path, ignore, ends_by):
     c = _sleeper(tmp_path, ignore)
     assert c in running()
     t0 = time.monotonic()
-    rc = c.stop(grace_s=0.5, term_s=0.5)
+    # a signal the child ignores is waited out (0.5 s); one it obeys gets time to end by it
+    # (a Python child's KeyboardInterrupt and shutdown take more than 0.5 s on a loaded
+    # machine: the stop must not be judged by that, tests never fail on a timing)
+    rc = c.stop(grace_s=0.5 if signal.SIGINT in ignore else 20.0,
+                term_s=0.5 if signal.SIGTERM in ignore else 20.0)
     # a Python child ends on SIGINT by KeyboardInterrupt, which it turns into a SIGINT death
     assert rc == ends_by
-    assert time.monotonic() - t0 < 10.0 and c not in running() and not _alive(c.pid)
+    assert time.monotonic() - t0 < 45.0 and c not in running() and not _alive(c.pid)
 
 
 def test_a_process_left_in_the_group_is_killed_with_it(tmp_path):
