@@ -37,7 +37,7 @@ from hil.profiles import load_profile  # noqa: E402
 from hil.contract.dbc import contract_for, profile_channels  # noqa: E402
 from hil.contract.diagnostics import description_of  # noqa: E402
 from hil.contract.endpoint import Endpoint  # noqa: E402
-from hil.ecu.controller import _SCHEMA, Controller, make_cycle  # noqa: E402
+from hil.ecu.controller import TARGET_KEYS, Controller, make_cycle  # noqa: E402
 from hil.runtime.spec import RunSpec  # noqa: E402
 
 PROFILES = ("forklift", "wheel_loader_j1939")
@@ -119,7 +119,7 @@ def one(name: str) -> dict:
     cfg = RunSpec.from_profile(prof)
     period = cfg.period_ns * 1e-9
     frames, ticks = sensor_frames(contract, channels, period, SECONDS)
-    desc = description_of(prof, channels=tuple(channels or ()), targets=tuple(_SCHEMA))
+    desc = description_of(prof, channels=tuple(channels or ()), targets=TARGET_KEYS)
     best, sent, diag = None, 0, {}
     for _ in range(REPEATS):
         tick_s = [f.cycle_ms * 1e-3 for f in contract.sensors if f.by_kind("tick")][0]
