@@ -76,6 +76,10 @@ def _die_with_parent(parent: int) -> Callable[[], None]:
     """The function run in the child between fork and exec."""
     def preexec() -> None:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED)   # blocked around the start
+        # a stop's first word is SIGINT: a child must hear it even when this process was
+        # started with SIGINT ignored (a shell's background job, nohup, a pytest-xdist
+        # worker), a disposition exec would otherwise hand on
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
         if _prctl is not None:
             _prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
         if os.getppid() != parent:              # the parent died before the request

@@ -104,13 +104,24 @@ def test_stop_goes_sigint_sigterm_sigkill(tmp_path, ignore, ends_by):
     assert c in running()
     t0 = time.monotonic()
     # a signal the child ignores is waited out (0.5 s); one it obeys gets time to end by it
-    # (a Python child's KeyboardInterrupt and shutdown take more than 0.5 s on a loaded
-    # machine: the stop must not be judged by that, tests never fail on a timing)
+    # (tests never fail on a timing)
     rc = c.stop(grace_s=0.5 if signal.SIGINT in ignore else 20.0,
                 term_s=0.5 if signal.SIGTERM in ignore else 20.0)
     # a Python child ends on SIGINT by KeyboardInterrupt, which it turns into a SIGINT death
     assert rc == ends_by
     assert time.monotonic() - t0 < 45.0 and c not in running() and not _alive(c.pid)
+
+
+def test_a_child_hears_sigint_when_its_parent_ignores_it(tmp_path):
+    """Started by a process that ignores SIGINT (a shell's background job, a pytest-xdist
+    worker), which exec would hand on to the child, the child still ends by the stop's
+    SIGINT: the supervisor gives it SIGINT's default back."""
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        c = _sleeper(tmp_path, ())
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert c.stop(grace_s=20.0, term_s=0.5) == -signal.SIGINT
 
 
 def test_a_process_left_in_the_group_is_killed_with_it(tmp_path):
