@@ -1254,6 +1254,18 @@ def error_table(report: dict) -> list[str]:
     return lines
 
 
+def tolerance_table(report: dict) -> list[str]:
+    """The report's "Tolerances" section, as markdown lines: per channel its accuracy and
+    where it comes from, the noise, the tolerance and what set it."""
+    lines = ["## Tolerances", "", "| channel | accuracy | from | noise sigma | tolerance | set by |",
+             "|---|---|---|---|---|---|"]
+    for c, t in report["method"]["tolerance"].items():
+        u, f = DISPLAY.get(t["unit"], (t["unit"], 1.0))
+        lines.append(f"| {c} | {t['accuracy'] * f:.3g} {u} | {t['accuracy_source']} | "
+                     f"{t['noise_sigma'] * f:.3g} {u} | {t['value'] * f:.3g} {u} | {t['set_by']} |")
+    return lines
+
+
 def write_markdown(report: dict, out: Path) -> Path:
     lines = [f"# Calibration of {report['profile']} on {report['session']}", "",
              f"**Verdict: {report['verdict']}**" + (f" — selected: {', '.join(report['selected'])}"
@@ -1330,12 +1342,7 @@ def write_markdown(report: dict, out: Path) -> Path:
     if report["warnings"]:
         lines += ["", "## Warnings", ""] + [f"- {w}" for w in report["warnings"]]
     lines += laws.markdown(report.get("proposed"))
-    lines += ["", "## Tolerances", "", "| channel | accuracy | from | noise sigma | tolerance | set by |",
-              "|---|---|---|---|---|---|"]
-    for c, t in report["method"]["tolerance"].items():
-        u, f = DISPLAY.get(t["unit"], (t["unit"], 1.0))
-        lines.append(f"| {c} | {t['accuracy'] * f:.3g} {u} | {t['accuracy_source']} | "
-                     f"{t['noise_sigma'] * f:.3g} {u} | {t['value'] * f:.3g} {u} | {t['set_by']} |")
+    lines += ["", *tolerance_table(report)]
     lines += ["", f"{report['method']['simulations']} plant runs, "
               f"{report['method']['wall_s']:.1f} s wall.", "",
               "![fit](fit.png)", "", "![residual](residual.png)", ""]

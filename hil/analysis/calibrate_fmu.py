@@ -271,12 +271,7 @@ def write_markdown(report: dict, out: Path) -> Path:
     lines += ["", report["method"]["verdict_rule"] + "."]
     if report["warnings"]:
         lines += ["", "## Warnings", ""] + [f"- {w}" for w in report["warnings"]]
-    lines += ["", "## Tolerances", "", "| channel | accuracy | from | noise sigma | tolerance | set by |",
-              "|---|---|---|---|---|---|"]
-    for c, t in report["method"]["tolerance"].items():
-        u, f = D.get(t["unit"], (t["unit"], 1.0))
-        lines.append(f"| {c} | {t['accuracy'] * f:.3g} {u} | {t['accuracy_source']} | "
-                     f"{t['noise_sigma'] * f:.3g} {u} | {t['value'] * f:.3g} {u} | {t['set_by']} |")
+    lines += ["", *cal.tolerance_table(report)]
     lines += ["", f"{report['method']['simulations']} FMU runs, "
               f"{report['method']['wall_s']:.1f} s wall.", "",
               "![fit](fit.png)", "", "![residual](residual.png)", ""]
